@@ -1,0 +1,265 @@
+"""Dataset-replay environment for the paper's data-driven DDPG (Section 4).
+
+The PID trajectory database holds, per trajectory and sample, the desired tip position
+``x_des`` and the tip position the classical controller actually reached, ``x_meas``.
+:class:`DatasetTrackingEnv` replays it so that an ordinary DDPG loop learns the map
+"measured tip -> corrected position" of the paper:
+
+* observation (key ``observation``, 3 values): the measured tip position of the current sample;
+* action (3 values): the corrected position, bounded by a workspace box;
+* reward: ``-|action - x_des|`` (Euclidean), written with the error itself (key ``error``);
+* an episode is ``samples_per_episode`` consecutive samples of ONE trajectory (the paper: 100;
+  its ablation: 10), ``truncated`` at its end; the next observation is the next sample's
+  measured tip. The observation does not depend on the action: the data are replayed.
+
+The env is batched (``batch_size=[num_envs]``), batch-locked, supports partial resets
+(``"_reset"`` masks) and seeds its own ``torch.Generator``.
+
+The database is a :class:`tensordict.TensorDict` with batch dims ``(n_trajectories, T)`` and
+at least the keys ``x_des`` and ``x_meas`` (``(..., 3)`` each); ``trajectories`` selects the rows
+the env samples from (a train/held-out split, see :func:`split_trajectories`).
+"""
+
+from __future__ import annotations
+
+from typing import Optional, Sequence
+
+import torch
+from tensordict import TensorDict, TensorDictBase
+from torchrl.data import Binary, Bounded, Composite, Unbounded
+from torchrl.envs import EnvBase
+
+START_MODES = ("random", "aligned")
+WORKSPACE_MODES = ("data", "reach")
+
+
+def workspace_box(
+    database: TensorDictBase,
+    mode: str = "data",
+    margin: float = 0.05,
+    reach: Optional[float] = None,
+    desired_key: str = "x_des",
+    measured_key: str = "x_meas",
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """The action bounds ``(low, high)``, each ``(3,)``.
+
+    Args:
+        database: the ``(n_trajectories, T)`` database (all of it, so that every split shares a box).
+        mode: ``"data"``: the extent of ``x_des`` and ``x_meas`` over the whole database, widened by
+            ``margin`` on each side; ``"reach"``: the cube ``[-reach - margin, reach + margin]^3``.
+        margin: metres added on each side (>= 0).
+        reach: the arm's reach in metres (``SnakeParams.reach``), required for ``mode="reach"``.
+    """
+    if mode not in WORKSPACE_MODES:
+        raise ValueError(f"workspace must be one of {WORKSPACE_MODES}, got {mode!r}")
+    if not (isinstance(margin, (int, float)) and margin >= 0):
+        raise ValueError(f"workspace_margin must be a float >= 0, got {margin!r}")
+    if mode == "reach":
+        if reach is None or not reach > 0:
+            raise ValueError(f"workspace='reach' needs reach > 0 (the arm's reach in m), got {reach!r}")
+        hi = torch.full((3,), float(reach) + float(margin))
+        return -hi, hi
+    pts = torch.cat([database.get(desired_key).reshape(-1, 3), database.get(measured_key).reshape(-1, 3)])
+    pts = pts.to(torch.get_default_dtype())
+    return pts.min(0).values - margin, pts.max(0).values + margin
+
+
+def split_trajectories(n_trajectories: int, heldout: Sequence[int] = ()) -> tuple[list[int], list[int]]:
+    """Split the row indices ``0..n_trajectories-1`` into ``(train, heldout)``.
+
+    Args:
+        n_trajectories: number of database rows (>= 2 when anything is held out).
+        heldout: row indices kept out of training (negative indices count from the end).
+    """
+    held = set()
+    for i in heldout:
+        i = int(i)
+        if not -n_trajectories <= i < n_trajectories:
+            raise ValueError(f"heldout_trajectories: index {i} out of range [-{n_trajectories}, {n_trajectories - 1}]")
+        held.add(i % n_trajectories)
+    train = [i for i in range(n_trajectories) if i not in held]
+    if not train:
+        raise ValueError(f"heldout_trajectories={list(heldout)} leaves no training trajectory (of {n_trajectories})")
+    return train, sorted(held)
+
+
+class DatasetTrackingEnv(EnvBase):
+    """Replays a trajectory database as an MDP for data-driven DDPG (see the module docstring).
+
+    Args:
+        database: TensorDict with batch dims ``(n_trajectories, T)`` and keys ``x_des``, ``x_meas``.
+        trajectories: rows of ``database`` to sample episodes from (``None``: all rows).
+        samples_per_episode: samples per episode (>= 1, <= T); the paper uses 100, its ablation 10.
+        start: ``"random"``: an episode starts at a uniformly random sample in ``[0, T - samples_per_episode]``;
+            ``"aligned"``: at a random multiple of ``samples_per_episode`` (disjoint windows).
+        num_envs: batch size B (>= 1).
+        workspace: ``"data"`` or ``"reach"``; see :func:`workspace_box`.
+        workspace_margin: metres added to the box on each side.
+        reach: arm reach in metres, for ``workspace="reach"``.
+        action_low, action_high: explicit bounds (``(3,)`` each), overriding ``workspace``.
+        clip_actions: clip actions into the box before computing the reward (exploration noise
+            may leave it).
+        dtype, device: of the env's tensors.
+        seed: seed of the env's generator (``None``: a random seed).
+
+    At the last step of an episode that ends on the trajectory's last sample, the next observation
+    repeats that sample (the episode is truncated there, never terminated).
+    """
+
+    batch_locked = True
+
+    def __init__(
+        self,
+        database: TensorDictBase,
+        trajectories: Optional[Sequence[int]] = None,
+        samples_per_episode: int = 100,
+        start: str = "random",
+        num_envs: int = 1,
+        workspace: str = "data",
+        workspace_margin: float = 0.05,
+        reach: Optional[float] = None,
+        action_low: Optional[Sequence[float]] = None,
+        action_high: Optional[Sequence[float]] = None,
+        clip_actions: bool = True,
+        dtype: torch.dtype = torch.float32,
+        device: torch.device | str = "cpu",
+        seed: Optional[int] = None,
+    ) -> None:
+        if isinstance(num_envs, bool) or not isinstance(num_envs, int) or num_envs < 1:
+            raise ValueError(f"num_envs must be an integer >= 1, got {num_envs!r}")
+        super().__init__(device=device, batch_size=torch.Size([num_envs]))
+        if not isinstance(database, TensorDictBase) or database.batch_dims != 2:
+            raise ValueError("database must be a TensorDict with batch dims (n_trajectories, T)")
+        for key in ("x_des", "x_meas"):
+            if key not in database.keys() or database.get(key).shape[-1] != 3:
+                raise ValueError(f"database needs key {key!r} of shape (n_trajectories, T, 3)")
+        n_traj, horizon = database.batch_size
+        if isinstance(samples_per_episode, bool) or not isinstance(samples_per_episode, int):
+            raise ValueError(f"samples_per_episode must be an integer, got {samples_per_episode!r}")
+        if not 1 <= samples_per_episode <= horizon:
+            raise ValueError(f"samples_per_episode must be in [1, {horizon}] (the trajectory length), got {samples_per_episode}")
+        if start not in START_MODES:
+            raise ValueError(f"start must be one of {START_MODES}, got {start!r}")
+        rows = list(range(n_traj)) if trajectories is None else [int(i) for i in trajectories]
+        if not rows or any(not 0 <= i < n_traj for i in rows):
+            raise ValueError(f"trajectories must be a non-empty list of rows in [0, {n_traj - 1}], got {trajectories!r}")
+        self.num_envs = num_envs
+        self.dtype = dtype
+        self.samples_per_episode = samples_per_episode
+        self.start = start
+        self.clip_actions = bool(clip_actions)
+        self.horizon = horizon
+        self.trajectories = torch.tensor(rows, dtype=torch.long, device=self.device)
+        self.x_des = database.get("x_des").to(device=self.device, dtype=dtype)
+        self.x_meas = database.get("x_meas").to(device=self.device, dtype=dtype)
+        if not (torch.isfinite(self.x_des).all() and torch.isfinite(self.x_meas).all()):
+            raise ValueError("database x_des / x_meas contain non-finite values")
+        if (action_low is None) != (action_high is None):
+            raise ValueError("give both action_low and action_high, or neither")
+        if action_low is None:
+            low, high = workspace_box(database, workspace, workspace_margin, reach)
+        else:
+            low, high = torch.as_tensor(action_low, dtype=torch.float64), torch.as_tensor(action_high, dtype=torch.float64)
+            if low.shape != (3,) or high.shape != (3,) or not bool((low < high).all()):
+                raise ValueError(f"action_low/action_high must be 3 values each with low < high, got {action_low}, {action_high}")
+        self.action_low = low.to(device=self.device, dtype=dtype)
+        self.action_high = high.to(device=self.device, dtype=dtype)
+        self._traj = torch.zeros(num_envs, dtype=torch.long, device=self.device)
+        self._idx = torch.zeros(num_envs, dtype=torch.long, device=self.device)
+        self._count = torch.zeros(num_envs, dtype=torch.long, device=self.device)
+        self.rng: Optional[torch.Generator] = None
+        if seed is None:
+            seed = int(torch.empty((), dtype=torch.int64).random_().item())
+        self.set_seed(seed)
+        self._make_specs()
+
+    # ------------------------------------------------------------------ specs
+    def _make_specs(self) -> None:
+        b, dev, dt = self.num_envs, self.device, self.dtype
+        self.observation_spec = Composite(
+            observation=Unbounded(shape=(b, 3), dtype=dt, device=dev),
+            x_des=Unbounded(shape=(b, 3), dtype=dt, device=dev),
+            error=Unbounded(shape=(b, 1), dtype=dt, device=dev),
+            shape=(b,),
+            device=dev,
+        )
+        self.action_spec = Bounded(
+            low=self.action_low.expand(b, 3).clone(),
+            high=self.action_high.expand(b, 3).clone(),
+            shape=(b, 3),
+            dtype=dt,
+            device=dev,
+        )
+        self.reward_spec = Unbounded(shape=(b, 1), dtype=dt, device=dev)
+        flag = dict(n=1, shape=(b, 1), dtype=torch.bool, device=dev)
+        self.full_done_spec = Composite(
+            done=Binary(**flag), terminated=Binary(**flag), truncated=Binary(**flag), shape=(b,), device=dev
+        )
+
+    # ------------------------------------------------------------------ core
+    def _sample_starts(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """Full-batch (trajectory row, start sample) draws."""
+        b, n = self.num_envs, self.samples_per_episode
+        pick = torch.randint(len(self.trajectories), (b,), generator=self.rng, device=self.device)
+        traj = self.trajectories[pick]
+        if self.start == "random":
+            idx = torch.randint(self.horizon - n + 1, (b,), generator=self.rng, device=self.device)
+        else:
+            idx = torch.randint(self.horizon // n, (b,), generator=self.rng, device=self.device) * n
+        return traj, idx
+
+    def _obs(self, error: torch.Tensor) -> dict:
+        return {
+            "observation": self.x_meas[self._traj, self._idx],
+            "x_des": self.x_des[self._traj, self._idx],
+            "error": error,
+        }
+
+    def _reset(self, tensordict: Optional[TensorDictBase] = None, **kwargs) -> TensorDictBase:
+        traj, idx = self._sample_starts()
+        mask = None
+        if tensordict is not None and "_reset" in tensordict.keys():
+            mask = tensordict.get("_reset").reshape(self.num_envs)
+        if mask is None:
+            self._traj, self._idx = traj, idx
+            self._count = torch.zeros_like(self._count)
+        else:
+            self._traj = torch.where(mask, traj, self._traj)
+            self._idx = torch.where(mask, idx, self._idx)
+            self._count = torch.where(mask, torch.zeros_like(self._count), self._count)
+        zero = torch.zeros(self.num_envs, 1, dtype=torch.bool, device=self.device)
+        err = torch.zeros(self.num_envs, 1, dtype=self.dtype, device=self.device)
+        return TensorDict(
+            {**self._obs(err), "done": zero, "terminated": zero.clone(), "truncated": zero.clone()},
+            batch_size=self.batch_size,
+            device=self.device,
+        )
+
+    def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
+        action = tensordict.get("action").to(self.dtype)
+        if self.clip_actions:
+            action = torch.maximum(torch.minimum(action, self.action_high), self.action_low)
+        target = self.x_des[self._traj, self._idx]
+        error = torch.linalg.vector_norm(action - target, dim=-1, keepdim=True)
+        self._count = self._count + 1
+        self._idx = torch.clamp(self._idx + 1, max=self.horizon - 1)
+        truncated = (self._count >= self.samples_per_episode).unsqueeze(-1)
+        terminated = torch.zeros_like(truncated)
+        return TensorDict(
+            {**self._obs(error), "reward": -error, "done": truncated.clone(), "terminated": terminated, "truncated": truncated},
+            batch_size=self.batch_size,
+            device=self.device,
+        )
+
+    def _set_seed(self, seed: Optional[int]) -> None:
+        if seed is None:
+            return
+        rng = torch.Generator(device=self.device)
+        rng.manual_seed(int(seed))
+        self.rng = rng
+
+    # ------------------------------------------------------------------ helpers
+    @property
+    def sample_index(self) -> torch.Tensor:
+        """``(trajectory row, sample index)`` of each env's current sample, ``(B, 2)``."""
+        return torch.stack([self._traj, self._idx], -1)
