@@ -20,9 +20,11 @@ def _as_list(name: str, value: FloatOrSeq, size: int, *, positive: bool) -> list
     if isinstance(value, (int, float)) and not isinstance(value, bool):
         values = [float(value)] * size
     else:
+        if isinstance(value, (str, bytes)):
+            raise ValueError(f"{name} must be a float or a sequence of {size} floats, got {value!r}")
         try:
             values = [float(v) for v in value]  # type: ignore[union-attr]
-        except TypeError as exc:
+        except (TypeError, ValueError) as exc:
             raise ValueError(f"{name} must be a float or a sequence of {size} floats, got {value!r}") from exc
         if len(values) != size:
             raise ValueError(f"{name} must have {size} values (one per entry), got {len(values)}")
