@@ -40,7 +40,7 @@ def test_episode_is_consecutive_samples_of_one_trajectory_and_truncates():
         assert (window[..., 0] == window[:, :1, 0]).all(), "one trajectory per episode"
         steps = window[..., 1].diff(dim=1)
         assert (steps == 1).all(), "consecutive samples"
-        assert (window[:, 0, 1] <= T - n).all()
+        assert (window[:, 0, 1] <= T - 1 - n).all()
     # next observation is the next sample's measured tip, inside an episode
     inside = ~trunc
     assert torch.equal(nxt[inside][:, 1], obs[inside][:, 1] + 1)
@@ -87,7 +87,7 @@ def test_split_rows_and_aligned_starts():
     td = env.reset()
     rows = td["observation"][:, 0]
     assert set(rows.tolist()) == {0.0, 2.0}
-    assert set(td["observation"][:, 1].tolist()) <= {0.0, 10.0, 20.0}
+    assert set(td["observation"][:, 1].tolist()) == {0.0, 10.0}  # 29 transitions: 2 whole windows
 
 
 def test_partial_reset_keeps_other_envs():
@@ -121,7 +121,7 @@ def test_reach_workspace():
     "kwargs, match",
     [
         (dict(samples_per_episode=0), "samples_per_episode"),
-        (dict(samples_per_episode=T + 1), "samples_per_episode"),
+        (dict(samples_per_episode=T), "samples_per_episode"),
         (dict(start="middle"), "start"),
         (dict(trajectories=[N_TRAJ]), "trajectories"),
         (dict(workspace="sphere"), "workspace"),

@@ -89,8 +89,8 @@ class DatasetTrackingEnv(EnvBase):
     Args:
         database: TensorDict with batch dims ``(n_trajectories, T)`` and keys ``x_des``, ``x_meas``.
         trajectories: rows of ``database`` to sample episodes from (``None``: all rows).
-        samples_per_episode: samples per episode (>= 1, <= T); the paper uses 100, its ablation 10.
-        start: ``"random"``: an episode starts at a uniformly random sample in ``[0, T - samples_per_episode]``;
+        samples_per_episode: samples per episode (>= 1, <= T - 1); the paper uses 100, its ablation 10.
+        start: ``"random"``: an episode starts at a uniformly random sample in ``[0, T - 1 - samples_per_episode]``;
             ``"aligned"``: at a random multiple of ``samples_per_episode`` (disjoint windows).
         num_envs: batch size B (>= 1).
         workspace: ``"data"`` or ``"reach"``; see :func:`workspace_box`.
@@ -102,8 +102,9 @@ class DatasetTrackingEnv(EnvBase):
         dtype, device: of the env's tensors.
         seed: seed of the env's generator (``None``: a random seed).
 
-    At the last step of an episode that ends on the trajectory's last sample, the next observation
-    repeats that sample (the episode is truncated there, never terminated).
+    A trajectory of T samples has T - 1 transitions (sample k to k + 1), so episodes start at
+    ``[0, T - 1 - samples_per_episode]`` and every next observation is a real sample. Episodes are
+    truncated (time limit), never terminated, as in the database's own transitions (``docs/data.md``).
     """
 
     batch_locked = True
@@ -136,8 +137,11 @@ class DatasetTrackingEnv(EnvBase):
         n_traj, horizon = database.batch_size
         if isinstance(samples_per_episode, bool) or not isinstance(samples_per_episode, int):
             raise ValueError(f"samples_per_episode must be an integer, got {samples_per_episode!r}")
-        if not 1 <= samples_per_episode <= horizon:
-            raise ValueError(f"samples_per_episode must be in [1, {horizon}] (the trajectory length), got {samples_per_episode}")
+        if not 1 <= samples_per_episode <= horizon - 1:
+            raise ValueError(
+                f"samples_per_episode must be in [1, {horizon - 1}] (T - 1 transitions of a trajectory of "
+                f"T = {horizon} samples), got {samples_per_episode}"
+            )
         if start not in START_MODES:
             raise ValueError(f"start must be one of {START_MODES}, got {start!r}")
         rows = list(range(n_traj)) if trajectories is None else [int(i) for i in trajectories]
@@ -203,9 +207,9 @@ class DatasetTrackingEnv(EnvBase):
         pick = torch.randint(len(self.trajectories), (b,), generator=self.rng, device=self.device)
         traj = self.trajectories[pick]
         if self.start == "random":
-            idx = torch.randint(self.horizon - n + 1, (b,), generator=self.rng, device=self.device)
+            idx = torch.randint(self.horizon - n, (b,), generator=self.rng, device=self.device)
         else:
-            idx = torch.randint(self.horizon // n, (b,), generator=self.rng, device=self.device) * n
+            idx = torch.randint((self.horizon - 1) // n, (b,), generator=self.rng, device=self.device) * n
         return traj, idx
 
     def _obs(self, error: torch.Tensor) -> dict:
@@ -242,7 +246,7 @@ class DatasetTrackingEnv(EnvBase):
         target = self.x_des[self._traj, self._idx]
         error = torch.linalg.vector_norm(action - target, dim=-1, keepdim=True)
         self._count = self._count + 1
-        self._idx = torch.clamp(self._idx + 1, max=self.horizon - 1)
+        self._idx = self._idx + 1
         truncated = (self._count >= self.samples_per_episode).unsqueeze(-1)
         terminated = torch.zeros_like(truncated)
         return TensorDict(
