@@ -1,0 +1,191 @@
+"""Exports of a database for other offline-RL code: the D4RL flat layout and a Minari dataset.
+
+D4RL (:func:`export_d4rl`, :func:`load_d4rl`): one array per key over all transitions, in the
+database's (trajectory-major) order::
+
+    observations (N, 3) | actions (N, 3) | next_observations (N, 3) | rewards (N,)
+    terminals (N,) bool  = ("next", "terminated")   (all False: episodes end by time limit)
+    timeouts (N,) bool   = ("next", "truncated")    (True on the last transition of an episode)
+    infos/desired (N, 3) | infos/t (N,) | infos/trajectory_id, infos/episode_id, infos/sample_index (N,)
+
+written as ``.npz`` (numpy) or, with h5py installed and a ``.hdf5`` / ``.h5`` suffix, as HDF5 with
+the same dataset names.
+
+Minari (:func:`export_minari`): one Minari episode per database episode, with ``n`` steps,
+``n + 1`` observations (the measured tips of the episode's samples, the last one the final next
+observation), ``n`` actions, rewards, terminations (False) and truncations (True at the end), and
+``infos`` holding the desired tip of each observation. The dataset lands under
+``$MINARI_DATASETS_PATH`` (default ``~/.minari/datasets``); Minari stores it as HDF5 (needs h5py).
+"""
+
+from __future__ import annotations
+
+import os
+import warnings
+from pathlib import Path
+from typing import Optional
+
+import numpy as np
+
+from snake_rl.data.replay import transitions_view
+from snake_rl.data.schema import episode_slices
+from snake_rl.data.storage import TrajectoryDatabase
+
+D4RL_KEYS = ("observations", "actions", "next_observations", "rewards", "terminals", "timeouts")
+INFO_KEYS = ("desired", "t", "trajectory_id", "episode_id", "sample_index")
+HDF5_SUFFIXES = (".hdf5", ".h5")
+#: Default Minari dataset id: ``namespace/name-vVERSION``.
+DEFAULT_MINARI_ID = "snake_rl/pid-database-v0"
+#: Margin (m) added on each side of the data's extent for the Minari observation / action boxes.
+DEFAULT_SPACE_MARGIN = 0.05
+
+
+def d4rl_arrays(db: TrajectoryDatabase, *, samples_per_episode: Optional[int] = None, trajectories=None) -> dict:
+    """The D4RL-layout numpy arrays of ``db`` (see the module docstring)."""
+    td = transitions_view(db, samples_per_episode=samples_per_episode, trajectories=trajectories)
+
+    def arr(key):
+        return td.get(key).numpy()
+
+    out = {
+        "observations": arr("observation"),
+        "actions": arr("action"),
+        "next_observations": arr(("next", "observation")),
+        "rewards": arr(("next", "reward")).reshape(-1),
+        "terminals": arr(("next", "terminated")).reshape(-1),
+        "timeouts": arr(("next", "truncated")).reshape(-1),
+    }
+    out["infos/desired"] = arr("desired")
+    for key in INFO_KEYS[1:]:
+        out[f"infos/{key}"] = arr(key)
+    return out
+
+
+def export_d4rl(db: TrajectoryDatabase, path: str | os.PathLike, *, samples_per_episode: Optional[int] = None,
+                trajectories=None) -> Path:
+    """Write the D4RL layout to ``path`` (``.npz``, or ``.hdf5`` / ``.h5`` with h5py); returns the path."""
+    path = Path(path)
+    arrays = d4rl_arrays(db, samples_per_episode=samples_per_episode, trajectories=trajectories)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    try:
+        if path.suffix in HDF5_SUFFIXES:
+            try:
+                import h5py
+            except ImportError as exc:
+                raise ImportError(f"writing {path.suffix} needs h5py; use a .npz path instead") from exc
+            with h5py.File(tmp, "w") as f:
+                for key, value in arrays.items():
+                    f.create_dataset(key, data=value)
+        elif path.suffix == ".npz":
+            with open(tmp, "wb") as f:
+                np.savez(f, **arrays)
+        else:
+            raise ValueError(f"D4RL export path must end in .npz, .hdf5 or .h5, got {path.name!r}")
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+    return path
+
+
+def load_d4rl(path: str | os.PathLike) -> dict[str, np.ndarray]:
+    """Read a D4RL file written by :func:`export_d4rl` (or any file with the D4RL keys)."""
+    path = Path(path)
+    if path.suffix in HDF5_SUFFIXES:
+        import h5py
+
+        out = {}
+        with h5py.File(path, "r") as f:
+            f.visititems(lambda name, obj: out.__setitem__(name, obj[()]) if isinstance(obj, h5py.Dataset) else None)
+    else:
+        with np.load(path) as f:
+            out = {k: f[k] for k in f.files}
+    missing = [k for k in D4RL_KEYS if k not in out]
+    if missing:
+        raise ValueError(f"{path} is not a D4RL file: missing keys {missing}")
+    return out
+
+
+def _box(low: np.ndarray, high: np.ndarray, dtype):
+    import gymnasium as gym
+
+    return gym.spaces.Box(low=low.astype(dtype), high=high.astype(dtype), shape=(3,), dtype=dtype)
+
+
+def export_minari(
+    db: TrajectoryDatabase,
+    dataset_id: str = DEFAULT_MINARI_ID,
+    *,
+    samples_per_episode: Optional[int] = None,
+    trajectories=None,
+    space_margin: float = DEFAULT_SPACE_MARGIN,
+    author: str = "snake_rl",
+    author_email: Optional[str] = None,
+    code_permalink: Optional[str] = None,
+    description: Optional[str] = None,
+):
+    """Create the Minari dataset ``dataset_id`` from ``db``; returns the :class:`minari.MinariDataset`.
+
+    Args:
+        db: a loaded database.
+        dataset_id: Minari id ``(namespace/)name(-vN)``; it must not exist yet.
+        samples_per_episode: transitions per Minari episode (default: the database's).
+        trajectories: a contiguous range of trajectories (see :func:`transitions_view`).
+        space_margin: metres around the extent of the data for the observation / action ``Box``es (>= 0).
+        author, author_email, code_permalink, description: Minari metadata.
+
+    The dataset has no Gymnasium environment (it is replayed data), so Minari's warnings about a
+    missing ``eval_env`` / ``env_spec`` are silenced here.
+    """
+    import minari
+    from minari.data_collector import EpisodeBuffer
+
+    if not space_margin >= 0:
+        raise ValueError(f"space_margin must be >= 0, got {space_margin!r}")
+    td = transitions_view(db, samples_per_episode=samples_per_episode, trajectories=trajectories)
+    spe = db.samples_per_episode if samples_per_episode is None else samples_per_episode
+    first_traj = int(td.get("trajectory_id")[0])
+    n_traj = td.shape[0] // (db.n_samples - 1)
+    obs, nxt = td.get("observation").numpy(), td.get(("next", "observation")).numpy()
+    act, des = td.get("action").numpy(), td.get("desired").numpy()
+    rew = td.get(("next", "reward")).numpy().reshape(-1)
+    term = td.get(("next", "terminated")).numpy().reshape(-1)
+    trunc = td.get(("next", "truncated")).numpy().reshape(-1)
+    per = db.n_samples - 1
+    buffers = []
+    for i, (traj, start, stop) in enumerate(episode_slices(n_traj, db.n_samples, spe)):
+        a, b = traj * per + start, traj * per + stop
+        observations = np.concatenate([obs[a:b], nxt[b - 1: b]], 0)
+        desired_next = db.samples.get("x_des")[first_traj + traj, stop].numpy()[None]
+        buffers.append(EpisodeBuffer(
+            id=i,
+            observations=observations,
+            actions=act[a:b],
+            rewards=rew[a:b],
+            terminations=term[a:b],
+            truncations=trunc[a:b],
+            infos={"desired": np.concatenate([des[a:b], desired_next], 0)},
+        ))
+    pts = np.concatenate([obs, nxt, act, des], 0)
+    low, high = pts.min(0) - space_margin, pts.max(0) + space_margin
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message=r"`eval_env` is set to None")
+        warnings.filterwarnings("ignore", message=r"env_spec is None")
+        return minari.create_dataset_from_buffers(
+            dataset_id=dataset_id,
+            buffer=buffers,
+            observation_space=_box(low, high, obs.dtype),
+            action_space=_box(low, high, obs.dtype),
+            algorithm_name=str(db.meta.get("config", {}).get("controller", "unknown")),
+            author=author,
+            author_email=author_email,
+            code_permalink=code_permalink,
+            description=description or (
+                f"snake_rl PID trajectory database {db.path.name}: {db.n_trajectories} trajectories x {db.n_samples} "
+                f"samples every {db.sample_dt} s; observation = measured tip, action = set-point, reward = -|action - desired|"),
+            data_format="hdf5",
+        )
+
+
+__all__ = ["D4RL_KEYS", "d4rl_arrays", "export_d4rl", "load_d4rl", "export_minari", "DEFAULT_MINARI_ID"]

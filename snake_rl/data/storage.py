@@ -1,0 +1,465 @@
+"""On-disk storage of the trajectory database: an atomically written, validated memmap directory.
+
+Layout of a database directory ``DIR``::
+
+    DIR/database.json   metadata (JSON): format, config, seed, package versions, sizes,
+                        and for every array its key, file, shape, dtype and sha256 checksum
+    DIR/arrays/         a TensorDict memory-mapped with ``td.memmap_(DIR/arrays)``:
+                        arrays/samples/...      batch (n_trajectories, T)
+                        arrays/transitions/...  batch (n_trajectories * (T - 1),)
+
+Writing (:func:`write_database`) fills a hidden temporary directory next to ``DIR``
+(``.DIR.tmp-<pid>-<random>``), writes ``database.json`` last, and renames the temporary directory
+to ``DIR`` only when everything is on disk. An exception cleans the temporary directory up; a
+killed process leaves only a hidden ``.tmp-`` directory, never a ``DIR``. An existing ``DIR`` is
+refused unless ``overwrite=True``; it is then swapped with the new one in one ``renameat2``
+(RENAME_EXCHANGE) call where the kernel has it (Linux >= 3.15), else by two renames (a
+window of microseconds in which ``DIR`` is absent, but never half-written).
+
+Reading (:func:`load_database`) checks, in this order, and raises :class:`DatabaseError` naming
+the failed check and key: the directory and ``database.json`` exist and parse, the format and
+fields are known, every listed array file exists, the key set equals the listed one, every shape
+and dtype is the listed one and the layout of :mod:`snake_rl.data.schema`, every float array is
+finite, and every file's sha256 matches.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import errno
+import hashlib
+import json
+import os
+import platform
+import secrets
+import shutil
+import sys
+import time
+from dataclasses import dataclass
+from importlib import metadata as importlib_metadata
+from pathlib import Path
+from typing import Any, Optional
+
+import torch
+from tensordict import TensorDict, TensorDictBase
+
+from snake_rl.data import schema
+
+FORMAT = "snake_rl.trajectory_database"
+FORMAT_VERSION = 1
+META_FILE = "database.json"
+ARRAYS_DIR = "arrays"
+#: Packages whose versions are recorded in the metadata.
+VERSION_PACKAGES = ("snake_rl", "torch", "tensordict", "torchrl", "numpy", "hydra-core")
+#: Bytes read at a time when hashing an array file.
+HASH_CHUNK = 1 << 20
+_DTYPES = {str(d).removeprefix("torch."): d for d in (torch.float32, torch.float64, torch.int64, torch.bool)}
+FLOAT_DTYPES = ("float32", "float64")
+
+
+class DatabaseError(ValueError):
+    """A database directory failed a check; ``check`` names it, ``key`` the array (or None)."""
+
+    def __init__(self, message: str, *, check: str, key: Optional[str] = None, path: Optional[Path] = None) -> None:
+        where = f" [{path}]" if path is not None else ""
+        super().__init__(f"{check}: {message}{where}")
+        self.check = check
+        self.key = key
+        self.path = path
+
+
+@dataclass
+class TrajectoryDatabase:
+    """A loaded database: memory-mapped ``samples`` and ``transitions`` plus the metadata dict."""
+
+    path: Path
+    samples: TensorDictBase
+    transitions: TensorDictBase
+    meta: dict
+
+    @property
+    def n_trajectories(self) -> int:
+        return int(self.meta["n_trajectories"])
+
+    @property
+    def n_samples(self) -> int:
+        return int(self.meta["n_samples"])
+
+    @property
+    def n_dof(self) -> int:
+        return int(self.meta["n_dof"])
+
+    @property
+    def samples_per_episode(self) -> int:
+        return int(self.meta["samples_per_episode"])
+
+    @property
+    def sample_dt(self) -> float:
+        return float(self.meta["sample_dt"])
+
+    @property
+    def trajectory_names(self) -> list[str]:
+        return list(self.meta["trajectory_names"])
+
+    @property
+    def dtype(self) -> torch.dtype:
+        return _DTYPES[self.meta["dtype"]]
+
+
+# ---------------------------------------------------------------------------- helpers
+def package_versions() -> dict[str, Optional[str]]:
+    """Installed versions of :data:`VERSION_PACKAGES` and of Python."""
+    out: dict[str, Optional[str]] = {"python": platform.python_version()}
+    for name in VERSION_PACKAGES:
+        try:
+            out[name] = importlib_metadata.version(name)
+        except importlib_metadata.PackageNotFoundError:
+            out[name] = None
+    return out
+
+
+def sha256_file(path: Path) -> str:
+    """Hex sha256 of a file's bytes."""
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        while chunk := f.read(HASH_CHUNK):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def _leaves(td: TensorDictBase) -> dict[str, torch.Tensor]:
+    """``{"a/b": tensor}`` of every leaf."""
+    return {"/".join(k) if isinstance(k, tuple) else k: v for k, v in td.items(include_nested=True, leaves_only=True)}
+
+
+def _dtype_name(dtype: torch.dtype) -> str:
+    return str(dtype).removeprefix("torch.")
+
+
+def _rename_exchange(a: Path, b: Path) -> bool:
+    """Atomically swap two paths with renameat2(RENAME_EXCHANGE); False where unsupported."""
+    if sys.platform != "linux":
+        return False
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        fn = libc.renameat2
+    except (OSError, AttributeError):
+        return False
+    fn.argtypes = [ctypes.c_int, ctypes.c_char_p, ctypes.c_int, ctypes.c_char_p, ctypes.c_uint]
+    fn.restype = ctypes.c_int
+    at_fdcwd, rename_exchange = -100, 2
+    if fn(at_fdcwd, os.fsencode(a), at_fdcwd, os.fsencode(b), rename_exchange) == 0:
+        return True
+    err = ctypes.get_errno()
+    if err in (errno.ENOSYS, errno.EINVAL, errno.EOPNOTSUPP):
+        return False
+    raise OSError(err, f"renameat2(RENAME_EXCHANGE) failed: {os.strerror(err)}", str(a), 0, str(b))
+
+
+def _fsync_dir(path: Path) -> None:
+    try:
+        fd = os.open(path, os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass
+    finally:
+        os.close(fd)
+
+
+def is_database_dir(path: Path) -> bool:
+    """True if ``path`` is a directory holding a ``database.json``."""
+    return Path(path).is_dir() and (Path(path) / META_FILE).is_file()
+
+
+# ---------------------------------------------------------------------------- writing
+def write_database(
+    samples: TensorDictBase,
+    path: str | os.PathLike,
+    *,
+    samples_per_episode: int,
+    sample_dt: float,
+    trajectory_names: list[str],
+    action_key: str = "x_set",
+    config: Optional[dict] = None,
+    seed: Optional[int] = None,
+    overwrite: bool = False,
+    extra: Optional[dict] = None,
+) -> Path:
+    """Write ``samples`` (and the transitions derived from them) as a database directory at ``path``.
+
+    Args:
+        samples: batch ``(n_trajectories, T)`` with the float keys of :func:`schema.sample_layout`
+            (``t``, ``x_des``, ``x_meas``, ``x_set``, ``q``, ``qd``, ``torque``), all of one dtype
+            (float32 or float64), finite; the index keys are filled in (:func:`with_index_keys`).
+        path: the target directory; its parent is created if missing.
+        samples_per_episode: transitions per episode in [1, T - 1].
+        sample_dt: seconds between samples (> 0).
+        trajectory_names: one name per trajectory (e.g. ``"circle"``, ``"random_spline"``).
+        action_key: ``"x_set"`` or ``"x_des"``: what the transitions' ``action`` is.
+        config: the build configuration (JSON-serialisable), stored as is.
+        seed: the build seed.
+        overwrite: replace an existing database at ``path`` (never a directory without ``database.json``).
+        extra: more JSON-serialisable metadata (e.g. controller gains, timings).
+    Returns the final path.
+    """
+    target = Path(path).absolute()
+    _check_target(target, overwrite)
+    samples = with_index_keys(samples, samples_per_episode)
+    n_traj, n_samples, n_dof, dtype = _check_samples(samples, trajectory_names)
+    if not (isinstance(sample_dt, (int, float)) and sample_dt > 0):
+        raise ValueError(f"sample_dt must be a float > 0, got {sample_dt!r}")
+    transitions = schema.make_transitions(samples, samples_per_episode, action_key)
+    root = TensorDict({"samples": samples.contiguous(), "transitions": transitions}, batch_size=[])
+
+    target.parent.mkdir(parents=True, exist_ok=True)
+    tmp = target.parent / f".{target.name}.tmp-{os.getpid()}-{secrets.token_hex(4)}"
+    try:
+        tmp.mkdir()
+        mm = root.memmap(tmp / ARRAYS_DIR)
+        arrays = {}
+        for key, tensor in _leaves(mm).items():
+            file = Path(tensor.filename)
+            arrays[key] = {
+                "file": str(file.relative_to(tmp)),
+                "shape": list(tensor.shape),
+                "dtype": _dtype_name(tensor.dtype),
+                "sha256": sha256_file(file),
+            }
+        del mm
+        meta = {
+            "format": FORMAT,
+            "format_version": FORMAT_VERSION,
+            "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+            "n_trajectories": n_traj,
+            "n_samples": n_samples,
+            "n_transitions": n_traj * (n_samples - 1),
+            "n_dof": n_dof,
+            "dtype": _dtype_name(dtype),
+            "sample_dt": float(sample_dt),
+            "samples_per_episode": samples_per_episode,
+            "episodes_per_trajectory": schema.episodes_per_trajectory(n_samples, samples_per_episode),
+            "action_key": action_key,
+            "trajectory_names": list(trajectory_names),
+            "seed": seed,
+            "config": config or {},
+            "versions": package_versions(),
+            "extra": extra or {},
+            "arrays": arrays,
+        }
+        text = json.dumps(meta, indent=2, sort_keys=True, allow_nan=False)
+        with open(tmp / META_FILE, "w") as f:  # written last: a directory without it is incomplete
+            f.write(text)
+            f.flush()
+            os.fsync(f.fileno())
+        _fsync_dir(tmp)
+        _commit(tmp, target, overwrite)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return target
+
+
+def with_index_keys(samples: TensorDictBase, samples_per_episode: int) -> TensorDictBase:
+    """A shallow copy of ``samples`` with ``trajectory_id`` (the row), ``sample_index`` (the column)
+    and ``episode_id`` (:func:`schema.episode_index`) filled in; ones already present must agree."""
+    if not isinstance(samples, TensorDictBase) or samples.batch_dims != 2:
+        raise ValueError("samples must be a TensorDict with batch dims (n_trajectories, T)")
+    n_traj, n_samples = samples.batch_size
+    index = {
+        "trajectory_id": torch.arange(n_traj).unsqueeze(-1).expand(n_traj, n_samples).clone(),
+        "sample_index": torch.arange(n_samples).expand(n_traj, n_samples).clone(),
+        "episode_id": schema.episode_index(n_traj, n_samples, samples_per_episode),
+    }
+    out = samples.copy()
+    for key, value in index.items():
+        if key in out.keys() and not torch.equal(out.get(key).to(torch.int64), value):
+            raise ValueError(f"samples[{key!r}] disagrees with the layout (row / column / samples_per_episode)")
+        out.set(key, value)
+    return out
+
+
+def _check_target(target: Path, overwrite: bool) -> None:
+    if not target.exists():
+        return
+    if not overwrite:
+        raise FileExistsError(f"out: {target} already exists; pass overwrite=true to replace it")
+    if not target.is_dir():
+        raise FileExistsError(f"out: {target} exists and is not a directory; refusing to replace it")
+    if not is_database_dir(target) and any(target.iterdir()):
+        raise FileExistsError(f"out: {target} is a non-empty directory without {META_FILE} (not a database); "
+                              "refusing to replace it even with overwrite=true")
+
+
+def _commit(tmp: Path, target: Path, overwrite: bool) -> None:
+    """Move the finished ``tmp`` to ``target`` (replacing it if ``overwrite``)."""
+    if not target.exists():
+        os.rename(tmp, target)  # fails if a directory appeared meanwhile (non-empty) or races
+        _fsync_dir(target.parent)
+        return
+    _check_target(target, overwrite)
+    if _rename_exchange(tmp, target):
+        shutil.rmtree(tmp)  # now holds the old database
+    else:
+        old = target.parent / f".{target.name}.old-{os.getpid()}-{secrets.token_hex(4)}"
+        os.rename(target, old)
+        os.rename(tmp, target)
+        shutil.rmtree(old, ignore_errors=True)
+    _fsync_dir(target.parent)
+
+
+def _check_samples(samples: TensorDictBase, names: list[str]) -> tuple[int, int, int, torch.dtype]:
+    if not isinstance(samples, TensorDictBase) or samples.batch_dims != 2:
+        raise ValueError("samples must be a TensorDict with batch dims (n_trajectories, T)")
+    n_traj, n_samples = samples.batch_size
+    if n_samples < 2:
+        raise ValueError(f"samples need T >= 2 samples per trajectory, got {n_samples}")
+    if "q" not in samples.keys():
+        raise ValueError("samples: missing key 'q'")
+    n_dof = samples.get("q").shape[-1]
+    dtype = samples.get("x_des").dtype if "x_des" in samples.keys() else None
+    if dtype not in (torch.float32, torch.float64):
+        raise ValueError(f"samples: x_des must be float32 or float64, got {dtype}")
+    expected = schema.sample_layout(n_traj, n_samples, n_dof, dtype)
+    got = _leaves(samples)
+    missing, unknown = sorted(set(expected) - set(got)), sorted(set(got) - set(expected))
+    if missing or unknown:
+        raise ValueError(f"samples: missing keys {missing}, unknown keys {unknown}")
+    for key, (shape, dt) in expected.items():
+        x = got[key]
+        if tuple(x.shape) != shape or x.dtype != dt:
+            raise ValueError(f"samples[{key!r}] must have shape {shape} and dtype {dt}, got {tuple(x.shape)} {x.dtype}")
+        if x.is_floating_point() and not bool(torch.isfinite(x).all()):
+            bad = (~torch.isfinite(x)).reshape(n_traj, -1).any(-1).nonzero().flatten().tolist()
+            raise ValueError(f"samples[{key!r}] has non-finite values in trajectories {bad}")
+    if len(names) != n_traj:
+        raise ValueError(f"trajectory_names must have {n_traj} entries, got {len(names)}")
+    return n_traj, n_samples, n_dof, dtype
+
+
+# ---------------------------------------------------------------------------- reading
+_REQUIRED = {
+    "format": str, "format_version": int, "n_trajectories": int, "n_samples": int, "n_transitions": int,
+    "n_dof": int, "dtype": str, "sample_dt": float, "samples_per_episode": int, "action_key": str,
+    "trajectory_names": list, "config": dict, "versions": dict, "arrays": dict,
+}
+
+
+def read_metadata(path: str | os.PathLike) -> dict:
+    """Parse and check ``database.json`` of ``path`` (fields, types, format); no array is read."""
+    path = Path(path)
+    if not path.is_dir():
+        raise DatabaseError(f"database directory {path} does not exist", check="missing_file", path=path)
+    meta_path = path / META_FILE
+    if not meta_path.is_file():
+        raise DatabaseError(f"metadata file {META_FILE} is missing (an incomplete or foreign directory)",
+                            check="missing_metadata", path=meta_path)
+    try:
+        meta = json.loads(meta_path.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise DatabaseError(f"{META_FILE} is not valid JSON: {exc}", check="metadata", path=meta_path) from exc
+    if not isinstance(meta, dict):
+        raise DatabaseError(f"{META_FILE} must hold a JSON object", check="metadata", path=meta_path)
+    for field, typ in _REQUIRED.items():
+        if field not in meta:
+            raise DatabaseError(f"{META_FILE} lacks field {field!r}", check="metadata", key=field, path=meta_path)
+        value = meta[field]
+        ok = isinstance(value, (int, float)) and not isinstance(value, bool) if typ is float else isinstance(value, typ)
+        if typ is int and isinstance(value, bool):
+            ok = False
+        if not ok:
+            raise DatabaseError(f"field {field!r} must be {typ.__name__}, got {value!r}", check="metadata", key=field,
+                                path=meta_path)
+    if meta["format"] != FORMAT:
+        raise DatabaseError(f"format is {meta['format']!r}, expected {FORMAT!r}", check="metadata", key="format",
+                            path=meta_path)
+    if meta["format_version"] != FORMAT_VERSION:
+        raise DatabaseError(f"format_version {meta['format_version']} is not supported (this code reads "
+                            f"{FORMAT_VERSION})", check="metadata", key="format_version", path=meta_path)
+    if meta["dtype"] not in FLOAT_DTYPES:
+        raise DatabaseError(f"dtype must be one of {FLOAT_DTYPES}, got {meta['dtype']!r}", check="metadata",
+                            key="dtype", path=meta_path)
+    n_traj, n_samples = meta["n_trajectories"], meta["n_samples"]
+    if n_traj < 1 or n_samples < 2 or meta["n_transitions"] != n_traj * (n_samples - 1):
+        raise DatabaseError(f"inconsistent sizes n_trajectories={n_traj}, n_samples={n_samples}, "
+                            f"n_transitions={meta['n_transitions']}", check="metadata", path=meta_path)
+    if len(meta["trajectory_names"]) != n_traj:
+        raise DatabaseError(f"trajectory_names has {len(meta['trajectory_names'])} entries, expected {n_traj}",
+                            check="metadata", key="trajectory_names", path=meta_path)
+    return meta
+
+
+def expected_arrays(meta: dict) -> dict[str, tuple[tuple, torch.dtype]]:
+    """``{"samples/x_des": (shape, dtype), ...}``: the layout the metadata's sizes imply."""
+    dtype = _DTYPES[meta["dtype"]]
+    out = {f"samples/{k}": v for k, v in
+           schema.sample_layout(meta["n_trajectories"], meta["n_samples"], meta["n_dof"], dtype).items()}
+    out.update({f"transitions/{k}": v for k, v in schema.transition_layout(meta["n_transitions"], dtype).items()})
+    return out
+
+
+def load_database(path: str | os.PathLike, *, verify_checksums: bool = True, mode: str = "r") -> TrajectoryDatabase:
+    """Load and validate a database directory (see the module docstring for the checks).
+
+    Args:
+        path: the database directory.
+        verify_checksums: hash every array file and compare with the metadata (reads all the data once).
+        mode: ``"r"`` (default: copy-on-write mapping, in-place writes never reach the files) or ``"r+"``.
+    Raises :class:`DatabaseError` (``.check`` in missing_file, missing_metadata, metadata, keys,
+    shape, dtype, non_finite, checksum).
+    """
+    if mode not in ("r", "r+"):
+        raise ValueError(f"mode must be 'r' or 'r+', got {mode!r}")
+    path = Path(path)
+    meta = read_metadata(path)
+    listed: dict[str, Any] = meta["arrays"]
+    expected = expected_arrays(meta)
+    missing, unknown = sorted(set(expected) - set(listed)), sorted(set(listed) - set(expected))
+    if missing or unknown:
+        raise DatabaseError(f"metadata lists arrays that do not fit the layout: missing {missing}, unknown {unknown}",
+                            check="keys", key=(missing or unknown)[0], path=path / META_FILE)
+    for key, entry in listed.items():
+        if not isinstance(entry, dict) or not {"file", "shape", "dtype", "sha256"} <= set(entry):
+            raise DatabaseError(f"array entry {key!r} needs file, shape, dtype, sha256", check="metadata", key=key,
+                                path=path / META_FILE)
+        file = path / entry["file"]
+        if not file.is_file():
+            raise DatabaseError(f"array file for {key!r} is missing", check="missing_file", key=key, path=file)
+    try:
+        root = TensorDict.load_memmap(path / ARRAYS_DIR, mode=mode, allow_pickle=False)
+    except Exception as exc:  # tensordict's own meta.json missing / unreadable
+        raise DatabaseError(f"cannot open the memory-mapped arrays: {type(exc).__name__}: {exc}",
+                            check="missing_file", path=path / ARRAYS_DIR) from exc
+    got = _leaves(root)
+    missing, unknown = sorted(set(expected) - set(got)), sorted(set(got) - set(expected))
+    if missing or unknown:
+        raise DatabaseError(f"arrays on disk differ from the metadata: missing {missing}, unknown {unknown}",
+                            check="keys", key=(missing or unknown)[0], path=path / ARRAYS_DIR)
+    for key, (shape, dtype) in expected.items():
+        x, entry = got[key], listed[key]
+        if list(x.shape) != list(entry["shape"]) or tuple(x.shape) != tuple(shape):
+            raise DatabaseError(f"array {key!r} has shape {tuple(x.shape)}, metadata says {tuple(entry['shape'])}, "
+                                f"layout expects {tuple(shape)}", check="shape", key=key, path=path / entry["file"])
+        if _dtype_name(x.dtype) != entry["dtype"] or x.dtype != dtype:
+            raise DatabaseError(f"array {key!r} has dtype {_dtype_name(x.dtype)}, metadata says {entry['dtype']}, "
+                                f"layout expects {_dtype_name(dtype)}", check="dtype", key=key,
+                                path=path / entry["file"])
+        file = path / entry["file"]
+        if file.stat().st_size != x.numel() * x.element_size():
+            raise DatabaseError(f"array file for {key!r} has {file.stat().st_size} bytes, expected "
+                                f"{x.numel() * x.element_size()}", check="shape", key=key, path=file)
+    for key, x in got.items():
+        if x.is_floating_point() and not bool(torch.isfinite(x).all()):
+            n_bad = int((~torch.isfinite(x)).sum())
+            raise DatabaseError(f"array {key!r} holds {n_bad} non-finite value(s)", check="non_finite", key=key,
+                                path=path / listed[key]["file"])
+    if verify_checksums:
+        for key, entry in listed.items():
+            digest = sha256_file(path / entry["file"])
+            if digest != entry["sha256"]:
+                raise DatabaseError(f"array {key!r}: sha256 {digest[:16]}... differs from the metadata's "
+                                    f"{entry['sha256'][:16]}... (the file was changed or corrupted)",
+                                    check="checksum", key=key, path=path / entry["file"])
+    return TrajectoryDatabase(path=path, samples=root.get("samples"), transitions=root.get("transitions"), meta=meta)
