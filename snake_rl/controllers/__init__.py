@@ -1,0 +1,15 @@
+"""Classical controllers of the snake arm (batched torch) and the closed-loop simulator.
+
+One interface for all (:class:`~snake_rl.controllers.base.Controller`): ``reset(batch_size)`` and
+``controller(state, reference) -> torque``, saturated at ``tau_max``. See ``docs/controllers.md``.
+"""
+
+from snake_rl.controllers.base import DEFAULT_DT, DEFAULT_TAU_MAX, Controller
+from snake_rl.controllers.computed_torque import ComputedTorque, wrong_model
+from snake_rl.controllers.pid import PID, ModelTerms
+from snake_rl.controllers.simulate import closed_loop, sample_trajectories, tracking_errors
+
+__all__ = [
+    "Controller", "PID", "ModelTerms", "ComputedTorque", "wrong_model",
+    "closed_loop", "tracking_errors", "sample_trajectories", "DEFAULT_DT", "DEFAULT_TAU_MAX",
+]

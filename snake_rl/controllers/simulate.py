@@ -1,0 +1,193 @@
+"""Batched closed-loop simulation: trajectories -> IK references -> controller -> ``dyn.step``.
+
+:func:`closed_loop` runs B trajectories at once (one per batch row). Every ``control_dt``
+seconds it
+
+1. takes the desired tip ``x_des(t)``, ``xd_des(t)`` of each row;
+2. forms the controller's task-space set-point ``x_set``: ``x_des`` unless ``setpoint_fn`` is
+   given; then at every sample time t_k the call ``setpoint_fn(t_k, x_meas, x_des) -> x_set``
+   (all (B, 3)) decides it, and between samples the set-point is held as an offset from the
+   desired path (``setpoint_hold="offset"``: x_set(t) = x_des(t) + (x_set_k - x_des(t_k)),
+   xd_set = xd_des) or as a fixed point (``"value"``: x_set(t) = x_set_k, xd_set = 0);
+3. turns ``x_set``, ``xd_set`` into joint references with a
+   :class:`~snake_rl.kinematics.ReferenceTracker` (warm-started DLS IK with a null-space pull
+   towards the start posture), so the joint references follow the set-point;
+4. calls ``controller(state, reference)`` and integrates ``dyn.step`` (the plant's integrator,
+   RK4 by default) over ``control_dt`` with the torque held, plus ``tau_dist``.
+
+It records at every ``sample_dt`` (t_k = k sample_dt, k = 0 .. duration / sample_dt, so
+``T = duration / sample_dt + 1`` samples including both ends): ``t``, ``x_des``, ``x_set``,
+``x_tip`` (true tip), ``x_meas`` (tip plus Gaussian sensor noise of std ``sensor_noise`` metres;
+the controller itself reads the true joint state), ``q``, ``qd``, ``q_ref``, ``torque`` (the
+saturated controller output applied from t_k on, without the disturbance). The start state is
+at rest on the IK solution of each row's first point (so the tip error starts near zero)
+unless ``q0`` is given.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Callable, Optional, Sequence, Union
+
+import torch
+from tensordict import TensorDict
+
+from snake_rl.kinematics import ReferenceTracker, solve_ik
+from snake_rl.trajectories import DEFAULT_REACH_MARGIN, Trajectory
+
+SETPOINT_HOLD = ("offset", "value")
+
+
+def _multiple(name: str, value: float, step: float, step_name: str) -> int:
+    k = value / step
+    if not math.isfinite(k) or k < 1 or abs(k - round(k)) > 1e-6 * max(1.0, k):
+        raise ValueError(f"{name} ({value}) must be a positive integer multiple of {step_name} ({step})")
+    return int(round(k))
+
+
+def sample_trajectories(trajectories, times: torch.Tensor, batch_size: Optional[int] = None):
+    """Positions and velocities (B, T, 3) of one trajectory (broadcast to ``batch_size`` rows) or a list."""
+    if isinstance(trajectories, Trajectory):
+        X, XD = trajectories.positions(times), trajectories.velocities(times)
+        if X.dim() == 2:
+            B = 1 if batch_size is None else batch_size
+            X, XD = X.expand(B, -1, -1), XD.expand(B, -1, -1)
+        elif X.dim() != 3:
+            raise ValueError(f"a batched trajectory must give (B, T, 3) positions, got {tuple(X.shape)}")
+    else:
+        trajectories = list(trajectories)
+        if not trajectories or not all(isinstance(tr, Trajectory) for tr in trajectories):
+            raise ValueError("trajectories must be a Trajectory or a non-empty sequence of Trajectory objects")
+        X = torch.stack([tr.positions(times) for tr in trajectories])
+        XD = torch.stack([tr.velocities(times) for tr in trajectories])
+    if batch_size is not None and X.shape[0] != batch_size:
+        raise ValueError(f"got {X.shape[0]} trajectories for batch_size {batch_size}")
+    return X, XD
+
+
+def closed_loop(
+    dyn,
+    controller,
+    trajectories: Union[Trajectory, Sequence[Trajectory]],
+    duration: float,
+    control_dt: float = 0.01,
+    sample_dt: float = 1.0,
+    q0: Optional[torch.Tensor] = None,
+    sensor_noise: float = 0.0,
+    setpoint_fn: Optional[Callable] = None,
+    generator: Optional[torch.Generator] = None,
+    tau_dist: Union[None, torch.Tensor, Callable] = None,
+    progress: bool = False,
+    batch_size: Optional[int] = None,
+    setpoint_hold: str = "offset",
+    tracker_kw: Optional[dict] = None,
+    reach_margin: Optional[float] = DEFAULT_REACH_MARGIN,
+) -> TensorDict:
+    """Simulate B closed loops (module docstring); returns a TensorDict of batch shape (B, T).
+
+    Args:
+        dyn: plant ``SnakeDynamics`` (may be ``scaled`` per row).
+        controller: a :class:`~snake_rl.controllers.base.Controller` with ``dt == control_dt``.
+        trajectories: a Trajectory (a single one is repeated ``batch_size`` times, default 1)
+            or a sequence of B of them.
+        duration: seconds, a multiple of ``sample_dt``; ``sample_dt`` a multiple of ``control_dt``.
+        q0: (B, 2n) or (2n,) start posture; default the IK solution of each first point.
+        sensor_noise: std of the Gaussian noise on ``x_meas`` (metres, >= 0), drawn from ``generator``.
+        setpoint_fn: ``f(t, x_meas, x_des) -> x_set`` called at every sample time, or None.
+        tau_dist: additive plant torque: (B, 2n) / (2n,) constant or ``f(t, q, qd) -> (B, 2n)``.
+        progress: show a tqdm bar over control steps.
+        setpoint_hold: ``"offset"`` or ``"value"`` (module docstring).
+        tracker_kw: keyword arguments of :class:`~snake_rl.kinematics.ReferenceTracker`.
+        reach_margin: check every Trajectory against ``reach_margin * reach`` first (None: skip).
+    """
+    if getattr(controller, "dt", None) is None or abs(controller.dt - control_dt) > 1e-12:
+        raise ValueError(f"controller.dt ({getattr(controller, 'dt', None)}) must equal control_dt ({control_dt})")
+    if not sensor_noise >= 0:
+        raise ValueError(f"sensor_noise must be >= 0 (metres), got {sensor_noise!r}")
+    if setpoint_hold not in SETPOINT_HOLD:
+        raise ValueError(f"setpoint_hold must be one of {SETPOINT_HOLD}, got {setpoint_hold!r}")
+    every = _multiple("sample_dt", sample_dt, control_dt, "control_dt")
+    n_samples = _multiple("duration", duration, sample_dt, "sample_dt")
+    n_ctrl = every * n_samples
+    if reach_margin is not None:
+        for tr in [trajectories] if isinstance(trajectories, Trajectory) else list(trajectories):
+            tr.check_reachable(dyn, margin=reach_margin, horizon=duration)
+    kw = dict(dtype=dyn.dtype, device=dyn.device)
+    times = torch.arange(n_ctrl + 1, **kw) * control_dt
+    X, XD = sample_trajectories(trajectories, times, batch_size)
+    X, XD = X.to(**kw), XD.to(**kw)
+    B, nd = X.shape[0], dyn.n_dof
+
+    if q0 is None:
+        q = solve_ik(dyn, X[:, 0]).q
+    else:
+        q = torch.as_tensor(q0, **kw).expand(B, nd).clone()
+    qd = torch.zeros_like(q)
+    tracker = ReferenceTracker(dyn, control_dt, **(tracker_kw or {}))
+    tracker.reset(q)
+    controller.reset(B)
+    if callable(tau_dist):
+        dist_fn = tau_dist
+    else:
+        d = torch.zeros(nd, **kw) if tau_dist is None else torch.as_tensor(tau_dist, **kw)
+        d = d.expand(B, nd)
+        dist_fn = lambda t, q_, qd_: d  # noqa: E731
+
+    names3 = ("x_des", "x_set", "x_tip", "x_meas")
+    namesq = ("q", "qd", "q_ref", "torque")
+    rec = {k: [] for k in names3 + namesq}
+    held = torch.zeros(B, 3, **kw)  # offset (or value) of the set-point
+    steps = range(n_ctrl + 1)
+    if progress:
+        from tqdm.auto import tqdm
+
+        steps = tqdm(steps, desc="closed loop", unit="step")
+    for k in steps:
+        t = float(times[k])
+        x_des, xd_des = X[:, k], XD[:, k]
+        sample = k % every == 0
+        if sample:
+            x_tip = dyn.tip_position(q)
+            x_meas = x_tip
+            if sensor_noise:
+                x_meas = x_tip + sensor_noise * torch.randn(x_tip.shape, generator=generator, **kw)
+            if setpoint_fn is not None:
+                x_new = torch.as_tensor(setpoint_fn(t, x_meas, x_des), **kw)
+                if x_new.shape != (B, 3):
+                    raise ValueError(f"setpoint_fn must return a ({B}, 3) tensor, got {tuple(x_new.shape)}")
+                held = x_new - x_des if setpoint_hold == "offset" else x_new
+        if setpoint_fn is None:
+            x_set, xd_set = x_des, xd_des
+        elif setpoint_hold == "offset":
+            x_set, xd_set = x_des + held, xd_des
+        else:
+            x_set, xd_set = held, torch.zeros_like(xd_des)
+        q_ref, qd_ref, qdd_ref = tracker.update(x_set, xd_set)
+        state = {"q": q, "qd": qd, "t": torch.full((B,), t, **kw)}
+        reference = {"q_ref": q_ref, "qd_ref": qd_ref, "qdd_ref": qdd_ref, "x_ref": x_set, "xd_ref": xd_set}
+        tau = controller(state, reference)
+        if sample:
+            for name, val in zip(names3 + namesq, (x_des, x_set, x_tip, x_meas, q, qd, q_ref, tau)):
+                rec[name].append(val)
+        if k < n_ctrl:
+            q, qd = dyn.step(q, qd, tau + dist_fn(t, q, qd), control_dt)
+            if not bool(torch.isfinite(q).all()):
+                raise FloatingPointError(f"closed loop diverged at t = {t:.3f} s (non-finite joint state)")
+    out = {name: torch.stack(v, 1) for name, v in rec.items()}
+    out["t"] = times[::every].expand(B, -1).clone()
+    return TensorDict(out, batch_size=[B, n_samples + 1])
+
+
+def tracking_errors(td: TensorDict, measured: str = "x_tip", desired: str = "x_des") -> dict[str, torch.Tensor]:
+    """Per-row tip tracking errors over the samples of a :func:`closed_loop` result.
+
+    Returns ``mean`` (mean Euclidean distance, m), ``max`` (m), ``rmse`` (m, root of the mean
+    squared distance) and ``mse`` (mean over samples and the 3 coordinates of the squared
+    coordinate error, m^2), each (B,).
+    """
+    e = td[measured] - td[desired]
+    d = e.norm(dim=-1)
+    return {"mean": d.mean(-1), "max": d.amax(-1), "rmse": d.pow(2).mean(-1).sqrt(), "mse": e.pow(2).mean((-1, -2))}
+
+
+__all__ = ["closed_loop", "tracking_errors", "sample_trajectories", "SETPOINT_HOLD"]
