@@ -1,0 +1,128 @@
+"""Closed-loop evaluation of a learned position corrector (beyond the paper).
+
+The corrector (the data-driven DDPG actor) maps the measured tip to a corrected position; here
+that position becomes the set-point of the classical controller (PID or FWA-BPNN-PID) inside
+:func:`snake_rl.controllers.closed_loop` (``setpoint_fn``), and the true tip error ``|x_tip -
+x_des|`` is compared with the same controller fed the desired path itself (uncorrected).
+
+Model mismatch: the plant is ``dyn.scaled(length_scale, mass_scale)`` (e.g. masses or lengths
++-20 %) while the controller keeps the nominal model it was built with. Note that
+``closed_loop``'s inverse kinematics uses the plant it simulates, so a length mismatch there
+is seen by the controller's IK (a calibrated kinematic model); only the dynamic terms (the PID's
+model weighting and gravity compensation) stay nominal. Every condition and trajectory runs as
+one batch row of a single ``closed_loop`` call.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable, Optional, Sequence
+
+import torch
+
+from snake_rl.evaluation.dataset import Actor, apply_actor
+from snake_rl.evaluation.metrics import error_stats, tip_errors
+
+
+@dataclass(frozen=True)
+class Condition:
+    """A plant variant: ``name`` and the factors on every link's length and mass (> 0)."""
+
+    name: str
+    length_scale: float = 1.0
+    mass_scale: float = 1.0
+
+    def __post_init__(self) -> None:
+        for key in ("length_scale", "mass_scale"):
+            v = getattr(self, key)
+            if not (isinstance(v, (int, float)) and v > 0):
+                raise ValueError(f"Condition {self.name!r}: {key} must be a float > 0, got {v!r}")
+
+
+#: Nominal plant and masses / lengths off by +-20 %.
+DEFAULT_CONDITIONS = (
+    Condition("nominal"),
+    Condition("mass +20%", mass_scale=1.2),
+    Condition("mass -20%", mass_scale=0.8),
+    Condition("length +20%", length_scale=1.2),
+    Condition("length -20%", length_scale=0.8),
+)
+
+
+def actor_setpoint_fn(actor: Actor, low: Optional[torch.Tensor] = None, high: Optional[torch.Tensor] = None,
+                      actor_dtype: torch.dtype = torch.float32) -> Callable:
+    """``f(t, x_meas, x_des) -> x_set``: the greedy actor's corrected position from the measured tip."""
+
+    def fn(t, x_meas, x_des):
+        return apply_actor(actor, x_meas.to(actor_dtype), low, high).to(x_meas.dtype)
+
+    return fn
+
+
+def compare_closed_loop(
+    actor: Actor,
+    dyn,
+    make_controller: Callable,
+    trajectories: Sequence,
+    duration: float,
+    control_dt: float,
+    sample_dt: float,
+    conditions: Sequence[Condition] = DEFAULT_CONDITIONS,
+    low: Optional[torch.Tensor] = None,
+    high: Optional[torch.Tensor] = None,
+    actor_dtype: torch.dtype = torch.float32,
+    **closed_loop_kw,
+) -> list[dict]:
+    """Tip errors of the controller with and without the corrector, per plant condition.
+
+    Args:
+        actor: the corrector (greedy).
+        dyn: the nominal ``SnakeDynamics`` (what the controller and the data were made with).
+        make_controller: ``make_controller(nominal_dyn) -> Controller`` (its ``dt == control_dt``).
+        trajectories: the Trajectory objects to track (e.g. held-out ones).
+        duration, control_dt, sample_dt: as in :func:`snake_rl.controllers.closed_loop`; the
+            corrector is queried every ``sample_dt`` (the database's sample time).
+        conditions: plant variants (:class:`Condition`).
+        low, high: the corrector's action box (the env's bounds).
+        closed_loop_kw: further keyword arguments of ``closed_loop`` (``sensor_noise``, ``generator``, ...).
+
+    Returns:
+        one dict per condition: ``condition``, ``length_scale``, ``mass_scale``, then the
+        :func:`~snake_rl.evaluation.metrics.error_stats` of the uncorrected run (``pid_*``) and of
+        the corrected run (``corrected_*``), pooled over trajectories and samples.
+    """
+    from snake_rl.controllers import closed_loop
+
+    trajectories = list(trajectories)
+    if not trajectories or not conditions:
+        raise ValueError("compare_closed_loop needs at least one trajectory and one condition")
+    n_tr = len(trajectories)
+    kw = dict(dtype=dyn.dtype, device=dyn.device)
+    ls = torch.tensor([c.length_scale for c in conditions for _ in trajectories], **kw).unsqueeze(-1)
+    ms = torch.tensor([c.mass_scale for c in conditions for _ in trajectories], **kw).unsqueeze(-1)
+    plant = dyn.scaled(length_scale=ls, mass_scale=ms)
+    rows_tr = [tr for _ in conditions for tr in trajectories]
+    runs = {}
+    for name, fn in (("pid", None), ("corrected", actor_setpoint_fn(actor, low, high, actor_dtype))):
+        td = closed_loop(plant, make_controller(dyn), rows_tr, duration, control_dt=control_dt,
+                         sample_dt=sample_dt, setpoint_fn=fn, **closed_loop_kw)
+        runs[name] = tip_errors(td.get("x_tip"), td.get("x_des")).reshape(len(conditions), n_tr, -1)
+    out = []
+    for i, c in enumerate(conditions):
+        row = {"condition": c.name, "length_scale": c.length_scale, "mass_scale": c.mass_scale}
+        for name, err in runs.items():
+            row.update({f"{name}_{k}": v for k, v in error_stats(err[i]).items()})
+        out.append(row)
+    return out
+
+
+def closed_loop_table(rows: Sequence[dict]) -> str:
+    """Markdown table of :func:`compare_closed_loop` rows (errors in mm, variance in 1e-5 m^2)."""
+    head = "| plant | mean error, controller (mm) | mean error, corrected (mm) | change | error variance, controller (1e-5 m²) | error variance, corrected (1e-5 m²) |"
+    lines = [head, "|---|---|---|---|---|---|"]
+    for r in rows:
+        a, b = r["pid_mean_error"], r["corrected_mean_error"]
+        change = f"{100 * (b - a) / a:+.1f} %" if a > 0 else "–"
+        lines.append(f"| {r['condition']} | {1e3 * a:.3f} | {1e3 * b:.3f} | {change} | "
+                     f"{r['pid_error_var'] / 1e-5:.4f} | {r['corrected_error_var'] / 1e-5:.4f} |")
+    return "\n".join(lines)
