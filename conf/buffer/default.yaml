@@ -1,0 +1,7 @@
+# Replay buffer (TensorDictReplayBuffer over a LazyTensorStorage in RAM).
+defaults:
+  - buffer_schema
+  - _self_
+
+capacity: 1000000
+storage: lazy_tensor

@@ -1,0 +1,21 @@
+# The main config of `python -m snake_rl.train`. Its schema is `base_config`
+# (snake_rl.config.Config): unknown keys and wrong types are rejected at composition.
+# Without overrides this is the README's "main job": a short model-based training run
+# of the 2-link arm (train.episodes=40 on 8 batched envs) that writes every output.
+defaults:
+  - base_config
+  - _self_
+  - env: snake_arm
+  - agent: ddpg
+  - network: paper
+  - buffer: default
+  - logger: csv
+
+hydra:
+  run:
+    dir: outputs/${run_name}/${now:%Y-%m-%d}/${now:%H-%M-%S}
+  sweep:
+    dir: multirun/${run_name}/${now:%Y-%m-%d}/${now:%H-%M-%S}
+    subdir: ${hydra.job.num}
+  job:
+    chdir: false

@@ -1,0 +1,53 @@
+# Config of `python -m snake_rl.data.build out=DIR n_trajectories=N` (snake_rl/data/build.py).
+# Lengths in metres, times in seconds. See docs/data.md.
+out: ???                   # database directory to write (required)
+overwrite: false           # replace an existing database at `out` (atomically)
+n_trajectories: 100        # varied trajectories besides the paper circle (>= 0)
+seed: 0                    # seeds the trajectory draws (seed) and the noise (seed + 1)
+controller: fwa_bpnn_pid   # fwa_bpnn_pid | pid | computed_torque
+controller_params: {}      # keyword arguments of the controller (see snake_rl.controllers)
+arm:                       # snake_rl.dynamics.SnakeParams: the paper's 10-link arm
+  n_links: 10
+  link_length: 0.1
+  link_mass: 0.1
+  gravity: 9.81
+  armature: 1.0e-3
+  damping: 0.0
+  kinematics: rigid        # rigid | paper
+integrator: rk4            # rk4 | semi_implicit_euler
+substeps: 1                # integrator steps per control step
+duration: 100.0            # simulated seconds per trajectory (the paper: one 100 s revolution)
+control_dt: 0.01           # control period
+sample_dt: 1.0             # recording period (the paper: 1 s); T = duration / sample_dt + 1 samples
+samples_per_episode: 100   # transitions per episode, in [1, T - 1] (the paper: 100; ablation: 10); null = T - 1
+sensor_noise: 0.0          # std of the Gaussian noise on the measured tip x_meas
+setpoint:                  # exploratory set-point perturbations (off when noise = 0)
+  noise: 0.0               # std per coordinate of the AR(1) offset x_set - x_des
+  correlation: 0.9         # AR(1) coefficient between consecutive samples, in [0, 1)
+  fraction: 1.0            # share of the trajectories perturbed, in [0, 1]
+  perturb_circle: false    # also perturb trajectory 0 (the paper circle)
+  hold: offset             # offset: x_set - x_des held between samples; value: x_set held
+action_key: x_set          # the transitions' action: x_set (set-point) | x_des (desired tip)
+dtype: float32             # stored float dtype: float32 | float64 (the simulation runs in float64)
+progress: true             # tqdm bar over the control steps
+trajectories:              # snake_rl.data.trajectory_set.TrajectorySetConfig
+  include_circle: true
+  mix: {random_spline: 0.5, circle: 0.1, ellipse: 0.1, lissajous: 0.1, figure_eight: 0.1, helix: 0.1}
+  center_y: [0.45, 0.75]
+  center_offset: 0.1
+  size: [0.1, 0.3]
+  aspect: [0.4, 1.0]
+  period: [50.0, 100.0]
+  planes: [xz, xy, yz]
+  helix_pitch: [-0.1, 0.1]
+  spline_knot_dt: 10.0
+  spline_max_step: 0.25
+  reach_margin: 0.9
+  floor: 0.05
+  max_tries: 50
+
+hydra:
+  run:
+    dir: outputs/data_build/${now:%Y-%m-%d}/${now:%H-%M-%S}
+  job:
+    chdir: false

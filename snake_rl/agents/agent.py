@@ -1,0 +1,146 @@
+"""DDPG / TD3 / TD3+BC agents assembled from TorchRL parts.
+
+:class:`Agent` holds the paper's actor and critic (:mod:`snake_rl.agents.networks`), the TorchRL
+loss (``DDPGLoss`` with target actor and critic, ``TD3Loss`` or ``TD3BCLoss``) with its value
+estimator (``make_value_estimator(gamma=...)``), the target networks' ``SoftUpdate`` (tau), one
+Adam optimiser per network and the exploration module (:mod:`snake_rl.agents.exploration`).
+:meth:`Agent.update` is one gradient step on a replay batch: a critic step, and every
+``policy_delay``-th call an actor step followed by the soft target update.
+"""
+
+from __future__ import annotations
+
+from typing import Optional
+
+import torch
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictSequential
+from torchrl.data import TensorSpec
+from torchrl.objectives import DDPGLoss, SoftUpdate, TD3BCLoss, TD3Loss
+
+from snake_rl.agents.exploration import make_exploration
+from snake_rl.agents.networks import make_actor, make_critic
+
+VALUE_KEY = "state_action_value"
+
+
+def make_loss(agent_cfg, actor, critic, action_spec: TensorSpec):
+    """The TorchRL loss of ``agent_cfg.name`` (ddpg, td3, td3bc) with its value estimator set."""
+    name = agent_cfg.name
+    if name == "ddpg":
+        loss = DDPGLoss(actor, critic, loss_function=agent_cfg.loss_function, delay_actor=True, delay_value=True)
+    elif name in ("td3", "td3bc"):
+        kwargs = dict(
+            action_spec=action_spec,
+            num_qvalue_nets=agent_cfg.num_qvalue_nets,
+            policy_noise=agent_cfg.policy_noise,
+            noise_clip=agent_cfg.noise_clip,
+            loss_function=agent_cfg.loss_function,
+            delay_actor=True,
+            delay_qvalue=True,
+        )
+        loss = TD3Loss(actor, critic, **kwargs) if name == "td3" else TD3BCLoss(actor, critic, alpha=agent_cfg.bc_alpha, **kwargs)
+    else:
+        raise ValueError(f"agent.name must be one of ('ddpg', 'td3', 'td3bc'), got {name!r}")
+    loss.make_value_estimator(gamma=agent_cfg.gamma)
+    return loss
+
+
+class Agent:
+    """Actor, critic, loss, target updates, optimisers and exploration for one run.
+
+    Args:
+        cfg: the full run config (uses ``cfg.agent`` and ``cfg.network``).
+        obs_dim: observation size.
+        action_spec: the env's unbatched bounded action spec.
+        device: where the networks live.
+        dt: the env's sample time (OU's dt when ``agent.ou_dt`` is None).
+    """
+
+    def __init__(self, cfg, obs_dim: int, action_spec: TensorSpec, device: torch.device | str = "cpu",
+                 dt: Optional[float] = None) -> None:
+        a, n = cfg.agent, cfg.network
+        self.cfg = a
+        self.device = torch.device(device)
+        action_spec = action_spec.to(self.device)
+        self.action_spec = action_spec
+        self.actor = make_actor(obs_dim, action_spec, n.actor_layers, n.actor_extra_hidden).to(self.device)
+        self.critic = make_critic(obs_dim, int(action_spec.shape[-1]), n.critic_obs_layers,
+                                  n.critic_action_layer).to(self.device)
+        self.loss = make_loss(a, self.actor, self.critic, action_spec)
+        self.is_ddpg = a.name == "ddpg"
+        self._critic_params = self.loss.value_network_params if self.is_ddpg else self.loss.qvalue_network_params
+        self.target_updater = SoftUpdate(self.loss, tau=a.tau)
+        self.actor_opt = torch.optim.Adam(list(self.loss.actor_network_params.values(True, True)), lr=a.actor_lr)
+        self.critic_opt = torch.optim.Adam(list(self._critic_params.values(True, True)), lr=a.critic_lr)
+        self.exploration = make_exploration(a, action_spec, dt=dt, device=self.device)
+        self.policy = self.actor if self.exploration is None else TensorDictSequential(self.actor, self.exploration)
+        self.n_updates = 0
+        self.last_losses: dict[str, float] = {}
+
+    # ------------------------------------------------------------------ learning
+    def _critic_loss(self, batch: TensorDictBase) -> torch.Tensor:
+        if self.is_ddpg:
+            return self.loss.loss_value(batch)[0]
+        if self.cfg.name == "td3bc":
+            return self.loss.qvalue_loss(batch)[0]
+        return self.loss.value_loss(batch)[0]
+
+    def _actor_loss(self, batch: TensorDictBase) -> torch.Tensor:
+        if self.is_ddpg:
+            return self.loss.loss_actor(batch)[0]
+        return self.loss.actor_loss(batch)[0]
+
+    def _step(self, opt: torch.optim.Optimizer, loss: torch.Tensor) -> None:
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        if self.cfg.grad_clip is not None:
+            params = [p for group in opt.param_groups for p in group["params"]]
+            torch.nn.utils.clip_grad_norm_(params, self.cfg.grad_clip)
+        opt.step()
+
+    def update(self, batch: TensorDictBase) -> dict[str, float]:
+        """One gradient update on ``batch``; returns the losses (actor loss of the last actor step)."""
+        batch = batch.to(self.device)
+        critic_loss = self._critic_loss(batch)
+        self._step(self.critic_opt, critic_loss)
+        self.last_losses["loss_critic"] = float(critic_loss.detach())
+        self.n_updates += 1
+        if self.n_updates % self.cfg.policy_delay == 0:
+            actor_loss = self._actor_loss(batch)
+            self._step(self.actor_opt, actor_loss)
+            self.target_updater.step()
+            self.last_losses["loss_actor"] = float(actor_loss.detach())
+        return dict(self.last_losses)
+
+    # ------------------------------------------------------------------ inspection
+    @torch.no_grad()
+    def q_value(self, td: TensorDictBase) -> torch.Tensor:
+        """Q(s, actor(s)) of the current (first) critic for the observations in ``td``; shape (*batch,)."""
+        td = self.actor(td.select("observation").to(self.device))
+        if self.is_ddpg:
+            return self.critic(td).get(VALUE_KEY).squeeze(-1)
+        with self._critic_params[0].to_module(self.critic):
+            return self.critic(td).get(VALUE_KEY).squeeze(-1)
+
+    # ------------------------------------------------------------------ state
+    def state_dict(self) -> dict:
+        state = {
+            "loss": self.loss.state_dict(),
+            "actor_opt": self.actor_opt.state_dict(),
+            "critic_opt": self.critic_opt.state_dict(),
+            "n_updates": self.n_updates,
+            "last_losses": dict(self.last_losses),
+        }
+        if self.exploration is not None:
+            state["exploration"] = self.exploration.state_dict()
+        return state
+
+    def load_state_dict(self, state: dict) -> None:
+        self.loss.load_state_dict(state["loss"])
+        self.actor_opt.load_state_dict(state["actor_opt"])
+        self.critic_opt.load_state_dict(state["critic_opt"])
+        self.n_updates = int(state["n_updates"])
+        self.last_losses = dict(state["last_losses"])
+        if self.exploration is not None:
+            self.exploration.load_state_dict(state["exploration"])

@@ -1,0 +1,363 @@
+"""The training loop: :func:`train` ``(cfg, run_dir) -> summary``.
+
+Online (default): a TorchRL :class:`~torchrl.collectors.Collector` runs ``train.num_envs``
+batched envs with the exploring policy; each iteration is one full episode per env (the
+collector resets every env at the start of an iteration, ``reset_at_each_iter=True``), so the
+iteration boundaries are episode boundaries, where evaluations and checkpoints happen. The
+transitions go to a ``TensorDictReplayBuffer`` (``LazyTensorStorage``), then
+``train.updates_per_batch`` gradient updates follow (once the buffer holds ``train.warmup_frames``).
+
+Offline (``train.offline=true``, td3bc): the replay buffer is filled once with the env kind's
+data set; an episode is ``train.updates_per_episode`` updates followed by one greedy episode on
+``train.num_envs`` envs, whose mean reward and Q0 make the episode's row.
+
+Outputs in ``run_dir``: ``metrics.csv``, ``eval.csv``, ``checkpoints/last.pt``, figures,
+``summary.json``, TorchRL logger files (see :mod:`snake_rl.training.logging`).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import random
+import time
+import warnings
+from collections import deque
+from typing import Optional
+
+import numpy as np
+import torch
+from omegaconf import DictConfig
+from torchrl.collectors import Collector
+from torchrl.data import LazyMemmapStorage, LazyTensorStorage, TensorDictReplayBuffer
+from torchrl.envs.utils import ExplorationType
+
+from snake_rl.agents import Agent
+from snake_rl.config import to_container, validate
+from snake_rl.training import checkpoint as ckpt
+from snake_rl.training.envs import episode_steps, generators, make_env, offline_data, sample_time
+from snake_rl.training.evaluation import evaluate, first_episode_mask
+from snake_rl.training.logging import METRICS_COLUMNS, CsvTable, finish_logger, log_scalars, make_logger
+from snake_rl.training.plots import plot_training
+
+TRANSITION_KEYS = ("observation", "action", ("next", "observation"), ("next", "reward"),
+                   ("next", "done"), ("next", "terminated"), ("next", "truncated"))
+NAN = float("nan")
+
+
+def seed_everything(seed: int) -> None:
+    torch.manual_seed(seed)
+    np.random.seed(seed % 2**32)
+    random.seed(seed)
+
+
+def make_buffer(cfg: DictConfig, device: torch.device, capacity: Optional[int] = None) -> TensorDictReplayBuffer:
+    cap = int(capacity or cfg.buffer.capacity)
+    if cfg.buffer.storage == "lazy_memmap":
+        storage = LazyMemmapStorage(cap)
+        rb = TensorDictReplayBuffer(storage=storage, batch_size=cfg.agent.batch_size)
+        rb.append_transform(lambda td: td.to(device))
+        return rb
+    return TensorDictReplayBuffer(storage=LazyTensorStorage(cap, device=device), batch_size=cfg.agent.batch_size)
+
+
+class _State:
+    """Counters and histories of the loop (what the checkpoint stores besides modules and RNG)."""
+
+    def __init__(self, window: int) -> None:
+        self.episodes = 0
+        self.iteration = 0
+        self.frames = 0
+        self.rewards: deque = deque(maxlen=window)
+        self.evals_done: list[int] = []
+        self.last_ckpt_episode = 0
+        self.wall_offset = 0.0
+        self.stopped_by_reward = False
+        self.wandb_id: Optional[str] = None
+
+    def state_dict(self) -> dict:
+        d = dict(vars(self))
+        d["rewards"] = list(self.rewards)
+        return d
+
+    def load_state_dict(self, d: dict) -> None:
+        rewards = d.pop("rewards")
+        vars(self).update(d)
+        self.rewards.extend(rewards)
+
+
+class Trainer:
+    """One run of :func:`train`; see the module docstring."""
+
+    def __init__(self, cfg: DictConfig, run_dir: str) -> None:
+        self.cfg = cfg
+        self.run_dir = run_dir
+        self.t = cfg.train
+        self.device = torch.device(cfg.device)
+        self.state = _State(self.t.avg_window)
+        self.t0 = time.time()
+        self.ckpt_path = ckpt.checkpoint_path(run_dir)
+
+    # ----------------------------------------------------------------- set-up
+    def setup(self) -> Optional[dict]:
+        cfg, t = self.cfg, self.t
+        if cfg.num_threads > 0:
+            torch.set_num_threads(cfg.num_threads)
+        seed_everything(cfg.seed)
+        self.T = episode_steps(cfg)
+        self.env = make_env(cfg, t.num_envs, self.device, cfg.seed)
+        obs_dim = int(self.env.observation_spec["observation"].shape[-1])
+        self.agent = Agent(cfg, obs_dim, self.env.action_spec_unbatched, self.device, dt=sample_time(cfg.env))
+        if t.offline:
+            data = offline_data(cfg, self.device).select(*TRANSITION_KEYS, strict=False)
+            self.rb = make_buffer(cfg, self.device, capacity=data.shape[0])
+            self.rb.extend(data)
+            self.collector = None
+        else:
+            self.rb = make_buffer(cfg, self.device)
+            self.collector = Collector(
+                self.env, self.agent.policy, frames_per_batch=t.num_envs * self.T, total_frames=-1,
+                reset_at_each_iter=True, device=self.device, exploration_type=ExplorationType.RANDOM,
+            )
+        resumed = None
+        if cfg.resume:
+            if os.path.exists(self.ckpt_path):
+                resumed = ckpt.load(self.ckpt_path)
+                self._restore(resumed)
+            else:
+                warnings.warn(f"resume=true but no checkpoint at {self.ckpt_path}: starting from scratch")
+        self.metrics = CsvTable(os.path.join(self.run_dir, "metrics.csv"), METRICS_COLUMNS)
+        self.eval_table: Optional[CsvTable] = None
+        eval_path = os.path.join(self.run_dir, "eval.csv")
+        if resumed is not None:
+            self.metrics.truncate(self.state.episodes)
+            CsvTable(eval_path, ["episode"]).truncate(self.state.episodes)
+        self.metrics.open(append=resumed is not None)
+        self._eval_path, self._eval_append = eval_path, resumed is not None
+        self.config_dict = to_container(cfg)
+        self.logger = make_logger(cfg, self.run_dir, self.config_dict, wandb_id=self.state.wandb_id)
+        exp = getattr(self.logger, "experiment", None)
+        self.state.wandb_id = getattr(exp, "id", None) if cfg.logger.backend == "wandb" else None
+        return resumed
+
+    def _restore(self, state: dict) -> None:
+        self.agent.load_state_dict(state["agent"])
+        if state.get("buffer") is not None:
+            ckpt.load_buffer_state(self.rb, state["buffer"])
+        self.state.load_state_dict(state["loop"])
+        # after the collector's construction-time reset, so the next iteration's reset draws the
+        # same initial states as the uninterrupted run's
+        ckpt.set_rng_state(state["rng"], generators(self.env))
+
+    def _checkpoint(self) -> None:
+        self.state.wall_offset = self._wall()
+        payload = {
+            "agent": self.agent.state_dict(),
+            "buffer": None if self.t.offline else ckpt.buffer_state(self.rb),
+            "rng": ckpt.rng_state(generators(self.env)),
+            "loop": self.state.state_dict(),
+            "config": self.config_dict,
+        }
+        ckpt.save_atomic(payload, self.ckpt_path)
+        self.state.last_ckpt_episode = self.state.episodes
+
+    def _wall(self) -> float:
+        return self.state.wall_offset + (time.time() - self.t0)
+
+    # ----------------------------------------------------------------- evaluation
+    def _maybe_evaluate(self, final: bool = False) -> None:
+        st = self.state
+        due = [e for e in self.t.eval_at if e <= st.episodes and e not in st.evals_done]
+        if final and self.t.eval_final and st.episodes not in st.evals_done and not due:
+            due = [st.episodes]
+        if not due:
+            return
+        metrics = evaluate(self.agent.actor, self.cfg, self.device)
+        if self.eval_table is None:
+            self.eval_table = CsvTable(self._eval_path, ["episode", "requested", *metrics])
+            self.eval_table.open(append=self._eval_append)
+        for e in due:
+            self.eval_table.write({"episode": st.episodes, "requested": e, **metrics})
+            st.evals_done.append(e)
+        log_scalars(self.logger, metrics, step=st.episodes, prefix="eval/")
+        self.last_eval = metrics
+
+    def _due_checkpoint(self) -> bool:
+        k = self.t.checkpoint_every
+        return k > 0 and self.state.episodes // k > self.state.last_ckpt_episode // k
+
+    # ----------------------------------------------------------------- rows
+    def _take_rows(self, rows: list[dict]) -> tuple[list[dict], Optional[int]]:
+        """The rows that fit the episode budget and the stop rule, and the end step of the last one
+        when the run stops inside this batch (else None)."""
+        left = self.t.episodes - self.state.episodes
+        taken: list[dict] = []
+        stop = False
+        for row in rows:
+            if len(taken) >= left:
+                break
+            taken.append(row)
+            if self.t.stop_reward is not None and row["episode_reward"] >= self.t.stop_reward:
+                stop = True
+                break
+        stop = stop or len(taken) >= left
+        return taken, (taken[-1].get("end_step") if stop and taken else None)
+
+    def _write_rows(self, rows: list[dict], sps: float) -> None:
+        st = self.state
+        losses = self.agent.last_losses
+        for row in rows:
+            row.pop("end_step", None)
+            st.episodes += 1
+            st.rewards.append(row["episode_reward"])
+            row.update(
+                episode=st.episodes, iteration=st.iteration, average_reward=float(np.mean(st.rewards)),
+                loss_critic=losses.get("loss_critic", NAN), loss_actor=losses.get("loss_actor", NAN),
+                frames=st.frames, updates=self.agent.n_updates, steps_per_second=sps, wall_time=self._wall(),
+            )
+            self.metrics.write(row)
+            log_scalars(self.logger, row, step=st.episodes, skip=("episode", "iteration", "env_index"))
+            if self.t.stop_reward is not None and row["episode_reward"] >= self.t.stop_reward:
+                st.stopped_by_reward = True
+
+    def _episode_rows(self, batch) -> list[dict]:
+        """One dict per episode completed in ``batch`` ([B, T]), ordered by end step then env."""
+        done = batch.get(("next", "done")).squeeze(-1)
+        is_init = batch.get("is_init").squeeze(-1)
+        q_all = self.agent.q_value(batch)  # [B, T] Q(s, actor(s)) at every observation
+        ep_reward = batch.get(("next", "episode_reward")).squeeze(-1)
+        B, T = done.shape
+        t_idx = torch.arange(T, device=done.device).expand(B, T)
+        start = torch.cummax(torch.where(is_init, t_idx, torch.zeros_like(t_idx)), dim=1).values
+        rows = []
+        for t, b in sorted((int(t), int(b)) for b, t in done.nonzero().tolist()):
+            s = int(start[b, t])
+            rows.append({"end_step": t, "env_index": b, "episode_reward": float(ep_reward[b, t]),
+                         "episode_q0": float(q_all[b, s]), "episode_steps": t - s + 1})
+        return rows
+
+    def _progress_error(self, batch) -> float:
+        nxt = batch.get("next")
+        if "error" in nxt.keys():
+            return float(nxt.get("error").float().mean())
+        if "q" in nxt.keys():
+            return float(nxt.get("q")[:, -1].norm(dim=-1).mean())
+        return NAN
+
+    # ----------------------------------------------------------------- loops
+    def _online_iteration(self, iterator) -> tuple[float, object]:
+        t = self.t
+        tic = time.time()
+        batch = next(iterator)
+        # the budget (or the stop reward) reached inside the batch: keep the steps up to that
+        # episode's end, as if collection had stopped there
+        rows, cut = self._take_rows(self._episode_rows(batch))
+        if cut is not None:
+            batch = batch[:, : cut + 1]
+        self.rb.extend(batch.select(*TRANSITION_KEYS).reshape(-1))
+        frames = batch.numel()
+        self.state.frames += frames
+        if self.agent.exploration is not None:
+            self.agent.exploration.step(frames)
+        if len(self.rb) >= max(t.warmup_frames, self.cfg.agent.batch_size):
+            for _ in range(t.updates_per_batch):
+                self.agent.update(self.rb.sample())
+        self.collector.update_policy_weights_()
+        sps = frames / max(time.time() - tic, 1e-9)
+        self._write_rows(rows, sps)
+        return sps, batch
+
+    @torch.no_grad()
+    def _greedy_episode(self):
+        from torchrl.envs.utils import set_exploration_type
+
+        with set_exploration_type(ExplorationType.DETERMINISTIC):
+            return self.env.rollout(self.T, self.agent.actor, break_when_any_done=False, auto_reset=True)
+
+    def _offline_iteration(self) -> tuple[float, object]:
+        tic = time.time()
+        for _ in range(self.t.updates_per_episode):
+            self.agent.update(self.rb.sample())
+        td = self._greedy_episode()
+        mask = first_episode_mask(td.get(("next", "done")))
+        reward = td.get(("next", "reward")).squeeze(-1)
+        reward = torch.where(mask, reward, torch.zeros_like(reward)).sum(1)
+        q0 = self.agent.q_value(td[:, 0])
+        frames = int(mask.sum())
+        self.state.frames += frames
+        row = {"env_index": -1, "episode_reward": float(reward.mean()), "episode_q0": float(q0.mean()),
+               "episode_steps": float(mask.sum(1).to(torch.float64).mean())}
+        self._write_rows([row], frames / max(time.time() - tic, 1e-9))
+        return frames / max(time.time() - tic, 1e-9), td
+
+    def run(self) -> dict:
+        resumed = self.setup()
+        st, t = self.state, self.t
+        from tqdm.auto import tqdm
+
+        bar = tqdm(total=t.episodes, initial=min(st.episodes, t.episodes), disable=not t.progress,
+                   desc=self.cfg.run_name, unit="ep", dynamic_ncols=True)
+        self.last_eval = None
+        killed = False
+        try:
+            self._maybe_evaluate()
+            iterator = iter(self.collector) if self.collector is not None else None
+            while st.episodes < t.episodes and not st.stopped_by_reward:
+                st.iteration += 1
+                before = st.episodes
+                if iterator is not None:
+                    sps, batch = self._online_iteration(iterator)
+                else:
+                    sps, batch = self._offline_iteration()
+                bar.update(min(st.episodes, t.episodes) - min(before, t.episodes))
+                bar.set_postfix(reward=f"{st.rewards[-1]:.3g}", avg=f"{np.mean(st.rewards):.3g}",
+                                error=f"{self._progress_error(batch):.3g}")
+                self._maybe_evaluate()
+                if self._due_checkpoint():
+                    self._checkpoint()
+                if t.stop_after_episodes is not None and st.episodes >= t.stop_after_episodes:
+                    killed = True
+                    break
+            if not killed:
+                self._maybe_evaluate(final=True)
+                self._checkpoint()
+        finally:
+            bar.close()
+            self.metrics.close()
+            if self.eval_table is not None:
+                self.eval_table.close()
+            if self.collector is not None:
+                self.collector.shutdown()
+            finish_logger(self.logger)
+        summary = {
+            "run_dir": self.run_dir, "episodes": st.episodes, "iterations": st.iteration, "frames": st.frames,
+            "updates": self.agent.n_updates, "stopped_by_reward": st.stopped_by_reward, "killed": killed,
+            "resumed_from_episode": None if resumed is None else resumed["loop"]["episodes"],
+            "final_average_reward": float(np.mean(st.rewards)) if st.rewards else NAN,
+            "last_eval": self.last_eval, "wall_time": self._wall(),
+        }
+        if not killed:
+            if t.plots:
+                summary["figures"] = plot_training(self.run_dir, title=self.cfg.run_name)
+            with open(os.path.join(self.run_dir, "summary.json"), "w") as fh:
+                json.dump(_jsonable(summary), fh, indent=2)
+        return summary
+
+
+def _jsonable(obj):
+    """NaN/inf floats as None, so summary.json is standard JSON."""
+    if isinstance(obj, dict):
+        return {k: _jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_jsonable(v) for v in obj]
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    return obj
+
+
+def train(cfg: DictConfig, run_dir: str) -> dict:
+    """Validate ``cfg`` and run the training it describes in ``run_dir``; returns the summary."""
+    validate(cfg)
+    os.makedirs(run_dir, exist_ok=True)
+    return Trainer(cfg, run_dir).run()
