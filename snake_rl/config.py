@@ -373,3 +373,18 @@ def to_container(cfg: DictConfig) -> dict:
 
 
 register_configs()
+
+# Modules that register further env kinds when imported (their schema with register_env_schema,
+# range check with register_env_validator, and, in snake_rl.training, factory, evaluator and
+# offline data). Imported here, with this module, so that Hydra sees their schemas.
+ENV_KIND_MODULES: List[str] = ["snake_rl.envs.dataset_kind"]
+
+
+def _import_env_kinds() -> None:
+    import importlib
+
+    for name in ENV_KIND_MODULES:
+        importlib.import_module(name)
+
+
+_import_env_kinds()
