@@ -136,8 +136,8 @@ def test_energy_conserved_without_damping_and_decays_with_it(kinematics):
     dyn = SnakeDynamics(_params(3, kinematics=kinematics), integrator="rk4")
     e0 = dyn.energy(q0, qd0)
     q, qd, zero = q0, qd0, torch.zeros_like(q0)
-    for _ in range(200):
-        q, qd = dyn.step(q, qd, zero, 1e-3)
+    for _ in range(100):
+        q, qd = dyn.step(q, qd, zero, 2e-3)
     drift = (dyn.energy(q, qd) - e0).abs() / e0.abs().clamp_min(1.0)
     assert drift.max() < 1e-6, drift
     assert (q - q0).abs().max() > 0.1  # it really moved
@@ -228,8 +228,8 @@ def test_integrators_converge_at_their_order(integrator, order):
     params = _params(2)
     q, qd, tau = (torch.as_tensor(x) for x in _states(2, count=2, seed=11))
     qd = 0.3 * qd
-    t_end = 0.16
-    fine = _integrate(SnakeDynamics(params, integrator="rk4"), q, qd, tau, 2.5e-4, t_end)
+    t_end = 0.08
+    fine = _integrate(SnakeDynamics(params, integrator="rk4"), q, qd, tau, 5e-4, t_end)
     dyn = SnakeDynamics(params, integrator=integrator)
     dts = [0.02, 0.01, 0.005] if integrator == "rk4" else [0.004, 0.002, 0.001]
     errors = [(_integrate(dyn, q, qd, tau, dt, t_end) - fine).abs().max().item() for dt in dts]

@@ -13,16 +13,24 @@ Then
     G    = sum_i J_i^T m_i g e_y
 
 which is the recursive Newton-Euler result for point masses. Cost per state grows as n^3
-for H (a 2n x 2n sum over n links) and n^2 for the bias; the forward dynamics uses a batched
-Cholesky solve.
+for H (a 2n x 2n sum over n links) and n^2 for the bias; the paper model's forward dynamics
+uses a batched Cholesky solve.
+
+The rigid model's :meth:`SnakeDynamics.forward_dynamics` and :meth:`SnakeDynamics.step` use the
+O(n) articulated-body algorithm of :mod:`snake_rl.dynamics.aba` instead, in a coordinates-first
+layout ``(2n, *batch)`` kept through the whole integrator step; with ``compile=True`` that
+function goes through ``torch.compile`` (one fused loop over the batch; falls back to eager,
+with a warning, if compilation fails).
 """
 
 from __future__ import annotations
 
-from typing import NamedTuple, Optional
+import warnings
+from typing import Callable, NamedTuple, Optional
 
 import torch
 
+from snake_rl.dynamics.aba import rigid_forward_dynamics
 from snake_rl.dynamics.params import SnakeParams
 
 INTEGRATORS = ("rk4", "semi_implicit_euler")
@@ -58,6 +66,10 @@ class SnakeDynamics:
         dtype, device: of every tensor this object makes.
         integrator: ``"rk4"`` or ``"semi_implicit_euler"``, used by :meth:`step`.
         substeps: integrator steps per :meth:`step` call (>= 1).
+        compile: run the rigid model's articulated-body forward dynamics through
+            ``torch.compile`` (fast steady state, but the first call of each dtype / batch
+            layout compiles for seconds to minutes; inductor caches the result on disk).
+            Falls back to eager with a warning if compilation fails. No effect on ``"paper"``.
     """
 
     def __init__(
@@ -67,6 +79,7 @@ class SnakeDynamics:
         device: torch.device | str = "cpu",
         integrator: str = "rk4",
         substeps: int = 1,
+        compile: bool = False,
     ) -> None:
         if integrator not in INTEGRATORS:
             raise ValueError(f"integrator must be one of {INTEGRATORS}, got {integrator!r}")
@@ -86,6 +99,10 @@ class SnakeDynamics:
         self.armature = torch.tensor(params.armatures, **kw)
         self.damping = torch.tensor(params.dampings, **kw)
         self.g = float(params.gravity)
+        if not isinstance(compile, bool):
+            raise ValueError(f"compile must be a bool, got {compile!r}")
+        self.compile = compile
+        self._compiled: Optional[Callable] = None
 
     # ------------------------------------------------------------------ parameters
     def scaled(self, length_scale: torch.Tensor | float = 1.0, mass_scale: torch.Tensor | float = 1.0) -> "SnakeDynamics":
@@ -219,9 +236,33 @@ class SnakeDynamics:
         st = self._chain(q, qd)
         return self._bias(st, q.shape[:-1])
 
+    # ------------------------------------------------------------------ rigid fast path (coordinates first)
+    def _aba_rows(self, q: torch.Tensor, qd: torch.Tensor, tau: torch.Tensor) -> torch.Tensor:
+        """Articulated-body qdd for ``(2n, *batch)`` tensors (rigid model only)."""
+        if self.compile and self._compiled is not False:
+            if self._compiled is None:
+                self._compiled = torch.compile(rigid_forward_dynamics)
+            try:
+                return self._compiled(q, qd, tau, self.lengths, self.masses, self.armature, self.damping, self.g)
+            except Exception as exc:  # any compiler failure: stay correct, eager from now on
+                warnings.warn(f"torch.compile of the snake dynamics failed ({exc!r}); using eager", RuntimeWarning)
+                self._compiled = False
+        # eager: Python floats where the values are shared by the batch, so that the helpers fold them
+        as_rows = lambda x: x.tolist() if x.dim() == 1 else x  # noqa: E731
+        return rigid_forward_dynamics(
+            q, qd, tau, as_rows(self.lengths), as_rows(self.masses), self.armature.tolist(), self.damping.tolist(), self.g
+        )
+
+    @staticmethod
+    def _rows(x: torch.Tensor, batch: torch.Size) -> torch.Tensor:
+        return x.expand(*batch, x.shape[-1]).movedim(-1, 0).contiguous()
+
     def forward_dynamics(self, q: torch.Tensor, qd: torch.Tensor, tau: torch.Tensor) -> torch.Tensor:
         """qdd = H^-1 (tau - bias - D qd), ``(..., 2n)``."""
         batch = torch.broadcast_shapes(q.shape[:-1], qd.shape[:-1], tau.shape[:-1])
+        if self.params.kinematics == "rigid":
+            rows = [self._rows(x, batch) for x in (q, qd, tau)]
+            return self._aba_rows(*rows).movedim(0, -1)
         q, qd, tau = q.expand(*batch, -1), qd.expand(*batch, -1), tau.expand(*batch, -1)
         st = self._chain(q, qd)
         H = self._mass_matrix(st, batch)
@@ -253,16 +294,24 @@ class SnakeDynamics:
         if not (isinstance(dt, (int, float)) and dt > 0 and dt == dt and dt != float("inf")):
             raise ValueError(f"dt must be a finite float > 0, got {dt!r}")
         h = float(dt) / self.substeps
+        f = self.forward_dynamics
+        rigid = self.params.kinematics == "rigid"
+        if rigid:  # keep the coordinates-first layout through all stages and substeps
+            batch = torch.broadcast_shapes(q.shape[:-1], qd.shape[:-1], tau.shape[:-1])
+            q, qd, tau = (self._rows(x, batch) for x in (q, qd, tau))
+            f = self._aba_rows
         for _ in range(self.substeps):
             if self.integrator == "rk4":
-                q, qd = self._rk4(q, qd, tau, h)
+                q, qd = self._rk4(f, q, qd, tau, h)
             else:
-                qd = qd + h * self.forward_dynamics(q, qd, tau)
+                qd = qd + h * f(q, qd, tau)
                 q = q + h * qd
+        if rigid:
+            q, qd = q.movedim(0, -1).contiguous(), qd.movedim(0, -1).contiguous()
         return q, qd
 
-    def _rk4(self, q, qd, tau, h):
-        f = self.forward_dynamics
+    @staticmethod
+    def _rk4(f, q, qd, tau, h):
         k1v, k1a = qd, f(q, qd, tau)
         k2v, k2a = qd + 0.5 * h * k1a, f(q + 0.5 * h * k1v, qd + 0.5 * h * k1a, tau)
         k3v, k3a = qd + 0.5 * h * k2a, f(q + 0.5 * h * k2v, qd + 0.5 * h * k2a, tau)
