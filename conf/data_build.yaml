@@ -19,7 +19,7 @@ substeps: 1                # integrator steps per control step
 duration: 100.0            # simulated seconds per trajectory (the paper: one 100 s revolution)
 control_dt: 0.01           # control period
 sample_dt: 1.0             # recording period (the paper: 1 s); T = duration / sample_dt + 1 samples
-samples_per_episode: 100   # transitions per episode, in [1, T - 1] (the paper: 100; ablation: 10); null = T - 1
+samples_per_episode: null  # transitions per episode, in [1, T - 1]; null: T - 1 (= 100, the paper, at the defaults; ablation: 10)
 sensor_noise: 0.0          # std of the Gaussian noise on the measured tip x_meas
 setpoint:                  # exploratory set-point perturbations (off when noise = 0)
   noise: 0.0               # std per coordinate of the AR(1) offset x_set - x_des
@@ -30,6 +30,7 @@ setpoint:                  # exploratory set-point perturbations (off when noise
 action_key: x_set          # the transitions' action: x_set (set-point) | x_des (desired tip)
 dtype: float32             # stored float dtype: float32 | float64 (the simulation runs in float64)
 progress: true             # tqdm bar over the control steps
+num_threads: 1             # torch CPU threads (null: torch's default); small batches run fastest on one
 trajectories:              # snake_rl.data.trajectory_set.TrajectorySetConfig
   include_circle: true
   mix: {random_spline: 0.5, circle: 0.1, ellipse: 0.1, lissajous: 0.1, figure_eight: 0.1, helix: 0.1}

@@ -5,7 +5,9 @@ A database holds two TensorDicts (``docs/data.md`` has the full table):
 ``samples``, batch ``(n_trajectories, T)``: one row per trajectory, one column per sample
 (every ``sample_dt`` seconds of the closed-loop run):
 
-    t (T,) s | x_des, x_meas, x_set (3,) m | q, qd, torque (2N,) | trajectory_id, episode_id, sample_index
+    t s | x_des, x_meas, x_set, x_tip (3,) m | q, qd, q_ref, torque (2N,) | trajectory_id, episode_id, sample_index
+
+(``x_meas`` is the tip the sensor reports: the true tip ``x_tip`` plus the sensor noise.)
 
 ``transitions``, batch ``(n_trajectories * (T - 1),)``, trajectory-major (the ``T - 1`` transitions
 of trajectory 0 first): transition ``k`` of a trajectory goes from sample ``k`` to sample ``k + 1``:
@@ -35,7 +37,8 @@ import torch
 from tensordict import TensorDict, TensorDictBase
 
 #: Per-sample vector keys of ``samples`` and their trailing size: "3" (a tip position) or "dof" (2N).
-SAMPLE_VECTORS = {"x_des": "3", "x_meas": "3", "x_set": "3", "q": "dof", "qd": "dof", "torque": "dof"}
+SAMPLE_VECTORS = {"x_des": "3", "x_meas": "3", "x_set": "3", "x_tip": "3",
+                  "q": "dof", "qd": "dof", "q_ref": "dof", "torque": "dof"}
 #: Per-sample scalar keys of ``samples`` (no trailing dimension).
 SAMPLE_SCALARS = ("t",)
 #: Integer keys of ``samples`` (int64, no trailing dimension).

@@ -192,7 +192,7 @@ def write_database(
 
     Args:
         samples: batch ``(n_trajectories, T)`` with the float keys of :func:`schema.sample_layout`
-            (``t``, ``x_des``, ``x_meas``, ``x_set``, ``q``, ``qd``, ``torque``), all of one dtype
+            (``t``, ``x_des``, ``x_meas``, ``x_set``, ``x_tip``, ``q``, ``qd``, ``q_ref``, ``torque``), of one dtype
             (float32 or float64), finite; the index keys are filled in (:func:`with_index_keys`).
         path: the target directory; its parent is created if missing.
         samples_per_episode: transitions per episode in [1, T - 1].

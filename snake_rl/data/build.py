@@ -1,0 +1,231 @@
+"""Build the PID trajectory database: ``python -m snake_rl.data.build out=DIR n_trajectories=N``.
+
+The Hydra config is ``conf/data_build.yaml`` (every field documented there). The build
+
+1. makes the arm (``arm.*``: by default the paper's 10 links of 0.1 m and 0.1 kg) and the
+   trajectory set (:func:`~snake_rl.data.trajectory_set.make_trajectory_set`: the paper's circle
+   plus ``n_trajectories`` varied ones, seeded by ``seed``);
+2. makes the controller (``controller``: ``fwa_bpnn_pid`` | ``pid`` | ``computed_torque``, with
+   ``controller_params`` as keyword arguments) from :mod:`snake_rl.controllers`;
+3. runs every trajectory as ONE batch through :func:`snake_rl.controllers.closed_loop` at
+   ``control_dt``, recording every ``sample_dt`` (T = duration / sample_dt + 1 samples), with
+   optional sensor noise and exploratory set-point perturbations (``setpoint.*``:
+   :class:`SetpointPerturbation`);
+4. writes the database atomically (:func:`~snake_rl.data.storage.write_database`) to ``out``.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from pathlib import Path
+from typing import Any, Mapping, Optional
+
+import torch
+from tensordict import TensorDict
+
+from snake_rl.data import schema
+from snake_rl.data.storage import write_database
+from snake_rl.data.trajectory_set import TrajectorySetConfig, make_trajectory_set
+
+CONTROLLERS = ("fwa_bpnn_pid", "pid", "computed_torque")
+DTYPES = {"float32": torch.float32, "float64": torch.float64}
+#: Keys of :func:`closed_loop`'s result stored in the database's ``samples``.
+RECORDED = tuple(schema.SAMPLE_VECTORS) + schema.SAMPLE_SCALARS
+
+
+class SetpointPerturbation:
+    """Exploratory set-point offsets: ``x_set_k = x_des_k + o_k`` on the perturbed rows.
+
+    ``o_k = rho o_{k-1} + sqrt(1 - rho^2) sigma w_k`` (w_k standard normal, o_0 = sigma w_0): a
+    stationary AR(1) process with std ``sigma`` per coordinate and correlation ``rho`` between
+    consecutive samples. Called by :func:`closed_loop` at every sample time.
+
+    Args:
+        sigma: std of the offset per coordinate (m, >= 0).
+        rho: correlation between consecutive samples, in [0, 1).
+        mask: (B,) bool, the rows that are perturbed.
+        generator: the random source.
+    """
+
+    def __init__(self, sigma: float, rho: float, mask: torch.Tensor, generator: torch.Generator) -> None:
+        self.sigma, self.rho, self.mask, self.generator = float(sigma), float(rho), mask, generator
+        self.offset: Optional[torch.Tensor] = None
+
+    def __call__(self, t: float, x_meas: torch.Tensor, x_des: torch.Tensor) -> torch.Tensor:
+        w = torch.randn(x_des.shape, generator=self.generator, dtype=x_des.dtype, device=x_des.device)
+        if self.offset is None:
+            self.offset = self.sigma * w
+        else:
+            self.offset = self.rho * self.offset + math.sqrt(1.0 - self.rho**2) * self.sigma * w
+        return x_des + self.offset * self.mask.to(x_des).unsqueeze(-1)
+
+
+def _get(cfg: Mapping, key: str, default: Any = None) -> Any:
+    return cfg.get(key, default) if isinstance(cfg, Mapping) else getattr(cfg, key, default)
+
+
+def _to_dict(cfg) -> dict:
+    try:
+        from omegaconf import DictConfig, OmegaConf
+
+        if isinstance(cfg, DictConfig):
+            return OmegaConf.to_container(cfg, resolve=True)
+    except ImportError:  # pragma: no cover
+        pass
+    return dict(cfg)
+
+
+def _positive(cfg: dict, key: str, *, allow_zero: bool = False) -> float:
+    v = cfg.get(key)
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or (v < 0 if allow_zero else v <= 0):
+        raise ValueError(f"{key} must be a finite number {'>= 0' if allow_zero else '> 0'}, got {v!r}")
+    return float(v)
+
+
+def validate_config(cfg) -> dict:
+    """The build config as a plain dict, checked; errors name the field and its allowed values."""
+    c = _to_dict(cfg)
+    if c.get("out") in (None, "", "???"):
+        raise ValueError("out must be set: the database directory to write (out=DIR)")
+    n = c.get("n_trajectories")
+    if isinstance(n, bool) or not isinstance(n, int) or n < 0:
+        raise ValueError(f"n_trajectories must be an integer >= 0 (varied trajectories besides the circle), got {n!r}")
+    if c.get("controller") not in CONTROLLERS:
+        raise ValueError(f"controller must be one of {CONTROLLERS}, got {c.get('controller')!r}")
+    if not isinstance(c.get("controller_params") or {}, dict):
+        raise ValueError("controller_params must be a mapping of keyword arguments")
+    for key in ("duration", "control_dt", "sample_dt"):
+        _positive(c, key)
+    _positive(c, "sensor_noise", allow_zero=True)
+    ratio = c["sample_dt"] / c["control_dt"]
+    if abs(ratio - round(ratio)) > 1e-6 * ratio or round(ratio) < 1:
+        raise ValueError(f"sample_dt ({c['sample_dt']}) must be an integer multiple of control_dt ({c['control_dt']})")
+    steps = c["duration"] / c["sample_dt"]
+    if abs(steps - round(steps)) > 1e-6 * steps or round(steps) < 1:
+        raise ValueError(f"duration ({c['duration']}) must be a positive integer multiple of sample_dt ({c['sample_dt']})")
+    n_samples = int(round(steps)) + 1
+    spe = c.get("samples_per_episode")
+    if spe is None:
+        c["samples_per_episode"] = spe = n_samples - 1
+    schema.check_samples_per_episode(spe, n_samples)
+    nt = c.get("num_threads")
+    if nt is not None and (isinstance(nt, bool) or not isinstance(nt, int) or nt < 1):
+        raise ValueError(f"num_threads must be null (torch's default) or an integer >= 1, got {nt!r}")
+    if c.get("dtype") not in DTYPES:
+        raise ValueError(f"dtype must be one of {tuple(DTYPES)}, got {c.get('dtype')!r}")
+    if c.get("action_key") not in schema.ACTION_KEYS:
+        raise ValueError(f"action_key must be one of {schema.ACTION_KEYS}, got {c.get('action_key')!r}")
+    sp = c.setdefault("setpoint", {})
+    _positive(sp, "noise", allow_zero=True)
+    rho = sp.get("correlation", 0.0)
+    if not (isinstance(rho, (int, float)) and 0 <= rho < 1):
+        raise ValueError(f"setpoint.correlation must be in [0, 1), got {rho!r}")
+    frac = sp.get("fraction", 1.0)
+    if not (isinstance(frac, (int, float)) and 0 <= frac <= 1):
+        raise ValueError(f"setpoint.fraction must be in [0, 1], got {frac!r}")
+    if sp.get("hold", "offset") not in ("offset", "value"):
+        raise ValueError(f"setpoint.hold must be 'offset' or 'value', got {sp.get('hold')!r}")
+    TrajectorySetConfig.from_dict(c.get("trajectories"))
+    return c
+
+
+def make_arm(cfg: dict):
+    """``SnakeDynamics`` (float64) from ``cfg["arm"]``, ``integrator`` and ``substeps``."""
+    from snake_rl.dynamics import SnakeDynamics, SnakeParams
+
+    arm = dict(cfg.get("arm") or {})
+    params = SnakeParams(**arm)
+    return SnakeDynamics(params, dtype=torch.float64, integrator=cfg.get("integrator", "rk4"),
+                         substeps=int(cfg.get("substeps", 1)))
+
+
+def make_controller(name: str, dyn, control_dt: float, params: Optional[dict] = None):
+    """The data-generating controller ``name`` of :mod:`snake_rl.controllers` (``params``: its keyword arguments)."""
+    import snake_rl.controllers as ctl
+
+    params = dict(params or {})
+    if name == "pid":
+        params.setdefault("model", dyn)
+        return ctl.PID(dyn.n_dof, dt=control_dt, **params)
+    if name == "computed_torque":
+        return ctl.ComputedTorque(dyn, dt=control_dt, **params)
+    if name == "fwa_bpnn_pid":
+        factory = getattr(ctl, "make_fwa_bpnn_pid", None)
+        if factory is None:
+            raise ValueError("controller=fwa_bpnn_pid needs snake_rl.controllers.make_fwa_bpnn_pid, which this "
+                             "checkout lacks; use controller=pid or controller=computed_torque")
+        return factory(dyn, dt=control_dt, **params)
+    raise ValueError(f"controller must be one of {CONTROLLERS}, got {name!r}")
+
+
+def simulate(cfg) -> tuple[TensorDict, list[str], list[dict], dict]:
+    """Run the closed loops of a (validated) config; returns ``(samples, names, params, info)``.
+
+    ``samples`` has batch ``(n_rows, T)`` and the float keys of the database, in ``cfg["dtype"]``;
+    ``info`` holds timings (s) and the number of control steps.
+    """
+    from snake_rl.controllers import closed_loop
+
+    c = validate_config(cfg)
+    if c.get("num_threads"):
+        torch.set_num_threads(int(c["num_threads"]))
+    t_start = time.perf_counter()
+    dyn = make_arm(c)
+    tcfg = TrajectorySetConfig.from_dict(c.get("trajectories"))
+    trajs, names, tparams = make_trajectory_set(c["n_trajectories"], dyn.params.reach, c["duration"], c["seed"], tcfg)
+    controller = make_controller(c["controller"], dyn, c["control_dt"], c.get("controller_params"))
+    gen = torch.Generator().manual_seed(int(c["seed"]) + 1)  # noise stream, separate from the trajectory draws
+    sp = c["setpoint"]
+    setpoint_fn = None
+    if sp.get("noise", 0.0) > 0:
+        mask = torch.rand(len(trajs), generator=gen) < sp.get("fraction", 1.0)
+        if tcfg.include_circle and not sp.get("perturb_circle", False):
+            mask[0] = False
+        setpoint_fn = SetpointPerturbation(sp["noise"], sp.get("correlation", 0.0), mask, gen)
+    t_sim = time.perf_counter()
+    td = closed_loop(dyn, controller, trajs, duration=c["duration"], control_dt=c["control_dt"],
+                     sample_dt=c["sample_dt"], sensor_noise=c["sensor_noise"], setpoint_fn=setpoint_fn,
+                     generator=gen, progress=bool(c.get("progress", True)), setpoint_hold=sp.get("hold", "offset"),
+                     reach_margin=tcfg.reach_margin)
+    t_end = time.perf_counter()
+    dtype = DTYPES[c["dtype"]]
+    missing = [k for k in RECORDED if k not in td.keys()]
+    if missing:
+        raise KeyError(f"closed_loop result lacks keys {missing}; it has {sorted(td.keys())}")
+    samples = TensorDict({k: td.get(k).to(dtype) for k in RECORDED}, batch_size=td.batch_size)
+    info = {"setup_s": t_sim - t_start, "simulate_s": t_end - t_sim, "n_rows": len(trajs),
+            "control_steps": int(round(c["duration"] / c["control_dt"])),
+            "perturbed_rows": [] if setpoint_fn is None else setpoint_fn.mask.nonzero().flatten().tolist()}
+    return samples, names, tparams, info
+
+
+def build_database(cfg) -> Path:
+    """Simulate and write the database of ``cfg`` (see the module docstring); returns its path."""
+    c = validate_config(cfg)
+    out = Path(c["out"])
+    if out.exists() and not c.get("overwrite", False):  # fail before minutes of simulation
+        raise FileExistsError(f"out: {out} already exists; pass overwrite=true to replace it")
+    samples, names, tparams, info = simulate(c)
+    return write_database(
+        samples, out, samples_per_episode=c["samples_per_episode"], sample_dt=c["sample_dt"],
+        trajectory_names=names, action_key=c["action_key"], config=c, seed=c["seed"],
+        overwrite=bool(c.get("overwrite", False)),
+        extra={"trajectory_params": tparams, "timings": info},
+    )
+
+
+def _hydra_main():
+    import hydra
+
+    @hydra.main(version_base="1.3", config_path="../../conf", config_name="data_build")
+    def main(cfg) -> None:
+        t0 = time.perf_counter()
+        path = build_database(cfg)
+        print(f"wrote {path} in {time.perf_counter() - t0:.1f} s")
+
+    main()
+
+
+if __name__ == "__main__":
+    _hydra_main()
