@@ -141,21 +141,32 @@ def make_arm(cfg: dict):
 
 
 def make_controller(name: str, dyn, control_dt: float, params: Optional[dict] = None):
-    """The data-generating controller ``name`` of :mod:`snake_rl.controllers` (``params``: its keyword arguments)."""
+    """``(controller, info)``: the data-generating controller ``name`` of :mod:`snake_rl.controllers`.
+
+    ``params`` are its keyword arguments: for ``pid`` those of :class:`~snake_rl.controllers.PID`
+    (``model`` defaults to the plant), for ``computed_torque`` those of
+    :class:`~snake_rl.controllers.ComputedTorque`, for ``fwa_bpnn_pid`` those of
+    :func:`snake_rl.controllers.tuning.fwa_bpnn_pid` (``path``: a saved tuning to load, or where to
+    save a new one; the FWA tuning budget). ``info`` (JSON-ready) describes the tuning, if any.
+    """
     import snake_rl.controllers as ctl
 
     params = dict(params or {})
     if name == "pid":
         params.setdefault("model", dyn)
-        return ctl.PID(dyn.n_dof, dt=control_dt, **params)
+        return ctl.PID(dyn.n_dof, dt=control_dt, **params), {}
     if name == "computed_torque":
-        return ctl.ComputedTorque(dyn, dt=control_dt, **params)
+        return ctl.ComputedTorque(dyn, dt=control_dt, **params), {}
     if name == "fwa_bpnn_pid":
-        factory = getattr(ctl, "make_fwa_bpnn_pid", None)
-        if factory is None:
-            raise ValueError("controller=fwa_bpnn_pid needs snake_rl.controllers.make_fwa_bpnn_pid, which this "
-                             "checkout lacks; use controller=pid or controller=computed_torque")
-        return factory(dyn, dt=control_dt, **params)
+        try:
+            from snake_rl.controllers.tuning import fwa_bpnn_pid
+        except ImportError as exc:
+            raise ValueError("controller=fwa_bpnn_pid needs snake_rl.controllers.tuning.fwa_bpnn_pid, which this "
+                             "checkout lacks; use controller=pid or controller=computed_torque") from exc
+        controller, tuned = fwa_bpnn_pid(dyn, dt=control_dt, **params)
+        info = {"fwa": {k: getattr(tuned, k) for k in ("fitness", "baseline_fitness", "n_evals", "lr", "momentum")
+                        if hasattr(tuned, k)}}
+        return controller, info
     raise ValueError(f"controller must be one of {CONTROLLERS}, got {name!r}")
 
 
@@ -174,7 +185,7 @@ def simulate(cfg) -> tuple[TensorDict, list[str], list[dict], dict]:
     dyn = make_arm(c)
     tcfg = TrajectorySetConfig.from_dict(c.get("trajectories"))
     trajs, names, tparams = make_trajectory_set(c["n_trajectories"], dyn.params.reach, c["duration"], c["seed"], tcfg)
-    controller = make_controller(c["controller"], dyn, c["control_dt"], c.get("controller_params"))
+    controller, controller_info = make_controller(c["controller"], dyn, c["control_dt"], c.get("controller_params"))
     gen = torch.Generator().manual_seed(int(c["seed"]) + 1)  # noise stream, separate from the trajectory draws
     sp = c["setpoint"]
     setpoint_fn = None
@@ -194,7 +205,7 @@ def simulate(cfg) -> tuple[TensorDict, list[str], list[dict], dict]:
     if missing:
         raise KeyError(f"closed_loop result lacks keys {missing}; it has {sorted(td.keys())}")
     samples = TensorDict({k: td.get(k).to(dtype) for k in RECORDED}, batch_size=td.batch_size)
-    info = {"setup_s": t_sim - t_start, "simulate_s": t_end - t_sim, "n_rows": len(trajs),
+    info = {"controller": controller_info, "setup_s": t_sim - t_start, "simulate_s": t_end - t_sim, "n_rows": len(trajs),
             "control_steps": int(round(c["duration"] / c["control_dt"])),
             "perturbed_rows": [] if setpoint_fn is None else setpoint_fn.mask.nonzero().flatten().tolist()}
     return samples, names, tparams, info
@@ -211,7 +222,7 @@ def build_database(cfg) -> Path:
         samples, out, samples_per_episode=c["samples_per_episode"], sample_dt=c["sample_dt"],
         trajectory_names=names, action_key=c["action_key"], config=c, seed=c["seed"],
         overwrite=bool(c.get("overwrite", False)),
-        extra={"trajectory_params": tparams, "timings": info},
+        extra={"trajectory_params": tparams, "build": info},
     )
 
 

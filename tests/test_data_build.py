@@ -1,0 +1,161 @@
+"""The database build (Hydra config, real closed loops on a small arm), its report and its CLI.
+
+Sizes are tiny: a 3-link arm (0.35 m links, so that the paper circle is reachable), 6 s at a
+0.02 s control period, 1 s samples. The expected values come from the trajectory and dynamics
+modules directly, not from the build's own code path.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from hydra import compose, initialize_config_dir
+from hydra.core.global_hydra import GlobalHydra
+
+from snake_rl.data import build as build_mod
+from snake_rl.data import load_database, make_replay_buffer
+from snake_rl.data import storage as storage_mod
+from snake_rl.data.report import write_report
+from snake_rl.data.trajectory_set import make_trajectory_set
+from snake_rl.dynamics import SnakeDynamics, SnakeParams
+from snake_rl.trajectories import paper_circle
+
+CONF = Path(__file__).resolve().parents[1] / "conf"
+SMALL = ["arm.n_links=3", "arm.link_length=0.35", "control_dt=0.02", "progress=false", "controller=pid"]
+
+
+def compose_cfg(overrides):
+    GlobalHydra.instance().clear()
+    with initialize_config_dir(version_base="1.3", config_dir=str(CONF)):
+        return compose(config_name="data_build", overrides=list(overrides))
+
+
+@pytest.fixture(scope="module")
+def small_db(tmp_path_factory):
+    out = tmp_path_factory.mktemp("build") / "db"
+    cfg = compose_cfg(SMALL + [f"out={out}", "n_trajectories=2", "duration=6", "samples_per_episode=3",
+                               "sensor_noise=0.001", "setpoint.noise=0.01", "setpoint.correlation=0.5", "seed=3"])
+    torch.set_num_threads(1)
+    return build_mod.build_database(cfg), cfg
+
+
+def test_build_records_the_closed_loop(small_db):
+    path, cfg = small_db
+    db = load_database(path)
+    assert db.n_trajectories == 3 and db.n_samples == 7 and db.n_dof == 6 and db.samples_per_episode == 3
+    assert db.trajectory_names[0] == "paper_circle" and len(db.trajectory_names) == 3
+    assert db.meta["config"]["controller"] == "pid" and db.meta["seed"] == 3
+    s = db.samples
+    t = s["t"][0].to(torch.float64)
+    assert torch.equal(t, torch.arange(7, dtype=torch.float64))
+    torch.testing.assert_close(s["x_des"][0].to(torch.float64), paper_circle().positions(t), atol=1e-6, rtol=0)
+    dyn = SnakeDynamics(SnakeParams(n_links=3, link_length=0.35, link_mass=0.1))
+    torch.testing.assert_close(dyn.tip_position(s["q"].to(torch.float64)), s["x_tip"].to(torch.float64), atol=1e-5,
+                               rtol=0)
+    noise = (s["x_meas"] - s["x_tip"]).to(torch.float64)
+    assert 0.0005 < float(noise.std()) < 0.002  # sensor_noise = 0.001 m
+    # the circle is never perturbed; the varied trajectories are
+    assert torch.equal(s["x_set"][0], s["x_des"][0])
+    offsets = (s["x_set"][1:] - s["x_des"][1:]).norm(dim=-1)
+    assert bool((offsets > 0).all()) and float(offsets.mean()) < 0.05
+    # the PID tracks the unperturbed circle to well under a millimetre
+    assert float((s["x_tip"][0] - s["x_des"][0]).norm(dim=-1).max()) < 1e-3
+    tr = db.transitions
+    torch.testing.assert_close(tr["next", "reward"], -(tr["action"] - tr["desired"]).norm(dim=-1, keepdim=True))
+    torch.testing.assert_close(tr["action"].reshape(3, 6, 3), s["x_set"][:, :-1])
+    assert db.meta["extra"]["build"]["perturbed_rows"] == [1, 2]
+    rb = make_replay_buffer(db, batch_size=5, seed=0)
+    assert rb.sample()["observation"].shape == (5, 3)
+
+
+def test_report_numbers_and_figures(small_db, tmp_path):
+    path, _ = small_db
+    stats = write_report(path, tmp_path / "report")
+    db = load_database(path)
+    err = np.linalg.norm(db.samples["x_meas"][0].numpy().astype(np.float64)
+                         - db.samples["x_des"][0].numpy().astype(np.float64), axis=-1)
+    rt = stats["report_trajectory"]
+    assert rt["name"] == "paper_circle"
+    assert rt["measured"]["mean_error"] == pytest.approx(err.mean(), rel=1e-9)
+    assert rt["measured"]["error_var"] == pytest.approx(err.var(), rel=1e-6)
+    assert rt["measured"]["mse"] == pytest.approx((err ** 2).mean(), rel=1e-9)
+    saved = json.loads((tmp_path / "report" / "report.json").read_text())
+    assert saved["report_trajectory"]["measured"]["mean_error"] == pytest.approx(err.mean(), rel=1e-9)
+    assert "0.0119" in (tmp_path / "report" / "report.md").read_text()
+    for name in ("fig9_circle_3d.png", "fig10_circle_xyz.png", "errors_by_trajectory.png"):
+        data = (tmp_path / "report" / name).read_bytes()
+        assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 5000, name
+
+
+def test_build_refuses_overwrite_and_bad_config(small_db):
+    path, cfg = small_db
+    before = (path / "database.json").read_text()
+    with pytest.raises(FileExistsError, match="overwrite=true"):
+        build_mod.build_database(cfg)
+    assert (path / "database.json").read_text() == before
+    for override, match in (("controller=foo", "controller must be one of"),
+                            ("duration=6.5", "multiple of sample_dt"),
+                            ("sample_dt=0.015", "multiple of control_dt"),
+                            ("setpoint.correlation=1.0", r"setpoint.correlation must be in \[0, 1\)"),
+                            ("n_trajectories=-1", "n_trajectories must be an integer >= 0"),
+                            ("+trajectories.bogus=1", "unknown keys")):
+        with pytest.raises(ValueError, match=match):
+            build_mod.validate_config(compose_cfg(SMALL + ["out=x", override]))
+
+
+def test_interrupted_build_leaves_no_target(small_db, tmp_path, monkeypatch):
+    path, cfg = small_db
+    db = load_database(path)
+    samples = db.samples.select(*build_mod.RECORDED).clone()
+    monkeypatch.setattr(build_mod, "simulate", lambda c: (samples, db.trajectory_names, [{}] * 3, {}))
+
+    def boom(p):
+        raise RuntimeError("injected mid-build failure")
+
+    monkeypatch.setattr(storage_mod, "sha256_file", boom)
+    out = tmp_path / "db"
+    with pytest.raises(RuntimeError, match="injected"):
+        build_mod.build_database(compose_cfg(SMALL + [f"out={out}", "n_trajectories=2", "duration=6"]))
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_trajectory_set_is_seeded():
+    _, names_a, params_a = make_trajectory_set(6, reach=1.0, duration=100.0, seed=1)
+    _, names_b, params_b = make_trajectory_set(6, reach=1.0, duration=100.0, seed=1)
+    _, _, params_c = make_trajectory_set(6, reach=1.0, duration=100.0, seed=2)
+    assert names_a == names_b and params_a == params_b and params_a != params_c
+    assert names_a[0] == "paper_circle" and len(names_a) == 7
+
+
+def test_fwa_bpnn_pid_build(tmp_path):
+    pytest.importorskip("snake_rl.controllers.tuning")
+    out = tmp_path / "db"
+    cfg = compose_cfg([o for o in SMALL if not o.startswith("controller=")] + [
+        f"out={out}", "n_trajectories=0", "duration=2", "controller=fwa_bpnn_pid",
+        "+controller_params.max_evals=4", "+controller_params.duration=0.2", "+controller_params.n_fireworks=2",
+        "+controller_params.n_sparks=2"])
+    assert cfg.controller == "fwa_bpnn_pid"
+    db = load_database(build_mod.build_database(cfg))
+    assert db.meta["config"]["controller"] == "fwa_bpnn_pid" and db.trajectory_names == ["paper_circle"]
+    assert "fwa" in db.meta["extra"]["build"]["controller"]
+    assert bool(torch.isfinite(db.samples["q"]).all())
+
+
+def test_hydra_entry_point_subprocess(tmp_path):
+    out = tmp_path / "db"
+    env = dict(os.environ, OMP_NUM_THREADS="1")
+    cmd = [sys.executable, "-m", "snake_rl.data.build", f"out={out}", "n_trajectories=1", "duration=2",
+           f"hydra.run.dir={tmp_path / 'hydra'}", *SMALL]
+    res = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=300)
+    assert res.returncode == 0, res.stderr[-3000:]
+    assert f"wrote {out}" in res.stdout
+    db = load_database(out)
+    assert db.n_trajectories == 2 and db.n_samples == 3 and db.meta["config"]["duration"] == 2.0
+    assert db.trajectory_names == ["paper_circle", "random_spline"]
