@@ -35,7 +35,9 @@ def synthetic_samples(n_traj=N_TRAJ, n_samples=T, n_dof=N_DOF, dtype=torch.float
             "x_des": r(n_traj, n_samples, 3),
             "x_meas": r(n_traj, n_samples, 3),
             "x_set": r(n_traj, n_samples, 3),
+            "x_tip": r(n_traj, n_samples, 3),
             "q": r(n_traj, n_samples, n_dof),
+            "q_ref": r(n_traj, n_samples, n_dof),
             "qd": r(n_traj, n_samples, n_dof),
             "torque": r(n_traj, n_samples, n_dof),
         },
@@ -60,7 +62,7 @@ def test_round_trip_values_metadata_and_checksums(built):
     path, samples = built
     db = load_database(path)
     assert db.n_trajectories == N_TRAJ and db.n_samples == T and db.n_dof == N_DOF and db.samples_per_episode == SPE
-    for key in ("t", "x_des", "x_meas", "x_set", "q", "qd", "torque"):
+    for key in ("t", "x_des", "x_meas", "x_set", "x_tip", "q", "qd", "q_ref", "torque"):
         assert torch.equal(db.samples.get(key), samples.get(key)), key
         assert isinstance(db.samples.get(key), MemoryMappedTensor)
     meta = json.loads((path / "database.json").read_text())
