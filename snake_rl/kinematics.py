@@ -14,10 +14,11 @@ Without the null-space term (k = 0) the iteration is plain DLS; with it, the pos
 towards ``q_rest`` inside the set of postures that put the tip at the target.
 
 :class:`ReferenceTracker` turns a task-space reference (x, xd) into joint references
-sample by sample: warm-started from the previous solution it moves the posture in the null space
-by ``dt * null_rate * N (q_rest - q)``, then runs ``iters`` DLS iterations on the tip; the
-velocity reference is ``qd_ref = J# xd + N null_rate (q_rest - q_ref)`` and the acceleration
-reference is the backward difference ``(qd_ref_k - qd_ref_{k-1}) / dt`` (zero at the first sample).
+sample by sample: it predicts q_k = q_{k-1} + dt qd_{k-1} from the previous solution, then runs
+``iters`` DLS iterations on the tip target x_k; the velocity reference is
+``qd_ref = J# xd + null_rate N (q_rest - q_ref)`` (tip velocity plus a null-space pull towards the
+rest posture) and the acceleration reference is the backward difference
+``(qd_ref_k - qd_ref_{k-1}) / dt`` (zero at the first sample).
 """
 
 from __future__ import annotations
@@ -177,12 +178,12 @@ class ReferenceTracker:
             raise ValueError(f"null_rate must be >= 0 with null_rate * dt <= 1, got {null_rate!r} (dt={dt})")
         self.dyn, self.dt, self.iters, self.damping = dyn, float(dt), int(iters), float(damping)
         self.null_rate, self.q_rest_arg, self.joint_limits, self.max_step = float(null_rate), q_rest, joint_limits, max_step
-        self.q = self.qd = self.q_rest = self._J = None
+        self.q = self.qd = self.q_rest = None
 
     def reset(self, q0: torch.Tensor) -> None:
         """Start from posture ``q0`` (..., 2n) (e.g. an IK solution of the first reference point)."""
         self.q = q0.clone()
-        self.qd = self._J = None
+        self.qd = None
         self.q_rest = q0.clone() if self.q_rest_arg is None else torch.as_tensor(self.q_rest_arg, dtype=q0.dtype, device=q0.device).expand_as(q0)
 
     def update(self, x: torch.Tensor, xd: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
@@ -191,9 +192,8 @@ class ReferenceTracker:
             raise RuntimeError("ReferenceTracker.update called before reset(q0)")
         dyn, q = self.dyn, self.q
         k = self.null_rate
-        if k:
-            N = null_projector(dyn.tip_jacobian(q) if self._J is None else self._J)
-            q = q + self.dt * k * (N @ (self.q_rest - q).unsqueeze(-1)).squeeze(-1)
+        if self.qd is not None:  # predict with the previous velocity reference (tip motion + null-space pull)
+            q = q + self.dt * self.qd
         for _ in range(self.iters):
             q = dls_step(dyn, q, x, self.damping, 0.0, None, self.joint_limits, self.max_step)
         J = dyn.tip_jacobian(q)
@@ -201,7 +201,7 @@ class ReferenceTracker:
         if k:
             qd = qd + k * (null_projector(J) @ (self.q_rest - q).unsqueeze(-1)).squeeze(-1)
         qdd = torch.zeros_like(qd) if self.qd is None else (qd - self.qd) / self.dt
-        self.q, self.qd, self._J = q, qd, J
+        self.q, self.qd = q, qd
         return q, qd, qdd
 
 

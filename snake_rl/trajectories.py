@@ -37,6 +37,8 @@ Number = Union[float, int, torch.Tensor]
 
 #: Default fraction of the arm's reach that a trajectory may use (see :meth:`Trajectory.check_reachable`).
 DEFAULT_REACH_MARGIN = 0.95
+#: Redraws per control point of :class:`RandomSpline` before it repeats the previous point.
+MAX_REDRAWS = 100
 #: Default number of time samples used by :meth:`Trajectory.check_reachable`.
 DEFAULT_CHECK_SAMPLES = 2001
 
@@ -448,8 +450,8 @@ class RandomSpline(CatmullRom):
     Control points are drawn uniformly in spherical coordinates around the base: distance in
     [r_min, r_max] (fractions of ``reach``), elevation above the horizontal plane in
     [elevation_min, elevation_max] (radians), azimuth in [0, 2 pi); consecutive points are at most
-    ``max_step`` metres apart (each new point is pulled towards its predecessor). The first
-    point is ``start`` if given.
+    ``max_step`` metres apart (a draw farther away is pulled towards its predecessor and redrawn if
+    that leaves the band). The first point is ``start`` if given.
 
     Args:
         duration: seconds (> 0); the spline has ceil(duration / knot_dt) + 1 knots.
@@ -476,21 +478,31 @@ class RandomSpline(CatmullRom):
         g = torch.Generator().manual_seed(int(seed))
         k = int(math.ceil(duration / knot_dt)) + 1
 
-        def rand(n, lo, hi):
-            return lo + (hi - lo) * torch.rand(n, generator=g, dtype=torch.float64)
+        def draw() -> torch.Tensor:
+            r, el, az = (lo + (hi - lo) * float(torch.rand(1, generator=g, dtype=torch.float64))
+                         for lo, hi in ((r_min * reach, r_max * reach), (elevation_min, elevation_max), (0.0, 2 * math.pi)))
+            return torch.tensor([r * math.cos(el) * math.cos(az), r * math.sin(el), -r * math.cos(el) * math.sin(az)],
+                                dtype=torch.float64)
 
-        r = rand(k, r_min * reach, r_max * reach)
-        el = rand(k, elevation_min, elevation_max)
-        az = rand(k, 0.0, 2 * math.pi)
-        pts = torch.stack([r * el.cos() * az.cos(), r * el.sin(), -r * el.cos() * az.sin()], -1)
-        if start is not None:
-            pts[0] = _vec3("start", start)
-        for i in range(1, k):  # limit the step, keep the distance band
-            d = pts[i] - pts[i - 1]
-            if float(d.norm()) > max_step:
-                pts[i] = pts[i - 1] + d * (max_step / d.norm())
-                rad = pts[i].norm().clamp(r_min * reach, r_max * reach)
-                pts[i] = pts[i] * rad / pts[i].norm()
+        def inside(p: torch.Tensor) -> bool:
+            r = float(p.norm())
+            el = math.asin(max(-1.0, min(1.0, float(p[1]) / max(r, 1e-12))))
+            tol = 1e-9
+            return r_min * reach - tol <= r <= r_max * reach + tol and elevation_min - tol <= el <= elevation_max + tol
+
+        pts = [draw() if start is None else _vec3("start", start).clone()]
+        for _ in range(1, k):  # each next point: a draw pulled to within max_step, redrawn until it is in the band
+            nxt = pts[-1]
+            for _ in range(MAX_REDRAWS):
+                cand = draw()
+                d = cand - pts[-1]
+                if float(d.norm()) > max_step:
+                    cand = pts[-1] + d * (max_step / float(d.norm()))
+                if inside(cand):
+                    nxt = cand
+                    break
+            pts.append(nxt)
+        pts = torch.stack(pts)
         super().__init__(pts, knot_dt)
         self.seed = int(seed)
 
