@@ -1,3 +1,14 @@
 """snake_rl: learning controllers for snake (hyper-redundant) manipulators."""
 
 __version__ = "0.1.0"
+
+
+def _register_gym_envs() -> None:
+    """Register the Gymnasium id ``snake_rl/SnakeArm-v0`` (entry point loaded by gym.make only)."""
+    from gymnasium.envs.registration import register, registry
+
+    if "snake_rl/SnakeArm-v0" not in registry:
+        register(id="snake_rl/SnakeArm-v0", entry_point="snake_rl.gym_env:SnakeArmEnv", max_episode_steps=200)
+
+
+_register_gym_envs()

@@ -1,0 +1,219 @@
+"""Options of the snake-arm task, shared by :class:`~snake_rl.envs.SnakeEnv` (TorchRL) and the
+Gymnasium env ``snake_rl/SnakeArm-v0``; validated on construction (a ``ValueError`` names the option
+and its allowed range).
+
+Defaults reproduce the paper's 2-link experiment (Appl. Sci. 11, 8146, Section 3): dt = 0.05 s,
+200 steps (10 s), target q = 0, torques bounded by 5 N m, reward weights 7 (angles) and 1 (speeds).
+
+Why ``link_length = 0.3`` m and ``link_mass = 0.5`` kg: with point masses at the link centres
+(Lc = a / 2) the largest gravity torque of the 2-link arm is at the first pitch joint with the arm
+stretched horizontally, ``g (m1 Lc1 + m2 (a1 + Lc2)) = 9.81 * 0.5 * (0.15 + 0.45) = 2.943 N m``
+(second pitch joint: ``g m2 Lc2 = 0.736 N m``; yaw joints at most the same 0.736 N m). With the
+paper's 1 N m disturbance added the worst case is 3.943 N m, still 1.057 N m (21 %) below
+``tau_max = 5 N m``: the arm can hold every pose, disturbed or not. The same defaults do NOT
+suit 10 links (first pitch joint: ``4.905 * sum_i (0.3 (i - 1) + 0.15) = 73.6 N m``): raise
+``tau_max`` or lower ``link_mass`` there (see ``docs/environment.md`` for the command that
+prints these numbers).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+from typing import Any, Optional, Sequence, Union
+
+from snake_rl.dynamics import INTEGRATORS, KINEMATICS
+
+DISTURBANCES = ("none", "constant", "gaussian", "steps")
+EXTRA_OBS = ("q_target", "tip", "tip_target", "mass_scale", "length_scale")
+
+FloatOrSeq = Union[float, Sequence[float]]
+Range = Sequence[Any]  # (lo, hi); lo and hi each a float or one value per entry
+
+
+def _is_number(v: Any) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+
+def _check_float(name: str, v: Any, *, low: float = -math.inf, strict: bool = False) -> float:
+    ok = _is_number(v) and math.isfinite(v) and (v > low if strict else v >= low)
+    if not ok:
+        rel = ">" if strict else ">="
+        bound = f" and {rel} {low}" if low != -math.inf else ""
+        raise ValueError(f"{name} must be a finite float{bound}, got {v!r}")
+    return float(v)
+
+
+def _check_int(name: str, v: Any, *, low: int) -> int:
+    if isinstance(v, bool) or not isinstance(v, int) or v < low:
+        raise ValueError(f"{name} must be an integer >= {low}, got {v!r}")
+    return int(v)
+
+
+def _check_vec(name: str, v: Any, size: int, *, low: float = -math.inf, strict: bool = False) -> tuple:
+    """A float or ``size`` floats, each finite and above ``low``; returned as a ``size``-tuple."""
+    if _is_number(v):
+        values = [v] * size
+    else:
+        try:
+            values = list(v)
+        except TypeError:
+            raise ValueError(f"{name} must be a float or a sequence of {size} floats, got {v!r}") from None
+        if len(values) != size:
+            raise ValueError(f"{name} must be a float or {size} floats (one per coordinate), got {len(values)}")
+    return tuple(_check_float(name, x, low=low, strict=strict) for x in values)
+
+
+def _check_range(name: str, v: Any, size: int, *, low: float = -math.inf, strict: bool = False) -> tuple:
+    """``(lo, hi)`` with lo <= hi elementwise; lo, hi each a float or ``size`` floats."""
+    try:
+        pair = list(v)
+    except TypeError:
+        raise ValueError(f"{name} must be a pair (lo, hi), got {v!r}") from None
+    if len(pair) != 2:
+        raise ValueError(f"{name} must be a pair (lo, hi), got {v!r}")
+    lo = _check_vec(f"{name}[0]", pair[0], size, low=low, strict=strict)
+    hi = _check_vec(f"{name}[1]", pair[1], size, low=low, strict=strict)
+    if any(a > b for a, b in zip(lo, hi)):
+        raise ValueError(f"{name} must satisfy lo <= hi, got {v!r}")
+    return lo, hi
+
+
+@dataclass(frozen=True)
+class SnakeArmConfig:
+    """Every option of the snake-arm task (keyword arguments of ``SnakeEnv`` and ``SnakeArm-v0``).
+
+    Task:
+        n_links: number of links N (>= 1); 2N joint coordinates q = [alpha_1, beta_1, ...].
+        dt: control period in s (> 0); the paper: 0.05.
+        max_steps: steps per episode before ``truncated`` (>= 1), or ``None`` for no limit
+            (the Gymnasium env always uses ``None`` and truncates through ``max_episode_steps``).
+        tau_max: torque bound in N m (> 0), a float or 2N values; actions are clipped to it.
+        q_target: target joint angles, a float or 2N values (rad).
+        q_target_range: ``None`` (fixed ``q_target``) or ``(lo, hi)``: a new uniform target per env
+            at every reset (lo, hi floats or 2N values).
+        w_q, w_qd, w_tau: reward weights (>= 0); reward = -(w_q |q - q_target|^2 + w_qd |qd|^2
+            + w_tau |tau|^2) on the state reached by the step and the applied (clipped) torque.
+        init_q_range, init_qd_range: ``(lo, hi)`` of the uniform initial q (rad) and qd (rad/s),
+            lo, hi floats or 2N values.
+        qd_max: divergence bound on |qd| in rad/s (> 0): a larger speed, or a non-finite state,
+            terminates the env with ``diverged = True``.
+        divergence_penalty: subtracted from the reward on a diverging step (>= 0).
+        extra_obs: names from :data:`EXTRA_OBS` written as their own keys AND appended, in this
+            order, to ``observation`` (default ``()``: observation = concat(q, qd), 4N values).
+            ``q_target`` (2N), ``tip`` (3: tip position), ``tip_target`` (3: tip position at
+            q_target), ``mass_scale`` (N), ``length_scale`` (N).
+    Physics (passed to :class:`~snake_rl.dynamics.SnakeParams` / ``SnakeDynamics``):
+        link_length (0.3 m), link_mass (0.5 kg), gravity (9.81), armature (1e-3 kg m^2),
+        damping (0 N m s/rad), kinematics (``"rigid"`` | ``"paper"``), integrator
+        (``"rk4"`` | ``"semi_implicit_euler"``), substeps (5: integrator steps per control step).
+    Disturbance (an additive joint torque, written to the key ``disturbance``):
+        disturbance: ``"none"``; ``"constant"`` (``disturbance_scale`` on every coordinate, the
+            paper's disturbed run is ``"constant"`` with scale 1); ``"gaussian"`` (a fresh
+            N(0, scale^2) draw every step); ``"steps"`` (piecewise constant: a uniform draw in
+            [-scale, scale] held for ``disturbance_hold`` steps).
+        disturbance_scale: N m (>= 0), a float or 2N values.
+        disturbance_hold: steps between draws for ``"steps"`` (>= 1).
+    Model uncertainty (per env and per link, resampled at reset; default (1, 1): none):
+        mass_scale_range, length_scale_range: ``(lo, hi)`` with 0 < lo <= hi, floats or N values.
+    """
+
+    n_links: int = 2
+    dt: float = 0.05
+    max_steps: Optional[int] = 200
+    tau_max: FloatOrSeq = 5.0
+    q_target: FloatOrSeq = 0.0
+    q_target_range: Optional[Range] = None
+    w_q: float = 7.0
+    w_qd: float = 1.0
+    w_tau: float = 0.0
+    init_q_range: Range = (-1.0, 1.0)
+    init_qd_range: Range = (0.0, 0.0)
+    qd_max: float = 100.0
+    divergence_penalty: float = 0.0
+    extra_obs: Sequence[str] = ()
+    link_length: FloatOrSeq = 0.3
+    link_mass: FloatOrSeq = 0.5
+    gravity: float = 9.81
+    armature: FloatOrSeq = 1e-3
+    damping: FloatOrSeq = 0.0
+    kinematics: str = "rigid"
+    integrator: str = "rk4"
+    substeps: int = 5
+    disturbance: str = "none"
+    disturbance_scale: FloatOrSeq = 1.0
+    disturbance_hold: int = 20
+    mass_scale_range: Range = (1.0, 1.0)
+    length_scale_range: Range = (1.0, 1.0)
+
+    def __post_init__(self) -> None:
+        set_ = object.__setattr__
+        n = _check_int("n_links", self.n_links, low=1)
+        nd = 2 * n
+        set_(self, "dt", _check_float("dt", self.dt, low=0.0, strict=True))
+        if self.max_steps is not None:
+            set_(self, "max_steps", _check_int("max_steps", self.max_steps, low=1))
+        set_(self, "tau_max", _check_vec("tau_max", self.tau_max, nd, low=0.0, strict=True))
+        set_(self, "q_target", _check_vec("q_target", self.q_target, nd))
+        if self.q_target_range is not None:
+            set_(self, "q_target_range", _check_range("q_target_range", self.q_target_range, nd))
+        for w in ("w_q", "w_qd", "w_tau", "divergence_penalty"):
+            set_(self, w, _check_float(w, getattr(self, w), low=0.0))
+        set_(self, "init_q_range", _check_range("init_q_range", self.init_q_range, nd))
+        set_(self, "init_qd_range", _check_range("init_qd_range", self.init_qd_range, nd))
+        set_(self, "qd_max", _check_float("qd_max", self.qd_max, low=0.0, strict=True))
+        extra = (self.extra_obs,) if isinstance(self.extra_obs, str) else tuple(self.extra_obs)
+        for name in extra:
+            if name not in EXTRA_OBS:
+                raise ValueError(f"extra_obs entries must be among {EXTRA_OBS}, got {name!r}")
+        if len(set(extra)) != len(extra):
+            raise ValueError(f"extra_obs must not repeat a name, got {extra!r}")
+        set_(self, "extra_obs", extra)
+        if self.integrator not in INTEGRATORS:
+            raise ValueError(f"integrator must be one of {INTEGRATORS}, got {self.integrator!r}")
+        if self.kinematics not in KINEMATICS:
+            raise ValueError(f"kinematics must be one of {KINEMATICS}, got {self.kinematics!r}")
+        set_(self, "substeps", _check_int("substeps", self.substeps, low=1))
+        if self.disturbance not in DISTURBANCES:
+            raise ValueError(f"disturbance must be one of {DISTURBANCES}, got {self.disturbance!r}")
+        set_(self, "disturbance_scale", _check_vec("disturbance_scale", self.disturbance_scale, nd, low=0.0))
+        set_(self, "disturbance_hold", _check_int("disturbance_hold", self.disturbance_hold, low=1))
+        for r in ("mass_scale_range", "length_scale_range"):
+            set_(self, r, _check_range(r, getattr(self, r), n, low=0.0, strict=True))
+        # the physics options are validated by SnakeParams (link_length, link_mass, gravity, ...)
+        self.params()
+
+    @property
+    def n_dof(self) -> int:
+        return 2 * self.n_links
+
+    def params(self):
+        """The :class:`~snake_rl.dynamics.SnakeParams` of these options."""
+        from snake_rl.dynamics import SnakeParams
+
+        return SnakeParams(
+            n_links=self.n_links,
+            link_length=self.link_length,
+            link_mass=self.link_mass,
+            gravity=self.gravity,
+            armature=self.armature,
+            damping=self.damping,
+            kinematics=self.kinematics,
+        )
+
+    @property
+    def randomizes_model(self) -> bool:
+        """Whether masses or lengths are resampled per env (a range wider than (1, 1))."""
+        return any(
+            any(x != 1.0 for x in lo + hi) for lo, hi in (self.mass_scale_range, self.length_scale_range)
+        )
+
+    def obs_sizes(self) -> dict[str, int]:
+        """Sizes of the observation keys, in the order they are concatenated into ``observation``."""
+        n, nd = self.n_links, 2 * self.n_links
+        size = {"q_target": nd, "tip": 3, "tip_target": 3, "mass_scale": n, "length_scale": n}
+        return {"q": nd, "qd": nd, **{k: size[k] for k in self.extra_obs}}
+
+    @classmethod
+    def option_names(cls) -> tuple[str, ...]:
+        return tuple(f.name for f in fields(cls))
