@@ -19,9 +19,11 @@ An env kind can also register a range check with :func:`register_env_validator`.
 
 from __future__ import annotations
 
+import dataclasses
 import math
+import os
 from dataclasses import dataclass, field
-from typing import Any, Callable, Dict, List, Optional
+from typing import Any, Callable, Dict, List, Optional, Sequence
 
 from hydra.core.config_store import ConfigStore
 from omegaconf import MISSING, DictConfig, OmegaConf
@@ -301,12 +303,28 @@ def _validate_snake_arm(env: DictConfig) -> None:
 register_env_validator("snake_arm", _validate_snake_arm)
 
 
-def validate(cfg: DictConfig) -> DictConfig:
-    """Check ranges and cross-field rules of a composed config; raise :class:`ConfigError`.
+def _check_schema(node: Any, path: str) -> None:
+    """Unknown keys that Hydra's ``+key=value`` appended despite the schema (it opens the struct)."""
+    if not isinstance(node, DictConfig):
+        return
+    schema = OmegaConf.get_type(node)
+    if dataclasses.is_dataclass(schema):
+        allowed = {f.name for f in dataclasses.fields(schema)}
+        for key in node.keys():
+            full = f"{path}{key}"
+            _need(key in allowed, full, f"a field of {schema.__name__} (one of {sorted(allowed)})", "an unknown key")
+    for key in node.keys():
+        if key != "extra":  # env.extra: free SnakeEnv options, checked by the env kind
+            _check_schema(node._get_node(key), f"{path}{key}.")
 
-    Types and unknown keys are already checked by the structured schema at composition.
-    Returns ``cfg`` so it can be chained.
+
+def validate(cfg: DictConfig) -> DictConfig:
+    """Check keys, ranges and cross-field rules of a composed config; raise :class:`ConfigError`.
+
+    Types and unknown keys are checked by the structured schema at composition; keys appended
+    with ``+key=value`` (which Hydra lets through) are refused here. Returns ``cfg``.
     """
+    _check_schema(cfg, "")
     _need(isinstance(cfg.seed, int) and 0 <= cfg.seed < 2**32, "seed", "an integer in [0, 2**32)", cfg.seed)
     dev = str(cfg.device)
     _need(dev == "cpu" or dev == "cuda" or dev.startswith("cuda:") or dev == "mps", "device", "cpu, cuda, cuda:N or mps", dev)
@@ -365,6 +383,20 @@ def validate(cfg: DictConfig) -> DictConfig:
     if t.offline:
         _need(a.name == "td3bc", "train.offline", "used with agent=td3bc (offline learning)", f"agent.name={a.name}")
     return cfg
+
+
+CONF_DIR = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "conf")
+
+
+def compose(overrides: Sequence[str] = (), config_name: str = "config") -> DictConfig:
+    """Compose ``conf/<config_name>.yaml`` with Hydra overrides, outside ``@hydra.main``
+    (tests, notebooks); the ``hydra`` node is dropped. Not validated: call :func:`validate`."""
+    from hydra import compose as hydra_compose, initialize_config_dir
+    from hydra.core.global_hydra import GlobalHydra
+
+    GlobalHydra.instance().clear()
+    with initialize_config_dir(version_base="1.3", config_dir=CONF_DIR):
+        return hydra_compose(config_name=config_name, overrides=list(overrides))
 
 
 def to_container(cfg: DictConfig) -> dict:

@@ -1,0 +1,101 @@
+"""Tiny training runs: outputs of a model-based run, the budget and stop rules, offline TD3+BC,
+wandb offline, and a two-job joblib sweep through the CLI."""
+
+import csv
+import glob
+import os
+import subprocess
+import sys
+
+import pytest
+import torch
+
+from snake_rl.config import CONF_DIR, compose
+from snake_rl.training import train
+from snake_rl.training.envs import make_env, register_offline_data
+from snake_rl.training.logging import METRICS_COLUMNS, read_csv
+
+REPO = os.path.dirname(CONF_DIR)
+# a small, gentle arm task: short episodes, weak torques, starts near the target
+TINY = ["env.max_steps=8", "env.tau_max=0.5", "env.init_q_range=[-0.2,0.2]", "train.num_envs=2",
+        "train.updates_per_batch=3", "train.warmup_frames=8", "agent.batch_size=8", "buffer.capacity=512",
+        "train.eval_envs=2", "train.progress=false", "network.critic_obs_layers=[16,24]",
+        "network.critic_action_layer=24", "network.actor_layers=[16,24]"]
+
+
+def _rows(path):
+    with open(path, newline="") as fh:
+        return list(csv.DictReader(fh))
+
+
+def test_model_based_run_writes_all_outputs(tmp_path):
+    cfg = compose(["+experiment=model_based", *TINY, "train.episodes=6", "train.eval_at=[0,3]",
+                   "train.checkpoint_every=4"])
+    summary = train(cfg, str(tmp_path))
+    rows = _rows(tmp_path / "metrics.csv")
+    assert list(rows[0]) == list(METRICS_COLUMNS)
+    assert [int(r["episode"]) for r in rows] == [1, 2, 3, 4, 5, 6]  # exactly the budget
+    m = read_csv(tmp_path / "metrics.csv")
+    assert all(1 <= r["episode_steps"] <= 8 for r in m)
+    # average_reward is the trailing mean over avg_window = 5 episodes
+    rewards = [r["episode_reward"] for r in m]
+    assert m[5]["average_reward"] == pytest.approx(sum(rewards[1:6]) / 5, rel=1e-9)
+    ev = read_csv(tmp_path / "eval.csv")
+    assert [(r["episode"], r["requested"]) for r in ev] == [(0, 0), (4, 3), (6, 6)]  # eval_at + final
+    assert {"eval_reward", "final_q", "final_qd", "settling_time", "settled_frac"} <= set(ev[0])
+    assert all(0 <= r["settling_time"] <= 8 * 0.05 + 1e-9 for r in ev)
+    for name in ("training_curves.png", "losses.png", "eval.png"):
+        assert (tmp_path / name).stat().st_size > 1000
+    ck = torch.load(tmp_path / "checkpoints" / "last.pt", weights_only=False)
+    assert ck["loop"]["episodes"] == 6 and ck["agent"]["n_updates"] == summary["updates"] > 0
+    assert ck["buffer"]["data"].shape[0] == summary["frames"]
+    assert not glob.glob(str(tmp_path / "checkpoints" / "*.tmp*"))
+    assert (tmp_path / "summary.json").exists() and summary["episodes"] == 6
+
+
+def test_stop_reward_rule_stops_at_the_first_good_episode(tmp_path):
+    cfg = compose([*TINY, "train.episodes=10", "train.stop_reward=-1e12", "train.eval_at=[]",
+                   "train.plots=false"])
+    summary = train(cfg, str(tmp_path))
+    assert summary["stopped_by_reward"] and summary["episodes"] == 1
+    assert len(_rows(tmp_path / "metrics.csv")) == 1
+
+
+def _random_transitions(cfg, device):
+    env = make_env(cfg, 4, device, seed=123)
+    with torch.no_grad():
+        td = env.rollout(cfg.env.max_steps, break_when_any_done=False)  # random actions
+    return td.reshape(-1)
+
+
+def test_offline_td3bc_learns_from_a_registered_data_set(tmp_path):
+    register_offline_data("snake_arm", _random_transitions)
+    cfg = compose([*TINY, "agent=td3bc", "train.offline=true", "train.episodes=2", "train.updates_per_episode=4",
+                   "train.eval_at=[]", "train.plots=false", "agent.batch_size=16"])
+    summary = train(cfg, str(tmp_path))
+    rows = read_csv(tmp_path / "metrics.csv")
+    assert [r["env_index"] for r in rows] == [-1, -1]
+    assert summary["updates"] == 8 and all(r["episode_steps"] == 8 for r in rows)
+
+
+def test_wandb_offline_run_is_created_and_finished(tmp_path, monkeypatch):
+    import wandb
+
+    monkeypatch.setenv("WANDB_MODE", "offline")
+    monkeypatch.setenv("WANDB_SILENT", "true")
+    cfg = compose([*TINY, "logger=wandb", "train.episodes=2", "train.eval_at=[]", "train.plots=false"])
+    train(cfg, str(tmp_path))
+    runs = glob.glob(str(tmp_path / "wandb" / "offline-run-*"))
+    assert len(runs) == 1 and glob.glob(os.path.join(runs[0], "*.wandb"))
+    assert wandb.run is None  # finished
+
+
+def test_joblib_two_job_sweep(tmp_path):
+    sweep = tmp_path / "sweep"
+    cmd = [sys.executable, "-m", "snake_rl.train", "-m", "hydra/launcher=joblib", "hydra.launcher.n_jobs=2",
+           "seed=0,1", "train.episodes=2", "train.eval_at=[]", "train.plots=false", f"hydra.sweep.dir={sweep}", *TINY]
+    proc = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    r0, r1 = (read_csv(sweep / str(i) / "metrics.csv") for i in (0, 1))
+    assert len(r0) == len(r1) == 2
+    assert r0[0]["episode_reward"] != r1[0]["episode_reward"]  # different seeds, different runs
