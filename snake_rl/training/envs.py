@@ -28,8 +28,6 @@ from typing import Callable, Dict, Optional
 import torch
 from torchrl.envs import Compose, EnvBase, InitTracker, RewardSum, TransformedEnv
 
-from snake_rl.config import snake_arm_options
-
 EnvFactory = Callable[..., EnvBase]
 
 
@@ -107,7 +105,8 @@ def generators(env: EnvBase) -> Dict[str, torch.Generator]:
 
 # ----------------------------------------------------------------------------- snake_arm
 def _snake_arm_factory(env_cfg, batch_size: int, device: torch.device, seed: Optional[int]) -> EnvBase:
-    from snake_rl.envs import SnakeEnv
+    from snake_rl.config import snake_arm_options  # lazy: snake_rl.config imports the env-kind modules,
+    from snake_rl.envs import SnakeEnv  # which import this module
 
     dtype = {"float32": torch.float32, "float64": torch.float64}[env_cfg.dtype]
     return SnakeEnv(batch_size=[batch_size], device=device, dtype=dtype, seed=seed, **snake_arm_options(env_cfg))
