@@ -20,9 +20,29 @@ from __future__ import annotations
 
 from typing import Sequence, Union
 
+import numpy as np
 import torch
 
 Scalar = Union[torch.Tensor, float]
+
+#: below this many elements eager CPU sin/cos go through NumPy, which stays on the calling
+#: thread: torch's transcendental kernels open a thread-pool region even for tiny tensors,
+#: and that costs a scheduler time slice (~10 ms, measured here) when the cores are busy.
+SERIAL_TRIG_NUMEL = 1 << 16
+
+
+def sincos(q: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """(sin q, cos q); the same values either way, through NumPy for small eager CPU tensors."""
+    if (
+        q.device.type == "cpu"
+        and q.numel() < SERIAL_TRIG_NUMEL
+        and not q.requires_grad
+        and not torch.compiler.is_compiling()
+        and q.dtype in (torch.float32, torch.float64)
+    ):
+        x = q.numpy()
+        return torch.from_numpy(np.asarray(np.sin(x))), torch.from_numpy(np.asarray(np.cos(x)))
+    return torch.sin(q), torch.cos(q)
 
 
 # ------------------------------------------------------------------ scalar helpers that fold Python constants
@@ -182,21 +202,25 @@ def rigid_forward_dynamics(
     """qdd of the rigid chain by the articulated-body algorithm, coordinates first.
 
     Args:
-        q, qd, tau: ``(2n, *batch)`` tensors (coordinate index first), same shape.
+        q, qd, tau: ``(2n, *batch)`` tensors (coordinate index first), or sequences of 2n
+            tensors of the batch shape.
         lengths, masses: n per-link values, each a Python float or a tensor broadcasting
             against ``batch`` (per-env model scaling); or one tensor ``(..., n)``.
         armature, damping: 2n per-coordinate values (floats or tensors), or one tensor ``(2n,)``.
         gravity: g; gravity acts along -y.
 
     Returns:
-        ``(2n, *batch)``: H^-1 (tau - C qd - G - D qd).
+        a list of 2n tensors of the batch shape: H^-1 (tau - C qd - G - D qd).
     """
     lengths, masses, armature, damping = (
         x.unbind(-1) if torch.is_tensor(x) else x for x in (lengths, masses, armature, damping)
     )
     n = len(lengths)
-    qds, taus = qd.unbind(0), tau.unbind(0)
-    cos, sin = torch.cos(q).unbind(0), torch.sin(q).unbind(0)
+    if torch.is_tensor(q):
+        sin, cos = (x.unbind(0) for x in sincos(q))
+    else:
+        sin, cos = zip(*(sincos(x) for x in q))
+    qds, taus = (x.unbind(0) if torch.is_tensor(x) else x for x in (qd, tau))
 
     # ---- pass 1, base to tip: axes, positions, velocities, velocity-product accelerations, bias forces
     X, Y, Z = (1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0)  # columns of R_{i-1}
@@ -278,4 +302,4 @@ def rigid_forward_dynamics(
         if i < n - 1:
             S_a, S_b = L["S"]
             a = tuple(tuple(_fma(_fma(x, qa, sa), qb, sb) for x, sa, sb in zip(A_, SA, SB)) for A_, SA, SB in zip(a, S_a, S_b))
-    return torch.stack(qdd, 0)
+    return qdd

@@ -17,20 +17,19 @@ for H (a 2n x 2n sum over n links) and n^2 for the bias; the paper model's forwa
 uses a batched Cholesky solve.
 
 The rigid model's :meth:`SnakeDynamics.forward_dynamics` and :meth:`SnakeDynamics.step` use the
-O(n) articulated-body algorithm of :mod:`snake_rl.dynamics.aba` instead, in a coordinates-first
-layout ``(2n, *batch)`` kept through the whole integrator step; with ``compile=True`` that
-function goes through ``torch.compile`` (one fused loop over the batch; falls back to eager,
-with a warning, if compilation fails).
+O(n) articulated-body algorithm of :mod:`snake_rl.dynamics.aba` instead, through
+:mod:`snake_rl.dynamics.fast` (per-coordinate layout kept through the whole integrator step;
+with ``compile=True`` one ``torch.compile`` graph per RK4 stage, falling back to eager, with a
+warning, if compilation fails).
 """
 
 from __future__ import annotations
 
-import warnings
-from typing import Callable, NamedTuple, Optional
+from typing import NamedTuple, Optional
 
 import torch
 
-from snake_rl.dynamics.aba import rigid_forward_dynamics
+from snake_rl.dynamics.fast import RigidFastPath
 from snake_rl.dynamics.params import SnakeParams
 
 INTEGRATORS = ("rk4", "semi_implicit_euler")
@@ -102,7 +101,7 @@ class SnakeDynamics:
         if not isinstance(compile, bool):
             raise ValueError(f"compile must be a bool, got {compile!r}")
         self.compile = compile
-        self._compiled: Optional[Callable] = None
+        self._fast = RigidFastPath(compile=compile)  # shared by scaled() copies, with its compiled graph
 
     # ------------------------------------------------------------------ parameters
     def scaled(self, length_scale: torch.Tensor | float = 1.0, mass_scale: torch.Tensor | float = 1.0) -> "SnakeDynamics":
@@ -236,33 +235,11 @@ class SnakeDynamics:
         st = self._chain(q, qd)
         return self._bias(st, q.shape[:-1])
 
-    # ------------------------------------------------------------------ rigid fast path (coordinates first)
-    def _aba_rows(self, q: torch.Tensor, qd: torch.Tensor, tau: torch.Tensor) -> torch.Tensor:
-        """Articulated-body qdd for ``(2n, *batch)`` tensors (rigid model only)."""
-        if self.compile and self._compiled is not False:
-            if self._compiled is None:
-                self._compiled = torch.compile(rigid_forward_dynamics)
-            try:
-                return self._compiled(q, qd, tau, self.lengths, self.masses, self.armature, self.damping, self.g)
-            except Exception as exc:  # any compiler failure: stay correct, eager from now on
-                warnings.warn(f"torch.compile of the snake dynamics failed ({exc!r}); using eager", RuntimeWarning)
-                self._compiled = False
-        # eager: Python floats where the values are shared by the batch, so that the helpers fold them
-        as_rows = lambda x: x.tolist() if x.dim() == 1 else x  # noqa: E731
-        return rigid_forward_dynamics(
-            q, qd, tau, as_rows(self.lengths), as_rows(self.masses), self.armature.tolist(), self.damping.tolist(), self.g
-        )
-
-    @staticmethod
-    def _rows(x: torch.Tensor, batch: torch.Size) -> torch.Tensor:
-        return x.expand(*batch, x.shape[-1]).movedim(-1, 0).contiguous()
-
     def forward_dynamics(self, q: torch.Tensor, qd: torch.Tensor, tau: torch.Tensor) -> torch.Tensor:
         """qdd = H^-1 (tau - bias - D qd), ``(..., 2n)``."""
         batch = torch.broadcast_shapes(q.shape[:-1], qd.shape[:-1], tau.shape[:-1])
         if self.params.kinematics == "rigid":
-            rows = [self._rows(x, batch) for x in (q, qd, tau)]
-            return self._aba_rows(*rows).movedim(0, -1)
+            return self._fast.forward_dynamics(self, q, qd, tau)
         q, qd, tau = q.expand(*batch, -1), qd.expand(*batch, -1), tau.expand(*batch, -1)
         st = self._chain(q, qd)
         H = self._mass_matrix(st, batch)
@@ -294,20 +271,15 @@ class SnakeDynamics:
         if not (isinstance(dt, (int, float)) and dt > 0 and dt == dt and dt != float("inf")):
             raise ValueError(f"dt must be a finite float > 0, got {dt!r}")
         h = float(dt) / self.substeps
+        if self.params.kinematics == "rigid":
+            return self._fast.step(self, q, qd, tau, h, self.substeps, self.integrator)
         f = self.forward_dynamics
-        rigid = self.params.kinematics == "rigid"
-        if rigid:  # keep the coordinates-first layout through all stages and substeps
-            batch = torch.broadcast_shapes(q.shape[:-1], qd.shape[:-1], tau.shape[:-1])
-            q, qd, tau = (self._rows(x, batch) for x in (q, qd, tau))
-            f = self._aba_rows
         for _ in range(self.substeps):
             if self.integrator == "rk4":
                 q, qd = self._rk4(f, q, qd, tau, h)
             else:
                 qd = qd + h * f(q, qd, tau)
                 q = q + h * qd
-        if rigid:
-            q, qd = q.movedim(0, -1).contiguous(), qd.movedim(0, -1).contiguous()
         return q, qd
 
     @staticmethod

@@ -1,0 +1,209 @@
+#!/usr/bin/env python
+"""Throughput of the snake dynamics and env, against MuJoCo on the same model, in one run.
+
+Rows: n_links x batch x dtype. Columns, in environment steps per second (batch x steps / s):
+
+* ``step``: ``SnakeDynamics.step`` (RK4 unless ``--integrator``, eager);
+* ``step+c``: the same with ``SnakeDynamics(compile=True)`` (torch.compile; its one-off warm-up
+  is printed separately and not counted);
+* ``env.step`` / ``env.rollout``: through ``snake_rl.envs.SnakeEnv`` (``substeps=1``, same dt),
+  ``env.rollout`` with the env's random policy;
+* ``mujoco``: ``mujoco.rollout`` of the same chain (``snake_rl.dynamics.mjcf``: two hinges per
+  body, point masses, native armature, RK4, same dt, float64, ``--threads`` threads);
+* ``x``: our throughput over MuJoCo's, measured in the same run, each number the best of
+  ``--repeats`` interleaved tries (the machine may be shared: ratios are what to compare).
+
+Examples::
+
+    python scripts/bench_env.py --quick                  # n=10, batch 64 and 4096, float32
+    python scripts/bench_env.py                          # the full table
+    python scripts/bench_env.py --markdown table.md      # also write the table as markdown
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from typing import Callable, Optional
+
+import numpy as np
+import torch
+
+from snake_rl.dynamics import SnakeDynamics, SnakeParams
+
+DTYPES = {"float32": torch.float32, "float64": torch.float64}
+
+
+def parse_args(argv=None) -> argparse.Namespace:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--n-links", type=int, nargs="+", default=[2, 10])
+    ap.add_argument("--batch", type=int, nargs="+", default=[1, 64, 1024, 4096])
+    ap.add_argument("--dtype", choices=sorted(DTYPES), nargs="+", default=["float32", "float64"])
+    ap.add_argument("--dt", type=float, default=0.005, help="time step in s (default 0.005)")
+    ap.add_argument("--integrator", choices=["rk4", "semi_implicit_euler"], default="rk4")
+    ap.add_argument("--threads", type=int, default=2, help="torch and MuJoCo threads (default 2)")
+    ap.add_argument("--repeats", type=int, default=5, help="best of this many interleaved tries (default 5)")
+    ap.add_argument("--env-steps", type=int, default=20000, help="batch x steps per timed try (default 20000)")
+    ap.add_argument("--no-compile", action="store_true", help="skip the torch.compile column")
+    ap.add_argument("--no-env", action="store_true", help="skip the SnakeEnv columns")
+    ap.add_argument("--no-mujoco", action="store_true", help="skip MuJoCo")
+    ap.add_argument("--quick", action="store_true", help="n_links 10, batch 64 and 4096, float32, 3 repeats")
+    ap.add_argument("--markdown", type=str, default=None, help="also write the table to this markdown file")
+    args = ap.parse_args(argv)
+    if args.quick:
+        args.n_links, args.batch, args.dtype, args.repeats = [10], [64, 4096], ["float32"], 3
+    for name in ("threads", "repeats", "env_steps"):
+        if getattr(args, name) < 1:
+            ap.error(f"--{name.replace('_', '-')} must be >= 1")
+    if not args.dt > 0:
+        ap.error("--dt must be > 0")
+    if min(args.batch) < 1 or min(args.n_links) < 1:
+        ap.error("--batch and --n-links must be >= 1")
+    return args
+
+
+def _state(n: int, batch: int, seed: int = 0):
+    rng = np.random.default_rng(seed)
+    q = rng.uniform(-1.0, 1.0, (batch, 2 * n))
+    tau = rng.uniform(-0.05, 0.05, (batch, 2 * n))
+    return q, tau
+
+
+def ours_fn(params, batch, dtype, dt, integrator, steps, compile_) -> tuple[Callable[[], None], float]:
+    """A callable stepping ``steps`` times, and its warm-up time in s (the first call)."""
+    dyn = SnakeDynamics(params, dtype=dtype, integrator=integrator, compile=compile_)
+    q0, tau = (torch.as_tensor(x, dtype=dtype) for x in _state(params.n_links, batch))
+    qd0 = torch.zeros_like(q0)
+
+    def run():
+        q, qd = q0, qd0
+        for _ in range(steps):
+            q, qd = dyn.step(q, qd, tau, dt)
+        if not torch.isfinite(q).all():
+            raise RuntimeError("our simulation diverged")
+
+    t = time.perf_counter()
+    run()
+    return run, time.perf_counter() - t
+
+
+def env_fns(n, batch, dtype, dt, integrator, steps):
+    from snake_rl.envs import SnakeEnv
+
+    env = SnakeEnv(n_links=n, batch_size=[batch], dtype=dtype, dt=dt, substeps=1, integrator=integrator, seed=0)
+    td0 = env.reset()
+    action = env.full_action_spec["action"].rand() * 0.01
+
+    def step():
+        td = td0.clone()
+        for _ in range(steps):
+            td["action"] = action
+            td = env.step(td)["next"]
+
+    def rollout():
+        with torch.no_grad():
+            env.rollout(steps, tensordict=td0.clone(), auto_reset=False, break_when_any_done=False)
+
+    step()
+    rollout()
+    return step, rollout
+
+
+def mujoco_fn(params, batch, dt, steps, threads) -> Callable[[], None]:
+    import mujoco
+    from mujoco import rollout
+
+    from snake_rl.dynamics.mjcf import mujoco_model
+
+    model = mujoco_model(params, dt=dt, integrator="RK4")
+    datas = [mujoco.MjData(model) for _ in range(threads)]
+    nstate = mujoco.mj_stateSize(model, mujoco.mjtState.mjSTATE_FULLPHYSICS)
+    q, tau = _state(params.n_links, batch)
+    init = np.zeros((batch, nstate))
+    init[:, 1 : 1 + model.nq] = q  # FULLPHYSICS = [time, qpos, qvel, act, ...]
+    control = np.repeat(tau[:, None, :], steps, axis=1)
+    state = np.zeros((batch, steps, nstate))
+    sensordata = np.zeros((batch, steps, 0))
+
+    def run():
+        rollout.rollout(model, datas, init, control, nstep=steps, state=state, sensordata=sensordata, persistent_pool=True)
+
+    run()
+    if not np.isfinite(state).all():
+        raise RuntimeError("MuJoCo diverged")
+    return run
+
+
+def best_of(fns: dict[str, Callable[[], None]], repeats: int) -> dict[str, float]:
+    best = {k: float("inf") for k in fns}
+    for _ in range(repeats):
+        for k, fn in fns.items():  # interleaved, so load changes hit everyone alike
+            t = time.perf_counter()
+            fn()
+            best[k] = min(best[k], time.perf_counter() - t)
+    return best
+
+
+def fmt(x: Optional[float]) -> str:
+    return "-" if x is None else f"{x:.3g}"
+
+
+def main(argv=None) -> int:
+    args = parse_args(argv)
+    torch.set_num_threads(args.threads)
+    try:
+        from tqdm import tqdm
+    except ImportError:  # pragma: no cover
+        tqdm = None
+    use_env = not args.no_env
+    if use_env:
+        try:
+            import snake_rl.envs  # noqa: F401
+        except ImportError as exc:
+            print(f"SnakeEnv not importable ({exc}); skipping env columns", file=sys.stderr)
+            use_env = False
+    print(f"torch {torch.__version__}, {args.threads} threads, dt {args.dt}, integrator {args.integrator}, "
+          f"best of {args.repeats}; env steps/s = batch x steps / wall time")
+    cols = ["n_links", "batch", "dtype", "step", "step+c", "env.step", "env.rollout", "mujoco", "x step", "x step+c"]
+    rows, warmups = [], []
+    configs = [(n, b, d) for n in args.n_links for d in args.dtype for b in args.batch]
+    it = tqdm(configs, desc="bench", file=sys.stderr) if tqdm else configs
+    for n, batch, dname in it:
+        dtype = DTYPES[dname]
+        params = SnakeParams(n_links=n, link_length=0.1, link_mass=0.1)
+        steps = max(3, min(200, args.env_steps // batch))
+        fns = {}
+        fns["step"], _ = ours_fn(params, batch, dtype, args.dt, args.integrator, steps, False)
+        if not args.no_compile:
+            fns["step+c"], warm = ours_fn(params, batch, dtype, args.dt, args.integrator, steps, True)
+            warmups.append((n, batch, dname, warm))
+        if use_env:
+            fns["env.step"], fns["env.rollout"] = env_fns(n, batch, dtype, args.dt, args.integrator, steps)
+        if not args.no_mujoco and args.integrator == "rk4":
+            fns["mujoco"] = mujoco_fn(params, batch, args.dt, steps, args.threads)
+        best = best_of(fns, args.repeats)
+        rate = {k: batch * steps / t for k, t in best.items()}
+        mj = rate.get("mujoco")
+        row = [str(n), str(batch), dname] + [fmt(rate.get(k)) for k in cols[3:8]]
+        row += [fmt(rate[k] / mj) if (mj and k in rate) else "-" for k in ("step", "step+c")]
+        rows.append(row)
+        if tqdm is None:
+            print(" | ".join(row), flush=True)
+    widths = [max(len(c), *(len(r[i]) for r in rows)) for i, c in enumerate(cols)]
+    lines = ["| " + " | ".join(c.ljust(w) for c, w in zip(cols, widths)) + " |"]
+    lines.append("|" + "|".join("-" * (w + 2) for w in widths) + "|")
+    lines += ["| " + " | ".join(v.rjust(w) for v, w in zip(r, widths)) + " |" for r in rows]
+    table = "\n".join(lines)
+    print(table)
+    if warmups:
+        print("torch.compile warm-up (first step call, s): "
+              + ", ".join(f"n={n} B={b} {d}: {w:.1f}" for n, b, d, w in warmups))
+    if args.markdown:
+        with open(args.markdown, "w") as fh:
+            fh.write(table + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
