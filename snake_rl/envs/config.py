@@ -79,6 +79,24 @@ def _check_range(name: str, v: Any, size: int, *, low: float = -math.inf, strict
     return lo, hi
 
 
+def gravity_torque_bound(params) -> tuple[float, ...]:
+    """The largest |G_k(q)| over all poses, per coordinate, of a :class:`SnakeParams` chain (N m).
+
+    Pitch joint k carries links k..N; their moment is largest with that part stretched
+    horizontally: ``g sum_{i>=k} m_i (a_k + ... + a_{i-1} + Lc_i)``. The yaw of joint k >= 2 reaches
+    the same value once the links before it pitch its axis horizontal (rigid chain); the first yaw
+    axis is vertical (0), and so is every yaw axis of the ``paper`` kinematics. Use it to size
+    ``tau_max`` per coordinate, e.g. ``[1.25 * b + 1.0 for b in gravity_torque_bound(p)]``.
+    """
+    n, a, m, g = params.n_links, params.lengths, params.masses, params.gravity
+    out = []
+    for k in range(n):
+        pitch = g * sum(m[i] * (sum(a[k:i]) + 0.5 * a[i]) for i in range(k, n))
+        yaw = pitch if (k > 0 and params.kinematics == "rigid") else 0.0
+        out += [yaw, pitch]
+    return tuple(out)
+
+
 @dataclass(frozen=True)
 class SnakeArmConfig:
     """Every option of the snake-arm task (keyword arguments of ``SnakeEnv`` and ``SnakeArm-v0``).
@@ -106,7 +124,9 @@ class SnakeArmConfig:
     Physics (passed to :class:`~snake_rl.dynamics.SnakeParams` / ``SnakeDynamics``):
         link_length (0.3 m), link_mass (0.5 kg), gravity (9.81), armature (1e-3 kg m^2),
         damping (0 N m s/rad), kinematics (``"rigid"`` | ``"paper"``), integrator
-        (``"rk4"`` | ``"semi_implicit_euler"``), substeps (5: integrator steps per control step).
+        (``"rk4"`` | ``"semi_implicit_euler"``), substeps (10: integrator steps per control step;
+        the accuracy of 5, 10, 20 is measured in ``docs/environment.md``), compile_dynamics (False:
+        ``SnakeDynamics(compile=...)``, torch.compile of the rigid model's forward dynamics).
     Disturbance (an additive joint torque, written to the key ``disturbance``):
         disturbance: ``"none"``; ``"constant"`` (``disturbance_scale`` on every coordinate, the
             paper's disturbed run is ``"constant"`` with scale 1); ``"gaussian"`` (a fresh
@@ -139,7 +159,8 @@ class SnakeArmConfig:
     damping: FloatOrSeq = 0.0
     kinematics: str = "rigid"
     integrator: str = "rk4"
-    substeps: int = 5
+    substeps: int = 10
+    compile_dynamics: bool = False
     disturbance: str = "none"
     disturbance_scale: FloatOrSeq = 1.0
     disturbance_hold: int = 20
@@ -174,6 +195,8 @@ class SnakeArmConfig:
         if self.kinematics not in KINEMATICS:
             raise ValueError(f"kinematics must be one of {KINEMATICS}, got {self.kinematics!r}")
         set_(self, "substeps", _check_int("substeps", self.substeps, low=1))
+        if not isinstance(self.compile_dynamics, bool):
+            raise ValueError(f"compile_dynamics must be a bool, got {self.compile_dynamics!r}")
         if self.disturbance not in DISTURBANCES:
             raise ValueError(f"disturbance must be one of {DISTURBANCES}, got {self.disturbance!r}")
         set_(self, "disturbance_scale", _check_vec("disturbance_scale", self.disturbance_scale, nd, low=0.0))

@@ -71,7 +71,8 @@ class SnakeArmCore:
         self.n_links, self.n_dof = cfg.n_links, cfg.n_dof
         kw = dict(dtype=dtype, device=self.device)
         self.base_dynamics = SnakeDynamics(
-            cfg.params(), dtype=dtype, device=self.device, integrator=cfg.integrator, substeps=cfg.substeps
+            cfg.params(), dtype=dtype, device=self.device, integrator=cfg.integrator, substeps=cfg.substeps,
+            compile=cfg.compile_dynamics,
         )
         t = lambda v: torch.tensor(v, **kw)  # noqa: E731
         self.tau_max = t(cfg.tau_max)
@@ -226,6 +227,10 @@ class SnakeArmCore:
         qd1 = torch.where(keep[:, None], self.qd, qd1)
         diverged = keep | (qd1.abs().amax(-1) > cfg.qd_max)
         r = snake_reward(q1, qd1, tau, self.q_target, cfg.w_q, cfg.w_qd, cfg.w_tau)
+        # a finite but huge state can overflow a square: keep every part finite (and their sum)
+        floor = torch.finfo(self.dtype).min / 8
+        r = {k: torch.nan_to_num(v, nan=floor, neginf=floor).clamp_min(floor) for k, v in r.items()}
+        r["reward"] = r["reward_q"] + r["reward_qd"] + r["reward_tau"]
         reward = r["reward"]
         if cfg.divergence_penalty:
             reward = reward - cfg.divergence_penalty * diverged.to(self.dtype)

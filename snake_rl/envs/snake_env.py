@@ -49,7 +49,7 @@ class SnakeEnv(EnvBase):
                  init_q_range=(-1.0, 1.0), init_qd_range=(0.0, 0.0),
                  qd_max=100.0, divergence_penalty=0.0, extra_obs=(),
                  link_length=0.3, link_mass=0.5, gravity=9.81, armature=1e-3, damping=0.0,
-                 kinematics="rigid", integrator="rk4", substeps=5,
+                 kinematics="rigid", integrator="rk4", substeps=10, compile_dynamics=False,
                  disturbance="none", disturbance_scale=1.0, disturbance_hold=20,
                  mass_scale_range=(1.0, 1.0), length_scale_range=(1.0, 1.0))
 
@@ -104,6 +104,11 @@ class SnakeEnv(EnvBase):
     @property
     def n_links(self) -> int:
         return self.config.n_links
+
+    @property
+    def rng(self) -> torch.Generator:
+        """The env's ``torch.Generator`` (seeded by ``seed`` / :meth:`set_seed`)."""
+        return self.core.rng
 
     @property
     def dynamics(self):
