@@ -44,7 +44,8 @@ GROUP_LABELS = {
 GROUP_SETTINGS = {"original": (100, ()), "group1": (10, ()), "group2": (10, (150,)), "group3": (100, (150,))}
 MSE_UNIT = 1e-5
 #: Metric columns of eval.csv read by the report (written by snake_rl.evaluation's data-set eval).
-METRICS = ("mean_error", "error_var", "mse", "pid_mean_error", "pid_error_var", "pid_mse")
+METRICS = ("mean_error", "error_var", "mse", "pid_mean_error", "pid_error_var", "pid_mse",
+           "heldout_mean_error", "heldout_error_var", "heldout_pid_mean_error", "heldout_pid_error_var")
 
 
 @dataclass
@@ -86,8 +87,9 @@ class Run:
 def read_eval_csv(path: Path) -> dict[int, dict[str, float]]:
     """``{episode: {metric: value}}`` from an eval.csv with an ``episode`` column.
 
-    Columns may carry a prefix (``dataset/mean_error``): the last path component names the metric.
-    Only the train-split metrics (no ``heldout`` in the column name) are read. Later rows of the same
+    Columns may carry a prefix (``dataset/mean_error``): the last path component names the metric;
+    only :data:`METRICS` are read. The episode is the ``requested`` one when that column exists (the
+    loop may overshoot a requested episode by up to ``train.num_envs - 1``). Later rows of the same
     episode replace earlier ones.
     """
     out: dict[int, dict[str, float]] = {}
@@ -96,11 +98,11 @@ def read_eval_csv(path: Path) -> dict[int, dict[str, float]]:
         if reader.fieldnames is None or "episode" not in reader.fieldnames:
             raise ValueError(f"{path}: eval.csv needs an 'episode' column, has {reader.fieldnames}")
         for row in reader:
-            ep = int(float(row["episode"]))
+            ep = int(float(row.get("requested") or row["episode"]))
             vals = out.setdefault(ep, {})
             for col, v in row.items():
                 name = col.rsplit("/", 1)[-1]
-                if "heldout" in col or name not in METRICS or v in (None, ""):
+                if name not in METRICS or v in (None, "") or v.lower() == "nan":
                     continue
                 vals[name] = float(v)
     return {ep: v for ep, v in out.items() if v}
@@ -161,7 +163,8 @@ def table2(runs: Sequence[Run]) -> str:
         return f"{paper[name][k]:g}" if name else "–"
 
     def ours(metric: str, scale: float = 1.0, digits: int = 4) -> list[str]:
-        pid = [r.final.get(f"pid_{metric}") for r in runs if r.final]
+        pid_key = metric.replace("heldout_", "heldout_pid_") if metric.startswith("heldout_") else f"pid_{metric}"
+        pid = [r.final.get(pid_key) for r in runs if r.final]
         cols = [spread([r.evals[ep].get(metric) for r in runs if ep in r.evals], scale, digits) for ep in episodes]
         return [spread(pid, scale, digits)] + cols
 
@@ -172,6 +175,11 @@ def table2(runs: Sequence[Run]) -> str:
         ["MSE = error variance (1e-5 m²), ours"] + ours("error_var", MSE_UNIT, 3),
         ["true mean squared error (1e-5 m²), ours"] + ours("mse", MSE_UNIT, 3),
     ]
+    if any("heldout_mean_error" in m for r in runs for m in r.evals.values()):
+        rows += [
+            ["held-out trajectories: Average (m), ours"] + ours("heldout_mean_error"),
+            ["held-out trajectories: error variance (1e-5 m²), ours"] + ours("heldout_error_var", MSE_UNIT, 3),
+        ]
     return _md_table(header, rows)
 
 

@@ -49,7 +49,10 @@ def test_table2_two_seeds(tmp_path):
     assert lines[4].startswith("| MSE = error variance (1e-5 m²), paper | 2.543 | 8.119 | 0.265 | 0.284 |")
     # error_var = m * 1e-3 -> episode 12: (2e-5, 4e-5) -> 3.000 ± 1.000 in 1e-5 units
     assert "| 3.000 ± 1.000 (2) |" in lines[5]
-    assert "99" not in text  # held-out columns are not mixed into the training-data table
+    # held-out columns get their own row and are not mixed into the training-data rows
+    held = next(line for line in lines if line.startswith("| held-out trajectories: Average"))
+    assert held.endswith("| – | 99.0000 ± 0.0000 (2) | 99.0000 ± 0.0000 (2) | 99.0000 ± 0.0000 (2) |")
+    assert "99" not in "\n".join(lines[:8])
 
 
 def test_sweep_report_has_table3_and_figures(tmp_path):

@@ -1,0 +1,170 @@
+"""DDPG training throughput: snake_rl (TorchRL) against Stable-Baselines3, measured in the same run.
+
+    python scripts/bench_train.py [--updates 1000] [--steps 2000] [--threads 1] [--skip-loop]
+
+Both sides use the paper's networks (actor FC128-ReLU-FC200-ReLU-FC(a)-tanh, critic widths 128/200;
+SB3's critic concatenates observation and action at its input, ours adds the two paths as in the
+paper's Figure 5, so the parameter counts differ slightly), the batch size of ``conf/agent/ddpg.yaml``
+and the same Gymnasium task ``snake_rl/SnakeArm-v0`` (2-link arm, 200 steps of 0.05 s).
+
+Measured (each a rate over the timed section only, after a warm-up):
+
+1. ``update``: gradient updates per second on a filled replay buffer (sample + critic step + actor
+   step + soft target update). Ours: ``snake_rl.agents.Agent.update`` on a TorchRL replay buffer;
+   SB3: ``DDPG.train(gradient_steps=K)``.
+2. ``loop``: the whole online loop with one update per env step. SB3: ``DDPG.learn`` with
+   ``train_freq=1, gradient_steps=1``; ours: ``snake_rl.training.train`` with ``train.num_envs``
+   envs and ``updates_per_batch = num_envs * 200`` (one update per transition), wall time from
+   its summary. Env steps per second = transitions per second.
+3. ``env``: env steps per second with random actions: ours batched (``SnakeEnv``, B envs per step,
+   counted as B transitions), SB3's side the Gymnasium env stepped in a Python loop.
+
+Prints one line per measurement and the ratio ours / SB3. Timings are wall-clock on a shared
+machine: compare ratios from one run, not absolute numbers across runs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import tempfile
+import time
+
+import numpy as np
+import torch
+
+
+def ours_update_rate(cfg, n_updates: int, warmup: int = 50) -> float:
+    from tensordict import TensorDict
+    from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
+
+    from snake_rl.agents import Agent
+    from snake_rl.training.envs import make_base_env
+
+    env = make_base_env(cfg, 8, seed=0)
+    agent = Agent(cfg, int(env.observation_spec["observation"].shape[-1]), env.action_spec[0])
+    with torch.no_grad():
+        td = env.rollout(200, break_when_any_done=False).reshape(-1)
+    rb = TensorDictReplayBuffer(storage=LazyTensorStorage(len(td)), batch_size=int(cfg.agent.batch_size))
+    rb.extend(td.select("observation", "action", ("next", "observation"), ("next", "reward"), ("next", "done"),
+                        ("next", "terminated"), ("next", "truncated")))
+    for _ in range(warmup):
+        agent.update(rb.sample())
+    t = time.perf_counter()
+    for _ in range(n_updates):
+        agent.update(rb.sample())
+    return n_updates / (time.perf_counter() - t)
+
+
+def make_sb3(batch_size: int, learning_starts: int, seed: int = 0):
+    import gymnasium as gym
+    from stable_baselines3 import DDPG
+    from stable_baselines3.common.noise import OrnsteinUhlenbeckActionNoise
+
+    import snake_rl  # noqa: F401  (registers snake_rl/SnakeArm-v0)
+
+    env = gym.make("snake_rl/SnakeArm-v0")
+    n_act = env.action_space.shape[0]
+    noise = OrnsteinUhlenbeckActionNoise(np.zeros(n_act), 0.3 * np.ones(n_act), theta=0.15, dt=0.05)
+    model = DDPG("MlpPolicy", env, learning_rate=1e-3, buffer_size=1_000_000, learning_starts=learning_starts,
+                 batch_size=batch_size, tau=0.01, gamma=0.99, train_freq=1, gradient_steps=1, action_noise=noise,
+                 policy_kwargs=dict(net_arch=dict(pi=[128, 200], qf=[128, 200])), device="cpu", seed=seed, verbose=0)
+    return model, env
+
+
+def sb3_update_rate(batch_size: int, n_updates: int) -> float:
+    model, _ = make_sb3(batch_size, learning_starts=1600)
+    model.learn(total_timesteps=1600)  # fills the buffer (no updates before learning_starts)
+    model.train(gradient_steps=50, batch_size=batch_size)
+    t = time.perf_counter()
+    model.train(gradient_steps=n_updates, batch_size=batch_size)
+    return n_updates / (time.perf_counter() - t)
+
+
+def sb3_loop_rate(batch_size: int, n_steps: int) -> float:
+    model, _ = make_sb3(batch_size, learning_starts=batch_size)
+    model.learn(total_timesteps=200)
+    t = time.perf_counter()
+    model.learn(total_timesteps=n_steps, reset_num_timesteps=False)
+    return n_steps / (time.perf_counter() - t)
+
+
+def ours_loop_rate(num_envs: int, n_steps: int) -> tuple[float, float]:
+    from snake_rl.config import compose
+    from snake_rl.training import train
+
+    episodes = max(num_envs, (n_steps // 200) // num_envs * num_envs)
+    over = [f"train.episodes={episodes}", f"train.num_envs={num_envs}", f"train.updates_per_batch={200 * num_envs}",
+            "train.warmup_frames=64", "train.eval_at=[]", "train.eval_final=false", "train.checkpoint_every=0",
+            "train.progress=false", "train.plots=false", "logger=csv"]
+    cfg = compose(over)
+    with tempfile.TemporaryDirectory() as d:
+        s = train(cfg, d)
+    return s["frames"] / s["wall_time"], s["updates"] / s["wall_time"]
+
+
+def ours_env_rate(cfg, batch: int, n_steps: int) -> float:
+    from snake_rl.training.envs import make_base_env
+
+    env = make_base_env(cfg, batch, seed=0)
+    td = env.reset()
+    with torch.no_grad():
+        for _ in range(10):
+            td = env.step_and_maybe_reset(env.rand_action(td))[1]
+        t = time.perf_counter()
+        for _ in range(n_steps):
+            td = env.step_and_maybe_reset(env.rand_action(td))[1]
+    return batch * n_steps / (time.perf_counter() - t)
+
+
+def gym_env_rate(n_steps: int) -> float:
+    import gymnasium as gym
+
+    import snake_rl  # noqa: F401
+
+    env = gym.make("snake_rl/SnakeArm-v0")
+    env.reset(seed=0)
+    env.action_space.seed(0)
+    t = time.perf_counter()
+    for _ in range(n_steps):
+        _, _, term, trunc, _ = env.step(env.action_space.sample())
+        if term or trunc:
+            env.reset()
+    return n_steps / (time.perf_counter() - t)
+
+
+def main(argv=None) -> None:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--updates", type=int, default=1000, help="timed gradient updates per side")
+    p.add_argument("--steps", type=int, default=2000, help="timed env steps of the online loops")
+    p.add_argument("--threads", type=int, default=1, help="torch threads (both sides)")
+    p.add_argument("--loop-envs", type=int, default=8, help="our batched envs in the online loop")
+    p.add_argument("--skip-loop", action="store_true", help="skip the (slow) online-loop comparison")
+    args = p.parse_args(argv)
+    torch.set_num_threads(args.threads)
+    os.environ.setdefault("WANDB_MODE", "disabled")
+    from snake_rl.config import compose
+
+    cfg = compose([])
+    bs = int(cfg.agent.batch_size)
+    print(f"# torch threads {args.threads}, batch size {bs}, networks actor {list(cfg.network.actor_layers)}, "
+          f"critic {list(cfg.network.critic_obs_layers)}/{cfg.network.critic_action_layer}")
+    print(f"{'measurement':<62}  {'snake_rl':>10}  {'SB3':>10}  {'ratio':>6}")
+
+    def row(name, a, b):
+        print(f"{name:<62}  {a:>10.1f}  {b:>10.1f}  {a / b:>6.2f}", flush=True)
+
+    row("gradient updates/s (filled buffer)", ours_update_rate(cfg, args.updates), sb3_update_rate(bs, args.updates))
+    gym_e = gym_env_rate(args.steps)
+    row("env steps/s, ours B=1 vs the Gymnasium env", ours_env_rate(cfg, 1, args.steps), gym_e)
+    row("env steps/s, ours B=64 vs the Gymnasium env", ours_env_rate(cfg, 64, max(args.steps // 16, 10)), gym_e)
+    if not args.skip_loop:
+        sb3_l = sb3_loop_rate(bs, args.steps)
+        ours_fr, ours_up = ours_loop_rate(args.loop_envs, args.steps)
+        row(f"online loop env steps/s (1 update/step, ours {args.loop_envs} envs)", ours_fr, sb3_l)
+        row(f"online loop updates/s (1 update/step, ours {args.loop_envs} envs)", ours_up, sb3_l)
+
+
+if __name__ == "__main__":
+    main()
