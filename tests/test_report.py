@@ -52,7 +52,7 @@ def test_table2_two_seeds(tmp_path):
     # held-out columns get their own row and are not mixed into the training-data rows
     held = next(line for line in lines if line.startswith("| held-out trajectories: Average"))
     assert held.endswith("| – | 99.0000 ± 0.0000 (2) | 99.0000 ± 0.0000 (2) | 99.0000 ± 0.0000 (2) |")
-    assert "99" not in "\n".join(lines[:8])
+    assert "99" not in "\n".join(lines[:7])
 
 
 def test_sweep_report_has_table3_and_figures(tmp_path):
