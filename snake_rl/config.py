@@ -47,45 +47,64 @@ class EnvConfig:
     kind: str = MISSING
 
 
+def _snake_arm_defaults() -> Dict[str, Any]:
+    """SnakeArmConfig's defaults, so this schema follows the env's (tuples as lists)."""
+    from snake_rl.envs.config import SnakeArmConfig
+
+    out = {}
+    for f in dataclasses.fields(SnakeArmConfig):
+        v = f.default
+        out[f.name] = list(v) if isinstance(v, tuple) else v
+    return out
+
+
+_ENV_D = _snake_arm_defaults()
+
+
+def _list(name: str):
+    return field(default_factory=lambda: list(_ENV_D[name]))
+
+
 @dataclass
 class SnakeArmEnvConfig(EnvConfig):
     """The model-based snake arm (``snake_rl.envs.SnakeEnv``); each field is the SnakeEnv option of
-    the same name (documented in :class:`snake_rl.envs.SnakeArmConfig`), ranges are ``[lo, hi]``.
+    the same name, with its default (documented in :class:`snake_rl.envs.SnakeArmConfig`); ranges
+    are ``[lo, hi]``, vectors per coordinate go through ``extra``.
 
-    Defaults are the paper's Section 3 task: a 2-link arm (4 coordinates, observation of 8),
-    torque actions bounded by ``tau_max`` = 5 N m, 200 steps of 0.05 s per episode, reward
+    The env's defaults are the paper's Section 3 task: a 2-link arm (4 coordinates, observation
+    of 8), torque actions bounded by ``tau_max`` = 5 N m, 200 steps of 0.05 s per episode, reward
     weights 7 (angles) and 1 (speeds). ``dtype`` is the env's float type; ``extra`` passes further
     SnakeEnv options unchanged (e.g. per-coordinate vectors: ``+env.extra.tau_max=[5,5,2,2]``).
     """
 
     kind: str = "snake_arm"
-    n_links: int = 2
-    dt: float = 0.05
-    max_steps: int = 200
-    tau_max: float = 5.0
-    q_target: float = 0.0
+    n_links: int = _ENV_D["n_links"]
+    dt: float = _ENV_D["dt"]
+    max_steps: int = _ENV_D["max_steps"]
+    tau_max: float = _ENV_D["tau_max"]
+    q_target: float = _ENV_D["q_target"]
     q_target_range: Optional[List[float]] = None
-    w_q: float = 7.0
-    w_qd: float = 1.0
-    w_tau: float = 0.0
-    init_q_range: List[float] = field(default_factory=lambda: [-1.0, 1.0])
-    init_qd_range: List[float] = field(default_factory=lambda: [0.0, 0.0])
-    qd_max: float = 100.0
-    divergence_penalty: float = 0.0
-    extra_obs: List[str] = field(default_factory=list)
-    link_length: float = 0.3
-    link_mass: float = 0.5
-    gravity: float = 9.81
-    armature: float = 1e-3
-    damping: float = 0.0
-    kinematics: str = "rigid"
-    integrator: str = "rk4"
-    substeps: int = 5
-    disturbance: str = "none"
-    disturbance_scale: float = 1.0
-    disturbance_hold: int = 20
-    mass_scale_range: List[float] = field(default_factory=lambda: [1.0, 1.0])
-    length_scale_range: List[float] = field(default_factory=lambda: [1.0, 1.0])
+    w_q: float = _ENV_D["w_q"]
+    w_qd: float = _ENV_D["w_qd"]
+    w_tau: float = _ENV_D["w_tau"]
+    init_q_range: List[float] = _list("init_q_range")
+    init_qd_range: List[float] = _list("init_qd_range")
+    qd_max: float = _ENV_D["qd_max"]
+    divergence_penalty: float = _ENV_D["divergence_penalty"]
+    extra_obs: List[str] = _list("extra_obs")
+    link_length: float = _ENV_D["link_length"]
+    link_mass: float = _ENV_D["link_mass"]
+    gravity: float = _ENV_D["gravity"]
+    armature: float = _ENV_D["armature"]
+    damping: float = _ENV_D["damping"]
+    kinematics: str = _ENV_D["kinematics"]
+    integrator: str = _ENV_D["integrator"]
+    substeps: int = _ENV_D["substeps"]
+    disturbance: str = _ENV_D["disturbance"]
+    disturbance_scale: float = _ENV_D["disturbance_scale"]
+    disturbance_hold: int = _ENV_D["disturbance_hold"]
+    mass_scale_range: List[float] = _list("mass_scale_range")
+    length_scale_range: List[float] = _list("length_scale_range")
     dtype: str = "float32"
     extra: Dict[str, Any] = field(default_factory=dict)
 

@@ -16,6 +16,15 @@ from snake_rl.training.envs import make_env
 TORQUE = Bounded(-5.0, 5.0, shape=(4,))
 
 
+@pytest.fixture(autouse=True)
+def _one_torch_thread():
+    """Small networks on a shared 2-core machine: one intra-op thread is faster and steadier."""
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(n)
+
+
 def test_actor_layers_match_paper():
     actor = make_actor(8, TORQUE, [128, 200])
     assert linear_widths(actor) == [(8, 128), (128, 200), (200, 4)]

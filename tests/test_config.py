@@ -103,3 +103,29 @@ def test_common_overrides_accepted():
     assert (cfg.seed, cfg.train.episodes, list(cfg.train.eval_at), cfg.logger.backend, cfg.resume) == \
         (7, 30, [0, 12, 30], "wandb", True)
     assert list(cfg.network.actor_extra_hidden) == [150] and cfg.agent.name == "td3"
+
+
+@pytest.mark.parametrize("launcher, target", [("joblib", "JoblibLauncher"), ("submitit_local", "LocalLauncher"),
+                                              ("submitit_slurm", "SlurmLauncher")])
+def test_launchers_compose(launcher, target):
+    from hydra import compose as hydra_compose, initialize_config_dir
+    from hydra.core.global_hydra import GlobalHydra
+
+    GlobalHydra.instance().clear()
+    with initialize_config_dir(version_base="1.3", config_dir=CONF_DIR):
+        cfg = hydra_compose("config", overrides=[f"hydra/launcher={launcher}"], return_hydra_config=True)
+    assert cfg.hydra.launcher._target_.endswith(target)
+    assert cfg.hydra.sweep.dir.startswith("multirun/")
+
+
+def test_snake_arm_schema_mirrors_the_env_options():
+    import dataclasses
+
+    from snake_rl.config import SnakeArmEnvConfig, snake_arm_options
+    from snake_rl.envs.config import SnakeArmConfig
+
+    names = {f.name for f in dataclasses.fields(SnakeArmEnvConfig)} - {"kind", "dtype", "extra"}
+    assert names <= set(SnakeArmConfig.option_names())
+    options = snake_arm_options(validate(compose(["+env.extra.damping=0.1"])).env)
+    assert options["damping"] == 0.1  # extra options reach the env
+    SnakeArmConfig(**options)  # and the env accepts every option

@@ -1,6 +1,7 @@
 # The model-based snake arm (snake_rl.envs.SnakeEnv): the paper's Section 3 2-link arm,
 # torque actions bounded by tau_max, 200 steps of 0.05 s per episode, reward weights 7 / 1.
-# Schema: snake_rl.config.SnakeArmEnvConfig (every SnakeEnv option has a field of its name).
+# Schema: snake_rl.config.SnakeArmEnvConfig (every SnakeEnv option, with the env's defaults;
+# more options, e.g. per-coordinate vectors, through env.extra).
 defaults:
   - snake_arm_schema
   - _self_
@@ -12,6 +13,4 @@ max_steps: 200
 tau_max: 5.0
 w_q: 7.0
 w_qd: 1.0
-init_q_range: [-1.0, 1.0]
 disturbance: none
-disturbance_scale: 1.0

@@ -7,7 +7,8 @@ kind). Evaluations use their own env and seed (``eval_seed``), so they do not to
 streams, and every evaluation of a run sees the same starts.
 
 The ``snake_arm`` evaluator runs ``train.eval_envs`` random starts for one episode each with the
-deterministic actor and reports means over the starts of: ``eval_reward`` (episode reward),
+deterministic actor and reports means over the starts of: ``eval_reward`` (episode reward; also its std and median, robust to
+a few diverging starts whose rewards are huge),
 ``final_q`` and ``final_qd`` (Euclidean norms of q and qd at the last step), ``settling_time``
 (s: the earliest time from which |q| stays within ``train.settle_tol`` rad until the episode's end,
 0 for a start already inside; a start that is outside at the end counts the episode duration), ``settled_frac`` and ``diverged_frac``.
@@ -88,6 +89,7 @@ def _snake_arm_evaluator(actor, cfg, device: torch.device, seed: int) -> Dict[st
     return {
         "eval_reward": float(ep_reward.mean()),
         "eval_reward_std": float(ep_reward.std(unbiased=False)),
+        "eval_reward_median": float(ep_reward.median()),
         "final_q": float(final_q.mean()),
         "final_qd": float(final_qd.mean()),
         "settling_time": float(settle_time.mean()),

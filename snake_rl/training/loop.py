@@ -102,6 +102,7 @@ class Trainer:
     # ----------------------------------------------------------------- set-up
     def setup(self) -> Optional[dict]:
         cfg, t = self.cfg, self.t
+        self._threads_before = torch.get_num_threads()
         if cfg.num_threads > 0:
             torch.set_num_threads(cfg.num_threads)
         seed_everything(cfg.seed)
@@ -330,6 +331,7 @@ class Trainer:
             if self.collector is not None:
                 self.collector.shutdown()
             finish_logger(self.logger)
+            torch.set_num_threads(self._threads_before)
         summary = {
             "run_dir": self.run_dir, "episodes": st.episodes, "iterations": st.iteration, "frames": st.frames,
             "updates": self.agent.n_updates, "stopped_by_reward": st.stopped_by_reward, "killed": killed,

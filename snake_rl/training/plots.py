@@ -16,6 +16,9 @@ import matplotlib.pyplot as plt  # noqa: E402
 
 from snake_rl.training.logging import read_csv  # noqa: E402
 
+SYMLOG_ABOVE = 1e5  # switch the reward axis to symlog when |reward| or |Q0| exceeds this
+SYMLOG_LINTHRESH = 100.0
+
 
 def plot_training(run_dir: str, title: str = "") -> list[str]:
     """Write the figures of ``run_dir``; returns the paths written."""
@@ -29,6 +32,9 @@ def plot_training(run_dir: str, title: str = "") -> list[str]:
         ax.plot(ep, [r["episode_q0"] for r in rows], color="c", lw=0.8, label="episode Q0")
         ax.set_xlabel("episode")
         ax.set_ylabel("reward")
+        values = [abs(r[k]) for r in rows for k in ("episode_reward", "episode_q0") if r[k] == r[k]]
+        if values and max(values) > SYMLOG_ABOVE:
+            ax.set_yscale("symlog", linthresh=SYMLOG_LINTHRESH)  # diverging episodes span decades
         ax.set_title(title or "training progress")
         ax.grid(alpha=0.3)
         ax.legend()
