@@ -63,6 +63,8 @@ def _finite(name: str, value: Number) -> Number:
 
 
 def _vec3(name: str, value) -> torch.Tensor:
+    if isinstance(value, (list, tuple)) and value and all(isinstance(x, torch.Tensor) for x in value):
+        value = torch.stack([x.to(torch.float64) for x in value])
     v = torch.as_tensor(value, dtype=torch.float64)
     if v.shape[-1:] != (3,) or not bool(torch.isfinite(v).all()):
         raise ValueError(f"{name} must be finite 3-vector(s) (..., 3), got {value!r}")

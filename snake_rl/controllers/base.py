@@ -89,4 +89,43 @@ class Controller:
         return torch.zeros(*shape, dtype=self.dtype, device=self.device)
 
 
-__all__ = ["Controller", "per_joint", "DEFAULT_TAU_MAX", "DEFAULT_DT"]
+class ControllerStack(Controller):
+    """Several controllers side by side in one batch: controller i drives ``sizes[i]`` consecutive rows.
+
+    Lets different controllers share one closed-loop simulation (one batched plant), e.g. to compare
+    them on the same trajectory at the cost of one run. ``reset(batch_size)`` needs
+    ``batch_size == sum(sizes)``; each part saturates at its own ``tau_max``.
+    """
+
+    def __init__(self, controllers, sizes=None) -> None:
+        controllers = list(controllers)
+        if not controllers:
+            raise ValueError("controllers must not be empty")
+        sizes = [1] * len(controllers) if sizes is None else [int(s) for s in sizes]
+        if len(sizes) != len(controllers) or min(sizes) < 1:
+            raise ValueError(f"sizes must give one count >= 1 per controller, got {sizes}")
+        first = controllers[0]
+        if any(c.n_dof != first.n_dof or c.dt != first.dt for c in controllers):
+            raise ValueError("all stacked controllers must have the same n_dof and dt")
+        super().__init__(first.n_dof, first.dt, math.inf, first.dtype, first.device)
+        self.controllers, self.sizes = controllers, sizes
+
+    def reset(self, batch_size: int) -> None:
+        if batch_size != sum(self.sizes):
+            raise ValueError(f"batch_size must be sum(sizes) = {sum(self.sizes)}, got {batch_size}")
+        super().reset(batch_size)
+        for c, n in zip(self.controllers, self.sizes):
+            c.reset(n)
+
+    def compute(self, state, reference) -> torch.Tensor:
+        out, start = [], 0
+        for c, n in zip(self.controllers, self.sizes):
+            part = slice(start, start + n)
+            sub_state = {k: v[part] for k, v in state.items()}
+            sub_ref = {k: v[part] for k, v in reference.items()}
+            out.append(c(sub_state, sub_ref))
+            start += n
+        return torch.cat(out, 0)
+
+
+__all__ = ["Controller", "ControllerStack", "per_joint", "DEFAULT_TAU_MAX", "DEFAULT_DT"]

@@ -10,7 +10,7 @@ Network (H hidden units)::
     O2     = tanh(W1 x)                                         (H,)      W1: (H, 4)
     net3   = W2 O2                                              (3,)      W2: (3, H)
     O3     = (1 + tanh(net3)) / 2                               in (0, 1)
-    [Kp, Ki, Kd] = K_max * O3                                   gain bounds K_max = (kp_max, ki_max, kd_max)
+    [Kp, Ki, Kd] = K_min + (K_max - K_min) * O3                 gain bounds K_min, K_max
 
 Incremental PID (gains in acceleration units when inertia-weighted, see :mod:`.pid`)::
 
@@ -32,9 +32,16 @@ result of the gains used at step k-1, so the update at step k uses the forward p
 sgn(dy/du) is +1 (``jacobian_sign="positive"``: a positive torque on coordinate j accelerates it
 positively, the diagonal of H^-1 being positive) or the running estimate sgn((y(k) - y(k-1)) (v(k-1)
 - v(k-2))) (``"estimate"``, 0 when either factor is 0). The true gradient of E with respect to the
-gains has dK multiplied by positive per-gain factors (K_max, dt, 1/dt, s_e); dropping them
+gains has dK multiplied by positive per-gain factors (K_max - K_min, dt, 1/dt, s_e); dropping them
 rescales each output's step (a diagonal preconditioning, still a descent direction), which keeps
 one learning rate meaningful for all three gains.
+
+Default gain box (acceleration units, inertia-weighted): Kp in [50, 200] 1/s^2, Ki in [0, 200] 1/s^3,
+Kd in [10, 40] 1/s. Every frozen gain triple in it is stable (discrete spectral radius <= 1, computed
+for the incremental law with the zero-order hold at dt = 0.01 s on e'' = g v) for any plant/model
+inertia ratio g in [0.5, 2] (a 20 % wrong model gives g in [1, 1.73] on the 10-link arm). Without
+lower bounds the network could reach Kp = Kd = 0 with Ki > 0, which is unstable: with an upper bound
+Ki = 1000 and no lower bounds the 20 %-wrong-model run diverged after 7 s.
 """
 
 from __future__ import annotations
@@ -59,7 +66,8 @@ class BPNNConfig:
 
     Attributes:
         hidden: hidden units H (>= 1).
-        kp_max, ki_max, kd_max: gain bounds (acceleration units with inertia weighting: 1/s^2, 1/s^3, 1/s).
+        kp_min, kp_max, ki_min, ki_max, kd_min, kd_max: gain bounds, 0 <= min <= max (acceleration
+            units with inertia weighting: 1/s^2, 1/s^3, 1/s).
         lr: learning rate eta (>= 0). momentum: alpha in [0, 1).
         error_scale: s_e in radians (> 0).
         inputs: ``"error"`` or ``"ry"``. jacobian_sign: ``"positive"`` or ``"estimate"``.
@@ -67,8 +75,11 @@ class BPNNConfig:
     """
 
     hidden: int = 5
+    kp_min: float = 50.0
     kp_max: float = 200.0
-    ki_max: float = 1000.0
+    ki_min: float = 0.0
+    ki_max: float = 200.0
+    kd_min: float = 10.0
     kd_max: float = 40.0
     lr: float = 0.25
     momentum: float = 0.05
@@ -80,9 +91,10 @@ class BPNNConfig:
     def __post_init__(self) -> None:
         if isinstance(self.hidden, bool) or not isinstance(self.hidden, int) or self.hidden < 1:
             raise ValueError(f"hidden must be an integer >= 1, got {self.hidden!r}")
-        for name in ("kp_max", "ki_max", "kd_max"):
-            if not getattr(self, name) >= 0:
-                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)!r}")
+        for g in ("kp", "ki", "kd"):
+            lo, hi = getattr(self, g + "_min"), getattr(self, g + "_max")
+            if not (0 <= lo <= hi and hi < float("inf")):
+                raise ValueError(f"need 0 <= {g}_min <= {g}_max < inf, got {g}_min={lo!r}, {g}_max={hi!r}")
         if not self.lr >= 0:
             raise ValueError(f"lr must be >= 0, got {self.lr!r}")
         if not 0 <= self.momentum < 1:
@@ -143,6 +155,7 @@ class BPNNPID(Controller):
         self.momentum = torch.as_tensor(cfg.momentum if momentum is None else momentum, **kw)
         if bool((self.lr < 0).any()) or bool((self.momentum < 0).any()) or bool((self.momentum >= 1).any()):
             raise ValueError("lr must be >= 0 and momentum in [0, 1)")
+        self.k_min = torch.tensor([cfg.kp_min, cfg.ki_min, cfg.kd_min], **kw)
         self.k_max = torch.tensor([cfg.kp_max, cfg.ki_max, cfg.kd_max], **kw)
 
     # ------------------------------------------------------------------ state
@@ -203,7 +216,7 @@ class BPNNPID(Controller):
         x = self._inputs(e, r, y)  # (B, J, 4)
         o2 = torch.tanh((self.w1 @ x.unsqueeze(-1)).squeeze(-1))  # (B, J, H)
         net3 = (self.w2 @ o2.unsqueeze(-1)).squeeze(-1)  # (B, J, 3)
-        gains = self.k_max * 0.5 * (1 + torch.tanh(net3))
+        gains = self.k_min + (self.k_max - self.k_min) * 0.5 * (1 + torch.tanh(net3))
         kp, ki, kd = gains.unbind(-1)
         de, d2e = e - self.e1, e - 2 * self.e1 + self.e2
         v_new = self.v + kp * de + ki * self.dt * e + kd * d2e / self.dt

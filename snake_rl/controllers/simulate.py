@@ -171,8 +171,10 @@ def closed_loop(
                 rec[name].append(val)
         if k < n_ctrl:
             q, qd = dyn.step(q, qd, tau + dist_fn(t, q, qd), control_dt)
-            if not bool(torch.isfinite(q).all()):
-                raise FloatingPointError(f"closed loop diverged at t = {t:.3f} s (non-finite joint state)")
+            bad = ~(torch.isfinite(q).all(-1) & torch.isfinite(qd).all(-1))
+            if bool(bad.any()):
+                raise FloatingPointError(f"closed loop diverged at t = {t:.3f} s: non-finite joint state in batch rows "
+                                         f"{bad.nonzero().flatten().tolist()}")
     out = {name: torch.stack(v, 1) for name, v in rec.items()}
     out["t"] = times[::every].expand(B, -1).clone()
     return TensorDict(out, batch_size=[B, n_samples + 1])

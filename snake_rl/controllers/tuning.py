@@ -11,8 +11,9 @@ initial point (seeded weights, the config's lr and momentum) is the first firewo
 fitness is never worse than the untuned one on the tuning rollout.
 
 :class:`TunedBPNN` holds the result; ``save(path)`` / ``TunedBPNN.load(path)`` round-trip it as
-JSON, and :func:`fwa_bpnn_pid` loads a saved file or tunes (and saves) when there is none, so a
-database build does not re-tune every time.
+JSON; :func:`default_fwa_bpnn_pid` uses the parameters shipped in
+:mod:`snake_rl.controllers.tuned_default`, and :func:`fwa_bpnn_pid` loads a saved file, tunes (and
+saves) when asked, or falls back to the shipped parameters, so a database build need not re-tune.
 """
 
 from __future__ import annotations
@@ -66,8 +67,7 @@ class TunedBPNN:
     def save(self, path: Union[str, Path]) -> Path:
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
-        data = dataclasses.asdict(self)
-        data["format_version"] = FORMAT_VERSION
+        data = self.to_dict()
         tmp = path.with_suffix(path.suffix + ".tmp")
         tmp.write_text(json.dumps(data, indent=1))
         tmp.replace(path)
@@ -75,7 +75,12 @@ class TunedBPNN:
 
     @classmethod
     def load(cls, path: Union[str, Path]) -> "TunedBPNN":
-        data = json.loads(Path(path).read_text())
+        return cls.from_dict(json.loads(Path(path).read_text()), source=str(path))
+
+    @classmethod
+    def from_dict(cls, data: dict, source: str = "tuned parameters") -> "TunedBPNN":
+        data = dict(data)
+        path = source
         version = data.pop("format_version", None)
         if version != FORMAT_VERSION:
             raise ValueError(f"{path}: format_version must be {FORMAT_VERSION}, got {version!r}")
@@ -89,6 +94,9 @@ class TunedBPNN:
         if torch.tensor(tuned.w1).shape != (h, N_INPUTS) or torch.tensor(tuned.w2).shape != (N_GAINS, h):
             raise ValueError(f"{path}: w1 must be {h}x{N_INPUTS} and w2 {N_GAINS}x{h} for hidden={h}")
         return tuned
+
+    def to_dict(self) -> dict:
+        return {**dataclasses.asdict(self), "format_version": FORMAT_VERSION}
 
 
 def search_box(config: BPNNConfig, weight_bound: float = WEIGHT_BOUND) -> tuple[torch.Tensor, torch.Tensor]:
@@ -171,7 +179,7 @@ def tune_bpnn_pid(
             return torch.cat([fitness(theta[:half]), fitness(theta[half:])])
 
     baseline = float(fitness(x0.unsqueeze(0))[0])
-    cb = (lambda gen, r: print(f"FWA generation {gen}: best ITAE {r.f:.6g} after {r.n_evals} evaluations")) if progress else None
+    cb = (lambda gen, r: print(f"FWA generation {gen}: best ITAE {r.f:.6g} after {r.n_evals} evaluations", flush=True)) if progress else None
     res = fwa_minimize(fitness, lower, upper, n_fireworks=n_fireworks, n_sparks=n_sparks, n_gaussian=n_gaussian,
                        max_evals=max_evals, seed=seed, variant=variant, x0=x0, callback=cb)
     w1, w2, lr, mom = unpack(res.x.unsqueeze(0), config)
@@ -182,20 +190,41 @@ def tune_bpnn_pid(
 
 
 def fwa_bpnn_pid(dyn, model=None, path: Union[None, str, Path] = None, dt: float = DEFAULT_DT,
-                 tau_max=DEFAULT_TAU_MAX, **tune_kw) -> tuple[BPNNPID, TunedBPNN]:
-    """The FWA-BPNN-PID controller: loaded from ``path`` if it exists, else tuned (and saved to ``path``).
+                 tau_max=DEFAULT_TAU_MAX, retune: bool = False, **tune_kw) -> tuple[BPNNPID, TunedBPNN]:
+    """The FWA-BPNN-PID controller and its parameters, tuning only when asked or needed.
+
+    * ``path`` names an existing file and ``retune`` is false: load it;
+    * ``retune``, or tuning keywords (``max_evals``, ``duration``, ... of :func:`tune_bpnn_pid`), or a
+      ``path`` that does not exist yet: tune (and save to ``path`` if given);
+    * otherwise: the parameters shipped with the package (:func:`default_fwa_bpnn_pid`).
 
     ``model`` defaults to ``dyn`` (the plant's own model for inertia weighting and gravity feed-forward).
     Returns (controller, tuned parameters).
     """
     model = dyn if model is None else model
-    if path is not None and Path(path).exists():
+    exists = path is not None and Path(path).exists()
+    if exists and not retune:
         tuned = TunedBPNN.load(path)
-    else:
+    elif retune or tune_kw or path is not None:
         tuned = tune_bpnn_pid(dyn, model=model, control_dt=dt, tau_max=tau_max, **tune_kw)
         if path is not None:
             tuned.save(path)
+    else:
+        return default_fwa_bpnn_pid(dyn, model=model, dt=dt, tau_max=tau_max)
     return tuned.controller(dyn.n_dof, model=model, dt=dt, tau_max=tau_max), tuned
 
 
-__all__ = ["TunedBPNN", "tune_bpnn_pid", "fwa_bpnn_pid", "itae", "search_box", "pack", "unpack"]
+def default_fwa_bpnn_pid(dyn, model=None, dt: float = DEFAULT_DT, tau_max=DEFAULT_TAU_MAX) -> tuple[BPNNPID, TunedBPNN]:
+    """The project's FWA-BPNN-PID from the parameters shipped in :mod:`snake_rl.controllers.tuned_default`.
+
+    They were tuned on the 10 x 0.1 m x 0.1 kg arm and the paper circle (the module records the
+    command); the network is per joint, so they apply to any arm, tuned or not.
+    """
+    from snake_rl.controllers.tuned_default import TUNED
+
+    tuned = TunedBPNN.from_dict(TUNED, source="snake_rl.controllers.tuned_default")
+    model = dyn if model is None else model
+    return tuned.controller(dyn.n_dof, model=model, dt=dt, tau_max=tau_max), tuned
+
+
+__all__ = ["TunedBPNN", "tune_bpnn_pid", "fwa_bpnn_pid", "default_fwa_bpnn_pid", "itae", "search_box", "pack", "unpack"]
