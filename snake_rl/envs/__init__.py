@@ -15,3 +15,6 @@ __all__ = [
     "EXTRA_OBS",
 ]
 # other envs: add "from snake_rl.envs.<module> import <Env>" below and extend __all__
+from snake_rl.envs.dataset_tracking import DatasetTrackingEnv  # noqa: E402  (the data-driven env)
+
+__all__ += ["DatasetTrackingEnv"]
