@@ -27,6 +27,9 @@ setpoint:                  # exploratory set-point perturbations (off when noise
   fraction: 1.0            # share of the trajectories perturbed, in [0, 1]
   perturb_circle: false    # also perturb trajectory 0 (the paper circle)
   hold: offset             # offset: x_set - x_des held between samples; value: x_set held
+failures:                  # rows whose closed loop failed (a non-finite state, or a tip error above max_tip_error)
+  policy: drop             # drop: leave them out (listed in database.json: extra.build.failed) | error: abort
+  max_tip_error: 0.1       # m; null: only non-finite states count as failures
 action_key: x_set          # the transitions' action: x_set (set-point) | x_des (desired tip)
 dtype: float32             # stored float dtype: float32 | float64 (the simulation runs in float64)
 progress: true             # tqdm bar over the control steps

@@ -16,8 +16,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from tensordict import TensorDict
 from hydra import compose, initialize_config_dir
 from hydra.core.global_hydra import GlobalHydra
+from omegaconf import OmegaConf
 
 from snake_rl.data import build as build_mod
 from snake_rl.data import load_database, make_replay_buffer
@@ -105,9 +107,16 @@ def test_build_refuses_overwrite_and_bad_config(small_db):
                             ("sample_dt=0.015", "multiple of control_dt"),
                             ("setpoint.correlation=1.0", r"setpoint.correlation must be in \[0, 1\)"),
                             ("n_trajectories=-1", "n_trajectories must be an integer >= 0"),
-                            ("+trajectories.bogus=1", "unknown keys")):
+                            ("+trajectories.bogus=1", "unknown keys"),
+                            ("+n_trajectorie=5", "unknown config keys"),
+                            ("+setpoint.sigma=0.1", "setpoint: unknown keys"),
+                            ("arm.n_links=0", "n_links must be an integer >= 1"),
+                            ("+arm.colour=red", "arm:")):
         with pytest.raises(ValueError, match=match):
             build_mod.validate_config(compose_cfg(SMALL + ["out=x", override]))
+    # the Hydra-free config helper gives what Hydra composes
+    composed = OmegaConf.to_container(compose_cfg(SMALL + ["out=x"]), resolve=True)
+    assert build_mod.default_config(SMALL + ["out=x"]) == composed
 
 
 def test_interrupted_build_leaves_no_target(small_db, tmp_path, monkeypatch):
@@ -159,3 +168,49 @@ def test_hydra_entry_point_subprocess(tmp_path):
     db = load_database(out)
     assert db.n_trajectories == 2 and db.n_samples == 3 and db.meta["config"]["duration"] == 2.0
     assert db.trajectory_names == ["paper_circle", "random_spline"]
+
+
+class _FlakyDynamics(SnakeDynamics):
+    """Row 1's state turns NaN after 20 steps (a diverging closed loop)."""
+
+    def __init__(self, *a, **k):
+        super().__init__(*a, **k)
+        self.calls = 0
+
+    def step(self, q, qd, tau, dt):
+        q, qd = super().step(q, qd, tau, dt)
+        self.calls += 1
+        if self.calls > 20:
+            q = q.clone()
+            q[1] = float("nan")
+        return q, qd
+
+
+def test_failed_rows_are_dropped_and_listed(tmp_path, monkeypatch):
+    monkeypatch.setattr(build_mod, "make_arm", lambda c: _FlakyDynamics(SnakeParams(**c["arm"])))
+    base = SMALL + ["n_trajectories=2", "duration=2"]
+    with pytest.raises(FloatingPointError, match="failures.policy=error"):
+        build_mod.build_database(compose_cfg(base + [f"out={tmp_path / 'a'}", "failures.policy=error"]))
+    assert not (tmp_path / "a").exists()
+    with pytest.warns(UserWarning, match="dropped 1 failed closed loop"):
+        path = build_mod.build_database(compose_cfg(base + [f"out={tmp_path / 'b'}"]))
+    db = load_database(path)
+    drawn = make_trajectory_set(2, reach=1.05, duration=2.0, seed=0)[1]
+    assert db.n_trajectories == 2 and db.trajectory_names == [drawn[0], drawn[2]]
+    failed = db.meta["extra"]["build"]["failed"]
+    assert [f["drawn_index"] for f in failed] == [1] and "non-finite state at t = 0.4" in failed[0]["reason"]
+    assert db.meta["extra"]["build"]["drawn_index"] == [0, 2]
+    assert bool(torch.isfinite(db.samples["q"]).all())
+
+
+def test_tip_error_limit_marks_failures():
+    td = TensorDict({k: torch.zeros(3, 4, 3) for k in ("x_tip", "x_des")}, batch_size=[3, 4])
+    for k in build_mod.RECORDED:
+        if k not in td.keys():
+            td.set(k, torch.zeros(3, 4) if k == "t" else torch.zeros(3, 4, 3))
+    td["x_tip"][2, 3, 0] = 0.2
+    td["torque"][0, 1, 0] = float("inf")
+    guard = build_mod.GuardedDynamics(None, 3)
+    fails = build_mod.failed_rows(td, guard, max_tip_error=0.1)
+    assert sorted(fails) == [0, 2] and "tip error 0.2" in fails[2] and "non-finite" in fails[0]
+    assert sorted(build_mod.failed_rows(td, guard, max_tip_error=None)) == [0]

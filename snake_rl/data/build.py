@@ -11,15 +11,20 @@ The Hydra config is ``conf/data_build.yaml`` (every field documented there). The
    ``control_dt``, recording every ``sample_dt`` (T = duration / sample_dt + 1 samples), with
    optional sensor noise and exploratory set-point perturbations (``setpoint.*``:
    :class:`SetpointPerturbation`);
-4. writes the database atomically (:func:`~snake_rl.data.storage.write_database`) to ``out``.
+4. drops the rows whose closed loop failed (``failures.*``: a non-finite state, caught by
+   :class:`GuardedDynamics` without stopping the other rows, or a tip error above
+   ``failures.max_tip_error``), listing them in the metadata (``extra.build.failed``), or aborts
+   with ``failures.policy=error``;
+5. writes the database atomically (:func:`~snake_rl.data.storage.write_database`) to ``out``.
 """
 
 from __future__ import annotations
 
 import math
 import time
+import warnings
 from pathlib import Path
-from typing import Any, Mapping, Optional
+from typing import Mapping, Optional
 
 import torch
 from tensordict import TensorDict
@@ -32,6 +37,8 @@ CONTROLLERS = ("fwa_bpnn_pid", "pid", "computed_torque")
 DTYPES = {"float32": torch.float32, "float64": torch.float64}
 #: Keys of :func:`closed_loop`'s result stored in the database's ``samples``.
 RECORDED = tuple(schema.SAMPLE_VECTORS) + schema.SAMPLE_SCALARS
+SETPOINT_KEYS = {"noise", "correlation", "fraction", "perturb_circle", "hold"}
+FAILURE_POLICIES = ("drop", "error")
 
 
 class SetpointPerturbation:
@@ -61,8 +68,80 @@ class SetpointPerturbation:
         return x_des + self.offset * self.mask.to(x_des).unsqueeze(-1)
 
 
-def _get(cfg: Mapping, key: str, default: Any = None) -> Any:
-    return cfg.get(key, default) if isinstance(cfg, Mapping) else getattr(cfg, key, default)
+#: The build's Hydra config file.
+CONFIG_FILE = Path(__file__).resolve().parents[2] / "conf" / "data_build.yaml"
+
+
+def default_config(overrides: Optional[Mapping | list] = None) -> dict:
+    """``conf/data_build.yaml`` (without its ``hydra`` node) merged with ``overrides``, as a plain dict.
+
+    ``overrides`` is a nested mapping (``{"arm": {"n_links": 3}}``) or a list of dotted
+    ``"key=value"`` strings (``["arm.n_links=3", "out=db"]``). Needs no Hydra state, so it can be
+    called from inside another Hydra app (e.g. the training entry point building a missing database).
+    """
+    from omegaconf import OmegaConf
+
+    base = OmegaConf.load(CONFIG_FILE)
+    base.pop("hydra", None)
+    if overrides is None:
+        extra = OmegaConf.create({})
+    elif isinstance(overrides, Mapping):
+        extra = OmegaConf.create(dict(overrides))
+    else:
+        extra = OmegaConf.from_dotlist([str(o).lstrip("+") for o in overrides])
+    return OmegaConf.to_container(OmegaConf.merge(base, extra), resolve=True)
+
+
+class GuardedDynamics:
+    """The plant, seen by :func:`closed_loop` through this wrapper: rows whose state stops being finite are frozen.
+
+    :meth:`step` advances every row with the real dynamics; a row whose new ``q`` or ``qd`` is not
+    finite is flagged in :attr:`failed` (with the time in :attr:`failed_at`) and kept at its last
+    finite posture with zero velocity, so the other rows of the batch run on (closed_loop would
+    otherwise abort the whole batch). Every other attribute is the wrapped plant's.
+    """
+
+    def __init__(self, dyn, batch_size: int) -> None:
+        self._dyn = dyn
+        self.failed = torch.zeros(batch_size, dtype=torch.bool)
+        self.failed_at = torch.full((batch_size,), math.nan, dtype=torch.float64)
+        self._t = 0.0
+
+    def __getattr__(self, name):
+        return getattr(self._dyn, name)
+
+    def step(self, q, qd, tau, dt):
+        q_new, qd_new = self._dyn.step(q, qd, torch.nan_to_num(tau, nan=0.0, posinf=0.0, neginf=0.0), dt)
+        self._t += float(dt)
+        bad = ~(torch.isfinite(q_new).all(-1) & torch.isfinite(qd_new).all(-1))
+        if bool(bad.any()):
+            new = bad & ~self.failed
+            self.failed_at[new] = self._t
+            self.failed |= bad
+            keep = bad.unsqueeze(-1)
+            q_new = torch.where(keep, q, q_new)
+            qd_new = torch.where(keep, torch.zeros_like(qd), qd_new)
+        return q_new, qd_new
+
+
+def failed_rows(td: TensorDict, guard: GuardedDynamics, max_tip_error: Optional[float]) -> dict[int, str]:
+    """``{row: reason}`` of the rows that failed: a non-finite state or recorded value, or a true tip
+    error above ``max_tip_error`` metres (None: no error limit)."""
+    out = {}
+    err = (td.get("x_tip") - td.get("x_des")).norm(dim=-1)  # (B, T)
+    finite = torch.ones(td.shape[0], dtype=torch.bool)
+    for key in RECORDED:
+        x = td.get(key)
+        finite &= torch.isfinite(x.reshape(x.shape[0], -1)).all(-1)
+    for i in range(td.shape[0]):
+        if bool(guard.failed[i]):
+            out[i] = f"non-finite state at t = {float(guard.failed_at[i]):.2f} s"
+        elif not bool(finite[i]):
+            out[i] = "non-finite recorded values"
+        elif max_tip_error is not None and float(err[i].max()) > max_tip_error:
+            k = int(err[i].argmax())
+            out[i] = f"tip error {float(err[i, k]):.4g} m > max_tip_error {max_tip_error} m at t = {float(td.get('t')[i, k]):.2f} s"
+    return out
 
 
 def _to_dict(cfg) -> dict:
@@ -86,6 +165,11 @@ def _positive(cfg: dict, key: str, *, allow_zero: bool = False) -> float:
 def validate_config(cfg) -> dict:
     """The build config as a plain dict, checked; errors name the field and its allowed values."""
     c = _to_dict(cfg)
+    c.pop("hydra", None)
+    known = set(default_config())
+    unknown = sorted(set(c) - known)
+    if unknown:
+        raise ValueError(f"unknown config keys {unknown}; allowed {sorted(known)}")
     if c.get("out") in (None, "", "???"):
         raise ValueError("out must be set: the database directory to write (out=DIR)")
     n = c.get("n_trajectories")
@@ -117,6 +201,9 @@ def validate_config(cfg) -> dict:
     if c.get("action_key") not in schema.ACTION_KEYS:
         raise ValueError(f"action_key must be one of {schema.ACTION_KEYS}, got {c.get('action_key')!r}")
     sp = c.setdefault("setpoint", {})
+    bad = sorted(set(sp) - SETPOINT_KEYS)
+    if bad:
+        raise ValueError(f"setpoint: unknown keys {bad}; allowed {sorted(SETPOINT_KEYS)}")
     _positive(sp, "noise", allow_zero=True)
     rho = sp.get("correlation", 0.0)
     if not (isinstance(rho, (int, float)) and 0 <= rho < 1):
@@ -126,7 +213,22 @@ def validate_config(cfg) -> dict:
         raise ValueError(f"setpoint.fraction must be in [0, 1], got {frac!r}")
     if sp.get("hold", "offset") not in ("offset", "value"):
         raise ValueError(f"setpoint.hold must be 'offset' or 'value', got {sp.get('hold')!r}")
+    fl = c.setdefault("failures", {})
+    fl.setdefault("policy", "drop")
+    fl.setdefault("max_tip_error", None)
+    if set(fl) - {"policy", "max_tip_error"}:
+        raise ValueError(f"failures: unknown keys {sorted(set(fl) - {'policy', 'max_tip_error'})}; "
+                         "allowed ['max_tip_error', 'policy']")
+    if fl["policy"] not in FAILURE_POLICIES:
+        raise ValueError(f"failures.policy must be one of {FAILURE_POLICIES}, got {fl['policy']!r}")
+    mte = fl["max_tip_error"]
+    if mte is not None and (isinstance(mte, bool) or not isinstance(mte, (int, float)) or not mte > 0):
+        raise ValueError(f"failures.max_tip_error must be null or a number > 0 (metres), got {mte!r}")
     TrajectorySetConfig.from_dict(c.get("trajectories"))
+    try:
+        make_arm(c)
+    except TypeError as exc:  # an unknown arm.* key
+        raise ValueError(f"arm: {exc}") from exc
     return c
 
 
@@ -195,7 +297,8 @@ def simulate(cfg) -> tuple[TensorDict, list[str], list[dict], dict]:
             mask[0] = False
         setpoint_fn = SetpointPerturbation(sp["noise"], sp.get("correlation", 0.0), mask, gen)
     t_sim = time.perf_counter()
-    td = closed_loop(dyn, controller, trajs, duration=c["duration"], control_dt=c["control_dt"],
+    guard = GuardedDynamics(dyn, len(trajs))
+    td = closed_loop(guard, controller, trajs, duration=c["duration"], control_dt=c["control_dt"],
                      sample_dt=c["sample_dt"], sensor_noise=c["sensor_noise"], setpoint_fn=setpoint_fn,
                      generator=gen, progress=bool(c.get("progress", True)), setpoint_hold=sp.get("hold", "offset"),
                      reach_margin=tcfg.reach_margin)
@@ -204,11 +307,24 @@ def simulate(cfg) -> tuple[TensorDict, list[str], list[dict], dict]:
     missing = [k for k in RECORDED if k not in td.keys()]
     if missing:
         raise KeyError(f"closed_loop result lacks keys {missing}; it has {sorted(td.keys())}")
+    fails = failed_rows(td, guard, c["failures"]["max_tip_error"])
+    failed = [{"drawn_index": i, "name": names[i], "params": tparams[i], "reason": r} for i, r in fails.items()]
+    if fails and c["failures"]["policy"] == "error":
+        raise FloatingPointError(f"{len(fails)} closed loop(s) failed (failures.policy=error): {failed}")
+    keep = [i for i in range(len(trajs)) if i not in fails]
+    if not keep:
+        raise FloatingPointError(f"every closed loop failed: {failed}")
+    if fails:
+        warnings.warn(f"dropped {len(fails)} failed closed loop(s) of {len(trajs)}: "
+                      + "; ".join(f"row {f['drawn_index']} ({f['name']}): {f['reason']}" for f in failed))
+    perturbed = set() if setpoint_fn is None else set(setpoint_fn.mask.nonzero().flatten().tolist())
+    td = td[torch.tensor(keep)]
     samples = TensorDict({k: td.get(k).to(dtype) for k in RECORDED}, batch_size=td.batch_size)
-    info = {"controller": controller_info, "setup_s": t_sim - t_start, "simulate_s": t_end - t_sim, "n_rows": len(trajs),
+    info = {"controller": controller_info, "setup_s": t_sim - t_start, "simulate_s": t_end - t_sim,
+            "n_drawn": len(trajs), "n_rows": len(keep), "drawn_index": keep, "failed": failed,
             "control_steps": int(round(c["duration"] / c["control_dt"])),
-            "perturbed_rows": [] if setpoint_fn is None else setpoint_fn.mask.nonzero().flatten().tolist()}
-    return samples, names, tparams, info
+            "perturbed_rows": [row for row, i in enumerate(keep) if i in perturbed]}
+    return samples, [names[i] for i in keep], [tparams[i] for i in keep], info
 
 
 def build_database(cfg) -> Path:

@@ -27,7 +27,8 @@ from typing import Optional, Sequence
 import numpy as np
 import torch
 
-from snake_rl.data.storage import TrajectoryDatabase, load_database
+from snake_rl.data.loading import load_database
+from snake_rl.data.storage import TrajectoryDatabase
 from snake_rl.evaluation.metrics import error_stats, tip_errors
 
 #: The paper's Table 2, FWA-BPNN-PID column: average tip error (m) and its "MSE" (the variance, m^2).
