@@ -2,6 +2,8 @@
 
     python -m snake_rl.controllers.benchmark tune [--out FILE.json] [--write-default] [--max-evals 60]
     python -m snake_rl.controllers.benchmark evaluate [--duration 100] [--controllers pid,fwa_bpnn_pid,...]
+    python -m snake_rl.controllers.benchmark fwa          # FWA variants on sphere / Rastrigin (10-D)
+    python -m snake_rl.controllers.benchmark stability    # mass-matrix spread, discrete stability of the PIDs
 
 ``evaluate`` runs each controller on the 10 x 0.1 m x 0.1 kg arm (RK4, control_dt 0.01 s) along the
 paper circle (default) and prints, per controller, the tip tracking errors at the 1 s samples (the
@@ -101,6 +103,72 @@ def _tune(args) -> int:
     return 0
 
 
+def _fwa(args) -> int:
+    """EFWA / FWA on the 10-D sphere and Rastrigin, shifted and not, against uniform random search."""
+    from snake_rl.controllers.fwa import fwa_minimize, rastrigin, sphere
+
+    d = 10
+    problems = [("sphere", 0.0, 100.0), ("sphere", 1.7, 100.0), ("rastrigin", 0.0, 5.12), ("rastrigin", 1.3, 5.12)]
+    for fname, shift, half in problems:
+        fn = (lambda x, s=shift: sphere(x, s)) if fname == "sphere" else (lambda x, s=shift: rastrigin(x, s))
+        cells = []
+        for variant in ("efwa", "fwa", "dynfwa", "random"):
+            vals = []
+            for seed in range(args.seeds):
+                if variant == "random":
+                    g = torch.Generator().manual_seed(seed)
+                    vals.append(float(fn(torch.rand(args.max_evals, d, generator=g, dtype=torch.float64) * 2 * half - half).min()))
+                else:
+                    vals.append(fwa_minimize(fn, [-half] * d, [half] * d, max_evals=args.max_evals, seed=seed, variant=variant).f)
+            cells.append(f"{variant} {min(vals):.3g}..{max(vals):.3g}")
+        print(f"{fname:>9s} shift {shift:<4}  " + "  ".join(cells))
+    return 0
+
+
+def _stability(args) -> int:
+    """Mass-matrix spread of the 10-link arm and discrete (ZOH) stability of the PID designs."""
+    import itertools
+
+    from snake_rl.kinematics import solve_ik
+    from snake_rl.trajectories import Circle
+
+    dt = args.control_dt
+    dyn = SnakeDynamics(SnakeParams(**ARM10))
+    q = solve_ik(dyn, Circle().positions(torch.zeros(1, dtype=torch.float64))).q[0]
+    H = dyn.mass_matrix(q)
+    ev = torch.linalg.eigvalsh(H)
+    print(f"H eigenvalues at the circle's start posture: {float(ev.min()):.4g} .. {float(ev.max()):.4g} kg m^2")
+    n = H.shape[0]
+    Hi = torch.linalg.inv(H)
+    eye, zero = torch.eye(n, dtype=H.dtype), torch.zeros(n, n, dtype=H.dtype)
+    phi = torch.cat([torch.cat([eye, dt * eye], 1), torch.cat([zero, eye], 1)], 0)
+    gam = torch.cat([0.5 * dt * dt * Hi, dt * Hi], 0)
+
+    def rho_pd(kp, kd):  # torque-unit decoupled PD, ZOH, linearised at q (gravity compensated)
+        K = torch.cat([kp * eye, kd * eye], 1)
+        return float(torch.linalg.eigvals(phi - gam @ K).abs().max())
+
+    for kp, kd in ((10.0, 0.1), (10.0, 0.2), (10.0, 0.3), (1.0, 0.3)):
+        print(f"torque-unit PD kp={kp} N m/rad kd={kd} N m s/rad: spectral radius {rho_pd(kp, kd):.6f}")
+
+    def rho_bpnn(kp, ki, kd, g):  # incremental PID on e'' = g v with ZOH
+        cv = torch.tensor([-kp - ki * dt - kd / dt, 0.0, 1.0, kp + 2 * kd / dt, -kd / dt], dtype=torch.float64)
+        A = torch.zeros(5, 5, dtype=torch.float64)
+        A[0] = torch.tensor([1.0, dt, 0, 0, 0], dtype=torch.float64) + 0.5 * dt * dt * g * cv
+        A[1] = torch.tensor([0.0, 1.0, 0, 0, 0], dtype=torch.float64) + dt * g * cv
+        A[2], A[3, 0], A[4, 3] = cv, 1.0, 1.0
+        return float(torch.linalg.eigvals(A).abs().max())
+
+    from snake_rl.controllers.bpnn_pid import BPNNConfig
+
+    c = BPNNConfig()
+    for box in (((c.kp_min, c.kp_max), (c.ki_min, c.ki_max), (c.kd_min, c.kd_max)), ((0.0, 200.0), (0.0, 1000.0), (0.0, 40.0))):
+        grid = [torch.linspace(lo, hi, 7).tolist() for lo, hi in box]
+        worst = max(rho_bpnn(kp, ki, kd, g) for kp, ki, kd in itertools.product(*grid) for g in (0.5, 1.0, 1.73, 2.0))
+        print(f"BPNN-PID gain box {box}: worst spectral radius over g in [0.5, 2]: {worst:.6f}")
+    return 0
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="python -m snake_rl.controllers.benchmark", description=__doc__.splitlines()[0])
     sub = p.add_subparsers(dest="cmd", required=True)
@@ -126,8 +194,13 @@ def main(argv=None) -> int:
     t.add_argument("--threads", type=int, default=1)
     t.add_argument("--out", default=None)
     t.add_argument("--write-default", action="store_true", help=f"rewrite {DEFAULT_MODULE.name}")
+    f = sub.add_parser("fwa", help="FWA variants on benchmark functions")
+    f.add_argument("--max-evals", type=int, default=20_000)
+    f.add_argument("--seeds", type=int, default=5)
+    s = sub.add_parser("stability", help="mass-matrix spread and discrete stability of the PID designs")
+    s.add_argument("--control-dt", type=float, default=0.01)
     args = p.parse_args(argv)
-    return _evaluate(args) if args.cmd == "evaluate" else _tune(args)
+    return {"evaluate": _evaluate, "tune": _tune, "fwa": _fwa, "stability": _stability}[args.cmd](args)
 
 
 if __name__ == "__main__":
