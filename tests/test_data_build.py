@@ -44,7 +44,6 @@ def small_db(tmp_path_factory):
     out = tmp_path_factory.mktemp("build") / "db"
     cfg = compose_cfg(SMALL + [f"out={out}", "n_trajectories=2", "duration=6", "samples_per_episode=3",
                                "sensor_noise=0.001", "setpoint.noise=0.01", "setpoint.correlation=0.5", "seed=3"])
-    torch.set_num_threads(1)
     return build_mod.build_database(cfg), cfg
 
 
@@ -201,6 +200,9 @@ def test_failed_rows_are_dropped_and_listed(tmp_path, monkeypatch):
     assert [f["drawn_index"] for f in failed] == [1] and "non-finite state at t = 0.4" in failed[0]["reason"]
     assert db.meta["extra"]["build"]["drawn_index"] == [0, 2]
     assert bool(torch.isfinite(db.samples["q"]).all())
+    stats = write_report(path, tmp_path / "report", plots=False)
+    assert [f["drawn_index"] for f in stats["failed"]] == [1]
+    assert "drawn trajectory 1" in (tmp_path / "report" / "report.md").read_text()
 
 
 def test_tip_error_limit_marks_failures():

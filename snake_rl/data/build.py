@@ -276,13 +276,22 @@ def simulate(cfg) -> tuple[TensorDict, list[str], list[dict], dict]:
     """Run the closed loops of a (validated) config; returns ``(samples, names, params, info)``.
 
     ``samples`` has batch ``(n_rows, T)`` and the float keys of the database, in ``cfg["dtype"]``;
-    ``info`` holds timings (s) and the number of control steps.
+    ``info`` holds timings (s), the failed rows and the number of control steps. torch's thread
+    count is set to ``num_threads`` for the run and restored afterwards.
     """
-    from snake_rl.controllers import closed_loop
-
     c = validate_config(cfg)
+    threads = torch.get_num_threads()
     if c.get("num_threads"):
         torch.set_num_threads(int(c["num_threads"]))
+    try:
+        return _simulate(c)
+    finally:
+        torch.set_num_threads(threads)
+
+
+def _simulate(c: dict) -> tuple[TensorDict, list[str], list[dict], dict]:
+    from snake_rl.controllers import closed_loop
+
     t_start = time.perf_counter()
     dyn = make_arm(c)
     tcfg = TrajectorySetConfig.from_dict(c.get("trajectories"))

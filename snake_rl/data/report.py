@@ -68,6 +68,8 @@ def controller_stats(db: TrajectoryDatabase, trajectory: Optional[int] = None) -
         "paper_table2_fwa_bpnn_pid": PAPER_TABLE2,
         "sample_dt": db.sample_dt,
         "n_samples": db.n_samples,
+        "failed": [{k: f.get(k) for k in ("drawn_index", "name", "reason")}
+                   for f in db.meta.get("extra", {}).get("build", {}).get("failed", [])],
     }
 
 
@@ -96,6 +98,9 @@ def markdown(stats: dict) -> str:
     ]
     for kind, s in stats["by_kind"].items():
         lines.append(_fmt_row(f"{kind} ({s['n_trajectories']}), measured", s["measured"]))
+    if stats["failed"]:
+        lines += ["", f"{len(stats['failed'])} drawn trajectories were left out because their closed loop failed:", ""]
+        lines += [f"- drawn trajectory {f['drawn_index']} ({f['name']}): {f['reason']}" for f in stats["failed"]]
     lines += ["", "The paper's \"MSE\" is the variance of the error (its figures are below the squared averages);",
               "the true mean squared error is mean^2 + variance.", ""]
     return "\n".join(lines)
