@@ -1,0 +1,79 @@
+"""Closed-loop evaluation of a trained data-driven run:
+
+    python -m snake_rl.evaluation RUN_DIR [--duration S] [--rows heldout|train|all|0,3] [--conditions all|nominal]
+
+Loads the run's actor (``RUN_DIR/checkpoints/last.pt``) and its database, rebuilds the arm and the
+data-generating controller from the database's build config (:mod:`snake_rl.data.build`) and the
+trajectories from its trajectory-set config, then runs :func:`compare_closed_loop` (the corrector
+as the controller's set-point against the plain controller) on the chosen rows for every plant
+condition, and writes ``RUN_DIR/closed_loop.md`` (a Markdown table) and ``closed_loop.json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import torch
+
+
+def load_actor(run_dir: Path):
+    """``(actor, cfg, env)`` of a run: the trained actor and the env of its config (train split)."""
+    from omegaconf import OmegaConf
+
+    from snake_rl.agents import Agent
+    from snake_rl.envs.dataset_kind import make_dataset_env
+    from snake_rl.training import checkpoint as ckpt
+
+    payload = ckpt.load(ckpt.checkpoint_path(str(run_dir)))
+    cfg = OmegaConf.create(payload["config"])
+    env = make_dataset_env(cfg.env, 1)
+    agent = Agent(cfg, 3, env.action_spec[0])
+    agent.load_state_dict(payload["agent"])
+    return agent.actor, cfg, env
+
+
+def main(argv=None) -> Path:
+    from snake_rl.data.build import make_arm, make_controller
+    from snake_rl.data.trajectory_set import TrajectorySetConfig, make_trajectory_set
+    from snake_rl.envs.dataset_kind import cached_database, split_rows
+    from snake_rl.evaluation.closed_loop import DEFAULT_CONDITIONS, closed_loop_table, compare_closed_loop
+
+    p = argparse.ArgumentParser(prog="python -m snake_rl.evaluation", description=__doc__.split("\n\n")[0])
+    p.add_argument("run_dir", type=Path)
+    p.add_argument("--duration", type=float, default=None, help="seconds (default: the database's duration)")
+    p.add_argument("--rows", default="heldout", help="heldout | train | all | comma-separated rows")
+    p.add_argument("--conditions", default="all", help="all (nominal and +-20%% masses/lengths) | nominal")
+    p.add_argument("--threads", type=int, default=1)
+    args = p.parse_args(argv)
+    torch.set_num_threads(args.threads)
+    actor, cfg, env = load_actor(args.run_dir)
+    db = cached_database(cfg.env)
+    build = db.meta["config"]
+    train, held = split_rows(cfg.env, db.n_trajectories)
+    rows = {"heldout": held, "train": train, "all": list(range(db.n_trajectories))}.get(args.rows)
+    if rows is None:
+        rows = [int(r) for r in args.rows.split(",")]
+    if not rows:
+        raise SystemExit(f"--rows {args.rows}: no trajectory selected")
+    dyn = make_arm(build)
+    duration = float(args.duration or build["duration"])
+    trajs, names, _ = make_trajectory_set(build["n_trajectories"], dyn.params.reach, float(build["duration"]),
+                                          build["seed"], TrajectorySetConfig.from_dict(build.get("trajectories")))
+    conditions = DEFAULT_CONDITIONS if args.conditions == "all" else DEFAULT_CONDITIONS[:1]
+    res = compare_closed_loop(
+        actor, dyn, lambda m: make_controller(build["controller"], m, build["control_dt"], build.get("controller_params"))[0],
+        [trajs[r] for r in rows], duration, build["control_dt"], build["sample_dt"], conditions=conditions,
+        low=env.action_low, high=env.action_high)
+    text = (f"Closed loop, {build['controller']} on rows {rows} ({', '.join(names[r] for r in rows)}), "
+            f"{duration:g} s, corrector from `{args.run_dir}`\n\n" + closed_loop_table(res) + "\n")
+    out = args.run_dir / "closed_loop.md"
+    out.write_text(text)
+    (args.run_dir / "closed_loop.json").write_text(json.dumps(res, indent=2))
+    print(text)
+    return out
+
+
+if __name__ == "__main__":
+    main()
