@@ -4,12 +4,14 @@
 1. gravity torque bounds (``gravity_torque_bound``) against ``tau_max`` for 2 and 10 links;
 2. the integration error of one 0.05 s control step for several ``substeps`` (float32 RK4)
    against a 200-substep float64 RK4 reference, from random states and torques;
-3. the joint speeds the default 2-link arm reaches in 200 steps under a zero and a uniform
-   random policy, undisturbed and with the paper's constant 1 N m disturbance;
+3. the joint speeds the default 2-link arm reaches in 200 steps under a zero action, the
+   training's exploration noises around a zero actor (OU, Gaussian) and a uniform random
+   policy, undisturbed and with the paper's constant 1 N m disturbance;
 4. the energy drift of 0.5 s without torque or damping through ``SnakeEnv``.
 
     python scripts/env_numbers.py              # about a minute on one free core
     python scripts/env_numbers.py --batch 256  # more samples
+    python scripts/env_numbers.py --speeds-only --damping 0.05   # the speed table with damping
 """
 
 from __future__ import annotations
@@ -49,21 +51,37 @@ def substep_accuracy(batch: int) -> None:
                   f"{eq.quantile(0.99):.1e} rad; qd err median {eqd.median():.1e} p99 {eqd.quantile(0.99):.1e} rad/s")
 
 
-def speeds(batch: int) -> None:
+def speeds(batch: int, damping: float) -> None:
     def zero(td):
         return td.set("action", torch.zeros(*td.batch_size, 4))
 
-    print(f"max |qd| reached in 200 steps (default 2-link env, qd_max lifted to 1e6, {batch} episodes):")
-    for name, policy in (("zero action", zero), ("uniform random action", None)):
+    def gaussian(td):  # TD3's exploration (sigma 0.5 N m, conf/agent/td3.yaml) around a zero actor
+        return td.set("action", (0.5 * torch.randn(*td.batch_size, 4)).clamp(-5, 5))
+
+    class OU:  # DDPG's exploration in conf/agent/ddpg.yaml (theta 0.15, sigma 0.3, dt 0.05), zero actor
+        def __init__(self, theta=0.15, sigma=0.3, dt=0.05):
+            self.theta, self.sigma, self.dt, self.x = theta, sigma, dt, None
+
+        def __call__(self, td):
+            if self.x is None:
+                self.x = torch.zeros(*td.batch_size, 4)
+            self.x = self.x - self.theta * self.x * self.dt + self.sigma * self.dt**0.5 * torch.randn_like(self.x)
+            return td.set("action", self.x.clamp(-5, 5))
+
+    print(f"max |qd| reached in 200 steps (default 2-link env, damping {damping}, qd_max lifted to 1e6, "
+          f"{batch} episodes):")
+    policies = (("zero action", lambda: zero), ("OU(0.15, 0.3, 0.05) noise", OU),
+                ("gaussian 0.5 N m noise", lambda: gaussian), ("uniform random action", lambda: None))
+    for name, make_policy in policies:
         for dist in ("none", "constant"):
-            env = SnakeEnv(batch_size=[batch], seed=0, qd_max=1e6, disturbance=dist)
+            env = SnakeEnv(batch_size=[batch], seed=0, qd_max=1e6, disturbance=dist, damping=damping)
             torch.manual_seed(0)
-            td = env.rollout(200, policy, break_when_any_done=False)
+            td = env.rollout(200, make_policy(), break_when_any_done=False)
             m = td["next", "qd"].abs().amax(-1)
             over = {th: (m > th).any(-1).float().mean().item() for th in (50, 100, 1000)}
             hit = (m > 100).any(-1)
             first = (m > 100).float().argmax(-1)[hit].float().median().item() + 1 if hit.any() else float("nan")
-            print(f"  {name:22s} disturbance={dist:8s}: episodes over 50 / 100 / 1000 rad/s: "
+            print(f"  {name:26s} disturbance={dist:8s}: episodes over 50 / 100 / 1000 rad/s: "
                   f"{over[50]:.2f} / {over[100]:.2f} / {over[1000]:.2f}; median step of the first |qd| > 100: {first:.0f}")
 
 
@@ -83,12 +101,16 @@ def energy_drift() -> None:
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--batch", type=int, default=64, help="episodes / samples per case")
+    ap.add_argument("--damping", type=float, default=0.0, help="joint damping of the speed table (N m s/rad)")
+    ap.add_argument("--speeds-only", action="store_true", help="only the speed table")
     args = ap.parse_args(argv)
     torch.set_num_threads(1)
-    torque_margins()
-    substep_accuracy(max(args.batch, 256))
-    speeds(args.batch)
-    energy_drift()
+    if not args.speeds_only:
+        torque_margins()
+        substep_accuracy(max(args.batch, 256))
+    speeds(args.batch, args.damping)
+    if not args.speeds_only:
+        energy_drift()
 
 
 if __name__ == "__main__":
