@@ -103,6 +103,16 @@ def test_truncation_at_max_steps_and_step_counter_resets():
     td = tenv.rollout(5, _zero_policy, break_when_any_done=False)
     assert td["next", "truncated"].squeeze(-1)[:, [1, 3]].all()
     assert (td["step_count"].squeeze(-1) == torch.tensor([0, 1, 0, 1, 0])).all()
+    # staggered episodes (row 1 diverges at once and restarts): StepCounter sends partial masks
+    tenv = TransformedEnv(SnakeEnv(batch_size=[2], seed=0, max_steps=None, qd_max=50.0), StepCounter(max_steps=3))
+    start = tenv.reset(TensorDict({"q": torch.zeros(2, 4), "qd": torch.tensor([[0.0, 0, 0, 0], [0, 0, 80, 0]])},
+                                  batch_size=[2]), set_state=True)  # set_state passes the TransformedEnv
+    assert start["qd"][1, 2] == 80
+    td = tenv.rollout(6, _zero_policy, auto_reset=False, tensordict=start, break_when_any_done=False)
+    assert td["step_count"].squeeze(-1).tolist() == [[0, 1, 2, 0, 1, 2], [0, 0, 1, 2, 0, 1]]
+    assert td["next", "terminated"].squeeze(-1).tolist() == [[False] * 6, [True] + [False] * 5]
+    assert td["next", "truncated"].squeeze(-1).tolist() == [[False, False, True] * 2,
+                                                            [False, False, False, True, False, False]]
 
 
 # ---------------------------------------------------------------- reward and actions
@@ -347,6 +357,8 @@ def test_energy_conserved_without_torque_and_damping(gravity, tol):
         (dict(disturbance_hold=0), "disturbance_hold"),
         (dict(mass_scale_range=(0.0, 1.0)), "mass_scale_range"),
         (dict(length_scale_range=(1.2, 1.1)), "length_scale_range"),
+        (dict(compile_dynamics="yes"), "compile_dynamics"),
+        (dict(dtype=torch.float16), "dtype"),
         (dict(batch_size=[2, 3]), "batch_size"),
         (dict(batch_size=0), "batch_size"),
     ],

@@ -125,6 +125,9 @@ class SnakeEnv(EnvBase):
         obs["disturbance"] = unb(nd)
         obs["diverged"] = Binary(n=1, shape=(B, 1), dtype=torch.bool, device=dev)
         self.observation_spec = Composite(obs, shape=(B,), device=dev)
+        # the state that reset(td, set_state=True) reads; declared so that it passes TransformedEnv
+        state_keys = ["q", "qd"] + (["q_target"] if "q_target" in self.config.extra_obs else [])
+        self.state_spec = Composite({k: obs[k].clone() for k in state_keys}, shape=(B,), device=dev)
         tau = self.core.tau_max.to(dev)
         self.action_spec = Bounded(low=-tau.expand(B, nd), high=tau.expand(B, nd), shape=(B, nd), dtype=dt, device=dev)
         self.reward_spec = Unbounded(shape=(B, 1), dtype=dt, device=dev)
