@@ -71,7 +71,8 @@ class SnakeEnv(EnvBase):
 
     Resets: ``reset()`` draws new initial states (and targets / model scales when ranges are
     set) for all rows, a ``"_reset"`` mask only for the masked rows. ``reset(td, set_state=True)``
-    with ``q`` and ``qd`` (and optionally ``q_target``) in ``td`` starts from those values.
+    with ``q`` and ``qd`` (and optionally ``q_target``) in ``td`` starts from those values (they are
+    the ``state_spec``, so this passes a ``TransformedEnv``; ``q_target`` only when in ``extra_obs``).
     """
 
     batch_locked = True
