@@ -284,6 +284,21 @@ def test_divergence_flag_and_no_nan():
     assert (td["next", "qd"][1, 1:].abs() < 100).all()
 
 
+def test_blow_up_with_paper_kinematics_is_contained():
+    """The paper model's Cholesky solve raises on a non-finite stage; the env isolates that row."""
+    env = SnakeEnv(batch_size=[3], seed=0, kinematics="paper", qd_max=1e38, max_steps=None)
+    q = torch.full((3, 4), 0.2)
+    qd = torch.tensor([[0.0, 0, 0, 0], [1e30, 1e30, -1e30, 1e30], [0.5, 0, 0, 0]])
+    _set(env, q, qd)
+    out = _step(env, torch.zeros(3, 4))
+    assert out["diverged"].squeeze(-1).tolist() == [False, True, False]
+    assert all(torch.isfinite(v.float()).all() for v in out.values(True, True))
+    ref = SnakeDynamics(SnakeParams(n_links=2, kinematics="paper"), dtype=torch.float32, substeps=10)
+    q1, qd1 = ref.step(q[[0, 2]], qd[[0, 2]], torch.zeros(2, 4), 0.05)
+    torch.testing.assert_close(out["q"][[0, 2]], q1)
+    torch.testing.assert_close(out["qd"][[0, 2]], qd1)
+
+
 # ---------------------------------------------------------------- physics through the env
 def test_model_scaling_changes_dynamics_per_env():
     env = SnakeEnv(batch_size=[3], seed=0, mass_scale_range=(0.5, 2.0), length_scale_range=(0.8, 1.25),
