@@ -374,6 +374,8 @@ def test_energy_conserved_without_torque_and_damping(gravity, tol):
         (dict(length_scale_range=(1.2, 1.1)), "length_scale_range"),
         (dict(compile_dynamics="yes"), "compile_dynamics"),
         (dict(dtype=torch.float16), "dtype"),
+        (dict(device="gpu0"), "device"),
+        (dict(seed=1.5), "seed"),
         (dict(batch_size=[2, 3]), "batch_size"),
         (dict(batch_size=0), "batch_size"),
     ],

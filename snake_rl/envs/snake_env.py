@@ -93,6 +93,12 @@ class SnakeEnv(EnvBase):
         elif options:
             raise ValueError(f"pass either config= or separate options, not both (got {sorted(options)})")
         B = _batch_size(batch_size)
+        try:
+            device = torch.device(device)
+        except (RuntimeError, TypeError):
+            raise ValueError(f"device must be a torch device or a string like 'cpu' / 'cuda:0', got {device!r}") from None
+        if seed is not None and (isinstance(seed, bool) or not isinstance(seed, int)):
+            raise ValueError(f"seed must be an integer or None, got {seed!r}")
         super().__init__(device=device, batch_size=torch.Size([B]))
         self.config = config
         self.core = SnakeArmCore(config, B, device=self.device, dtype=dtype, seed=seed)
