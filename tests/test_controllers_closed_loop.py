@@ -12,8 +12,8 @@ from snake_rl.trajectories import Circle, Waypoints
 
 ARM10 = SnakeParams(n_links=10, link_length=0.1, link_mass=0.1)
 ARM2 = SnakeParams(n_links=2, link_length=0.3, link_mass=0.5)
-# Tracking bounds on the paper circle over the first 1.5 s (measured: mean about 1e-4 m, max about 6e-4 m,
-# the start transient of an arm at rest on a moving reference); see docs/controllers.md for 100 s runs.
+# Tracking bounds on the paper circle over the first 1.5 s, sampled every 0.1 s: the start transient of an
+# arm at rest on a moving reference dominates (docs/controllers.md has the measured 10 s and 100 s errors).
 MEAN_BOUND = 1e-3
 MAX_BOUND = 2e-3
 

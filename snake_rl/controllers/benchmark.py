@@ -59,7 +59,7 @@ def build(name: str, dyn: SnakeDynamics, dt: float, tuned_path=None):
 
 def _evaluate(args) -> int:
     torch.set_num_threads(args.threads)
-    dyn = SnakeDynamics(SnakeParams(**ARM10, kinematics=args.kinematics))
+    dyn = SnakeDynamics(SnakeParams(**ARM10, kinematics=args.kinematics), integrator=args.integrator)
     traj = make_trajectory(args.trajectory)
     names = args.controllers.split(",")
     stack = ControllerStack([build(name, dyn, args.control_dt, args.tuned) for name in names])
@@ -72,7 +72,7 @@ def _evaluate(args) -> int:
     meas = "x_meas" if args.sensor_noise else "x_tip"
     errs = tracking_errors(td, measured=meas)
     rows = {}
-    print(f"{len(names)} controllers in one batch, {args.duration} s simulated in {wall:.0f} s")
+    print(f"{len(names)} controllers in one batch, {args.duration} s simulated ({args.integrator}) in {wall:.0f} s")
     for i, name in enumerate(names):
         rows[name] = err = {k: float(v[i]) for k, v in errs.items()}
         print(f"{name:>20s}  mean {err['mean']:.4e} m  mse {err['mse']:.4e} m^2  rmse {err['rmse']:.4e} m  "
@@ -181,6 +181,7 @@ def main(argv=None) -> int:
     e.add_argument("--sensor-noise", type=float, default=0.0)
     e.add_argument("--tau-dist", type=float, default=0.0, help="constant torque disturbance on every coordinate (N m)")
     e.add_argument("--kinematics", default="rigid")
+    e.add_argument("--integrator", default="rk4", help="the plant's integrator: rk4 or semi_implicit_euler")
     e.add_argument("--tuned", default=None, help="a TunedBPNN JSON file (default: the shipped parameters)")
     e.add_argument("--seed", type=int, default=0)
     e.add_argument("--threads", type=int, default=1)
