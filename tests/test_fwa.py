@@ -96,3 +96,15 @@ def test_tuning_tiny_budget_improves_on_default_and_round_trips(tmp_path):
     (tmp_path / "bad.json").write_text(json.dumps(data))
     with pytest.raises(ValueError, match="format_version"):
         TunedBPNN.load(tmp_path / "bad.json")
+
+
+def test_fwa_bpnn_pid_without_path_uses_the_shipped_parameters():
+    from snake_rl.controllers.bpnn_pid import BPNNConfig
+    from snake_rl.controllers.tuned_default import TUNED
+
+    dyn = SnakeDynamics(SnakeParams(n_links=2, link_length=0.3, link_mass=0.5))
+    ctrl, tuned = fwa_bpnn_pid(dyn)  # no path, no tuning keywords: nothing is simulated
+    assert tuned.fitness == TUNED["fitness"] and tuned.fitness < tuned.baseline_fitness
+    assert ctrl.config == BPNNConfig(**TUNED["config"])
+    torch.testing.assert_close(ctrl.w1_init, torch.tensor(TUNED["w1"], dtype=torch.float64))
+    assert float(ctrl.lr) == TUNED["lr"]
