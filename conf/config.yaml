@@ -1,7 +1,7 @@
 # The main config of `python -m snake_rl.train`. Its schema is `base_config`
 # (snake_rl.config.Config): unknown keys and wrong types are rejected at composition.
 # Without overrides this is the README's "main job": a short model-based training run
-# of the 2-link arm (train.episodes=40 on 8 batched envs) that writes every output.
+# of the 2-link arm (train.episodes=200 on 16 batched envs) that writes every output.
 defaults:
   - base_config
   - _self_

@@ -126,7 +126,9 @@ class AgentConfig:
 
     ``tau`` is the soft-update coefficient of the target networks (paper: 0.01; MATLAB's
     default 1e-3 is ``agent.tau=0.001``). ``policy_delay`` updates the actor (and the targets)
-    every k critic updates (TD3's 2; DDPG's 1). OU defaults are MATLAB's (mean attraction
+    every k critic updates (TD3's 2; DDPG's 1). ``reward_scale`` multiplies the rewards the losses
+    see (not the logged ones; the logged Q0 is divided by it back to reward units; the paper and
+    MATLAB: 1). OU defaults are MATLAB's (mean attraction
     ``ou_theta`` 0.15, ``ou_sigma`` 0.3, no annealing: ``ou_eps_init == ou_eps_end``); ``ou_dt``
     of ``None`` uses the env's sample time when the env config has a ``dt`` field, else 1.
     """
@@ -140,6 +142,7 @@ class AgentConfig:
     loss_function: str = "l2"
     policy_delay: int = 1
     grad_clip: Optional[float] = None
+    reward_scale: float = 1.0
     exploration: str = "ou"
     ou_theta: float = 0.15
     ou_sigma: float = 0.3
@@ -212,14 +215,14 @@ class TrainConfig:
     checkpoint, without the final checkpoint, figures or summary.
     """
 
-    episodes: int = 40
-    num_envs: int = 8
-    updates_per_batch: int = 100
-    warmup_frames: int = 1000
+    episodes: int = 200
+    num_envs: int = 16
+    updates_per_batch: int = 200
+    warmup_frames: int = 512
     eval_at: List[int] = field(default_factory=lambda: [0])
-    eval_envs: int = 32
+    eval_envs: int = 16
     eval_final: bool = True
-    checkpoint_every: int = 16
+    checkpoint_every: int = 100
     avg_window: int = 5
     stop_reward: Optional[float] = None
     offline: bool = False
@@ -361,6 +364,7 @@ def validate(cfg: DictConfig) -> DictConfig:
         _float_range(a, "agent", key, 0.0, math.inf, lo_open=True, hi_open=True)
     _float_range(a, "agent", "gamma", 0.0, 1.0)
     _float_range(a, "agent", "tau", 0.0, 1.0, lo_open=True)
+    _float_range(a, "agent", "reward_scale", 0.0, math.inf, lo_open=True, hi_open=True)
     for key in ("batch_size", "policy_delay", "ou_annealing_steps", "gauss_annealing_steps"):
         _pos_int(a, "agent", key)
     _pos_int(a, "agent", "num_qvalue_nets")

@@ -149,3 +149,21 @@ def test_ou_noise_resets_at_each_episode_start():
     with torch.no_grad():
         greedy = agent.actor(td.select("observation").clone())["action"]
     assert torch.allclose(td["action"], (greedy + td["_ou_prev_noise"]).clamp(-0.5, 0.5), atol=1e-5)
+
+
+def test_reward_scale_is_a_rescaled_reward():
+    """agent.reward_scale=s trains exactly like scale 1 on rewards multiplied by s, and Q0 is
+    reported back in reward units."""
+    batch = _batch()
+    scaled = batch.clone()
+    scaled.set(("next", "reward"), batch.get(("next", "reward")) * 0.1)
+    agents = []
+    for overrides, data in ((["agent.reward_scale=0.1"], batch), ([], scaled)):
+        torch.manual_seed(2)
+        agent = Agent(validate(compose(overrides)), 8, TORQUE, dt=0.05)
+        agent.update(data)
+        agents.append(agent)
+    a, b = agents
+    assert a.last_losses == b.last_losses
+    assert torch.allclose(a.q_value(batch), b.q_value(batch) / 0.1)
+    assert torch.equal(batch.get(("next", "reward")), _batch().get(("next", "reward")))  # input untouched

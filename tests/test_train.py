@@ -90,6 +90,7 @@ def test_wandb_offline_run_is_created_and_finished(tmp_path, monkeypatch):
     assert wandb.run is None  # finished
 
 
+@pytest.mark.slow
 def test_joblib_two_job_sweep(tmp_path):
     sweep = tmp_path / "sweep"
     cmd = [sys.executable, "-m", "snake_rl.train", "-m", "hydra/launcher=joblib", "hydra.launcher.n_jobs=2",

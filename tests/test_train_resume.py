@@ -5,6 +5,7 @@ import os
 import subprocess
 import sys
 
+import pytest
 import torch
 
 from snake_rl.config import CONF_DIR, compose
@@ -29,6 +30,7 @@ def _params(run_dir):
     return ck["agent"]["loss"], ck
 
 
+@pytest.mark.slow
 def test_killed_and_resumed_run_equals_uninterrupted(tmp_path):
     full, killed = tmp_path / "full", tmp_path / "killed"
     train(compose(OVERRIDES), str(full))
@@ -50,5 +52,6 @@ def test_killed_and_resumed_run_equals_uninterrupted(tmp_path):
     assert p_full.keys() == p_res.keys()
     for k in p_full:
         assert torch.equal(p_full[k], p_res[k]), k  # actor, critic and their targets, bit for bit
-    assert ck_full["loop"]["frames"] == ck_res["loop"]["frames"]
+    loop = lambda ck: {k: v for k, v in ck["loop"].items() if k != "wall_offset"}  # noqa: E731
+    assert loop(ck_res) == loop(ck_full)  # counters, reward window, evaluations, checkpoint schedule
     assert ck_res["loop"]["episodes"] == 10

@@ -12,5 +12,9 @@ env:
 train:
   episodes: 1800
   num_envs: 8
+  # MATLAB's ratio: one gradient update per collected transition (8 envs x 200 steps)
+  updates_per_batch: 1600
+  warmup_frames: 1600
   eval_at: [0, 12, 1000, 1800]
+  eval_envs: 32
   checkpoint_every: 200

@@ -102,6 +102,9 @@ class Agent:
     def update(self, batch: TensorDictBase) -> dict[str, float]:
         """One gradient update on ``batch``; returns the losses (actor loss of the last actor step)."""
         batch = batch.to(self.device)
+        if self.cfg.reward_scale != 1.0:
+            batch = batch.clone(False)
+            batch.set(("next", "reward"), batch.get(("next", "reward")) * self.cfg.reward_scale)
         critic_loss = self._critic_loss(batch)
         self._step(self.critic_opt, critic_loss)
         self.last_losses["loss_critic"] = float(critic_loss.detach())
@@ -116,12 +119,15 @@ class Agent:
     # ------------------------------------------------------------------ inspection
     @torch.no_grad()
     def q_value(self, td: TensorDictBase) -> torch.Tensor:
-        """Q(s, actor(s)) of the current (first) critic for the observations in ``td``; shape (*batch,)."""
+        """Q(s, actor(s)) of the current (first) critic for the observations in ``td``, in reward
+        units (divided by ``agent.reward_scale``); shape (*batch,)."""
         td = self.actor(td.select("observation").to(self.device))
         if self.is_ddpg:
-            return self.critic(td).get(VALUE_KEY).squeeze(-1)
-        with self._critic_params[0].to_module(self.critic):
-            return self.critic(td).get(VALUE_KEY).squeeze(-1)
+            q = self.critic(td).get(VALUE_KEY).squeeze(-1)
+        else:
+            with self._critic_params[0].to_module(self.critic):
+                q = self.critic(td).get(VALUE_KEY).squeeze(-1)
+        return q / self.cfg.reward_scale
 
     # ------------------------------------------------------------------ state
     def state_dict(self) -> dict:

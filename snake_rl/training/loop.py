@@ -152,16 +152,17 @@ class Trainer:
         ckpt.set_rng_state(state["rng"], generators(self.env))
 
     def _checkpoint(self) -> None:
-        self.state.wall_offset = self._wall()
+        self.state.last_ckpt_episode = self.state.episodes
+        loop = self.state.state_dict()
+        loop["wall_offset"] = self._wall()  # a resumed run's clock continues from here
         payload = {
             "agent": self.agent.state_dict(),
             "buffer": None if self.t.offline else ckpt.buffer_state(self.rb),
             "rng": ckpt.rng_state(generators(self.env)),
-            "loop": self.state.state_dict(),
+            "loop": loop,
             "config": self.config_dict,
         }
         ckpt.save_atomic(payload, self.ckpt_path)
-        self.state.last_ckpt_episode = self.state.episodes
 
     def _wall(self) -> float:
         return self.state.wall_offset + (time.time() - self.t0)
