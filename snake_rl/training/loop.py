@@ -125,6 +125,10 @@ class Trainer:
         if cfg.resume:
             if os.path.exists(self.ckpt_path):
                 resumed = ckpt.load(self.ckpt_path)
+                changed = _config_changes(resumed.get("config", {}), to_container(cfg))
+                if changed:
+                    warnings.warn(f"resume=true with a config that differs from the checkpoint's in {changed}: "
+                                  "the run will not match an uninterrupted one")
                 self._restore(resumed)
             else:
                 warnings.warn(f"resume=true but no checkpoint at {self.ckpt_path}: starting from scratch")
@@ -346,6 +350,24 @@ class Trainer:
             with open(os.path.join(self.run_dir, "summary.json"), "w") as fh:
                 json.dump(_jsonable(summary), fh, indent=2)
         return summary
+
+
+RESUME_FREE_KEYS = ("resume", "train.stop_after_episodes", "train.progress", "train.episodes")
+
+
+def _config_changes(old: dict, new: dict, prefix: str = "") -> list[str]:
+    """Keys whose values differ between two config dicts (ignoring RESUME_FREE_KEYS)."""
+    out = []
+    for key in sorted(set(old) | set(new)):
+        full = f"{prefix}{key}"
+        if full in RESUME_FREE_KEYS:
+            continue
+        a, b = old.get(key), new.get(key)
+        if isinstance(a, dict) and isinstance(b, dict):
+            out += _config_changes(a, b, f"{full}.")
+        elif a != b:
+            out.append(full)
+    return out
 
 
 def _jsonable(obj):
