@@ -7,7 +7,8 @@ Rows: n_links x batch x dtype. Columns, in environment steps per second (batch x
 * ``step+c``: the same with ``SnakeDynamics(compile=True)`` (torch.compile; its one-off warm-up
   is printed separately and not counted);
 * ``env.step`` / ``env.rollout``: through ``snake_rl.envs.SnakeEnv`` (``substeps=1``, same dt),
-  ``env.rollout`` with the env's random policy;
+  ``env.rollout`` with the env's random policy; ``env.step+c`` (``--env-compile``) with
+  ``compile_dynamics=True``;
 * ``mujoco``: ``mujoco.rollout`` of the same chain (``snake_rl.dynamics.mjcf``: two hinges per
   body, point masses, native armature, RK4, same dt, float64, ``--threads`` threads);
 * ``x``: our throughput over MuJoCo's, measured in the same run, each number the best of
@@ -46,6 +47,12 @@ def parse_args(argv=None) -> argparse.Namespace:
     ap.add_argument("--repeats", type=int, default=5, help="best of this many interleaved tries (default 5)")
     ap.add_argument("--env-steps", type=int, default=20000, help="batch x steps per timed try (default 20000)")
     ap.add_argument("--no-compile", action="store_true", help="skip the torch.compile column")
+    ap.add_argument("--compile-n-links", type=int, nargs="+", default=None,
+                    help="only these n_links get the compiled column (default: all); a cold compile takes minutes")
+    ap.add_argument("--compile-dtype", choices=sorted(DTYPES), nargs="+", default=None,
+                    help="only these dtypes get the compiled column (default: all)")
+    ap.add_argument("--env-compile", action="store_true",
+                    help="add an env.step column with SnakeEnv(compile_dynamics=True)")
     ap.add_argument("--no-env", action="store_true", help="skip the SnakeEnv columns")
     ap.add_argument("--no-mujoco", action="store_true", help="skip MuJoCo")
     ap.add_argument("--quick", action="store_true", help="n_links 10, batch 64 and 4096, float32, 3 repeats")
@@ -72,7 +79,8 @@ def _state(n: int, batch: int, seed: int = 0):
 
 def ours_fn(params, batch, dtype, dt, integrator, steps, compile_) -> tuple[Callable[[], None], float]:
     """A callable stepping ``steps`` times, and its warm-up time in s (the first call)."""
-    dyn = SnakeDynamics(params, dtype=dtype, integrator=integrator, compile=compile_)
+    extra = dict(compile=True) if compile_ else {}  # (so the script also runs against older versions)
+    dyn = SnakeDynamics(params, dtype=dtype, integrator=integrator, **extra)
     q0, tau = (torch.as_tensor(x, dtype=dtype) for x in _state(params.n_links, batch))
     qd0 = torch.zeros_like(q0)
 
@@ -88,10 +96,11 @@ def ours_fn(params, batch, dtype, dt, integrator, steps, compile_) -> tuple[Call
     return run, time.perf_counter() - t
 
 
-def env_fns(n, batch, dtype, dt, integrator, steps):
+def env_fns(n, batch, dtype, dt, integrator, steps, compile_=False):
     from snake_rl.envs import SnakeEnv
 
-    env = SnakeEnv(n_links=n, batch_size=[batch], dtype=dtype, dt=dt, substeps=1, integrator=integrator, seed=0)
+    env = SnakeEnv(n_links=n, batch_size=[batch], dtype=dtype, dt=dt, substeps=1, integrator=integrator, seed=0,
+                   compile_dynamics=compile_)
     td0 = env.reset()
     action = env.full_action_spec["action"].rand() * 0.01
 
@@ -165,7 +174,9 @@ def main(argv=None) -> int:
             use_env = False
     print(f"torch {torch.__version__}, {args.threads} threads, dt {args.dt}, integrator {args.integrator}, "
           f"best of {args.repeats}; env steps/s = batch x steps / wall time")
-    cols = ["n_links", "batch", "dtype", "step", "step+c", "env.step", "env.rollout", "mujoco", "x step", "x step+c"]
+    cols = ["n_links", "batch", "dtype", "step", "step+c", "env.step", "env.rollout"]
+    cols += ["env.step+c"] if args.env_compile else []
+    cols += ["mujoco", "x step", "x step+c"]
     rows, warmups = [], []
     configs = [(n, b, d) for n in args.n_links for d in args.dtype for b in args.batch]
     it = tqdm(configs, desc="bench", file=sys.stderr) if tqdm else configs
@@ -175,17 +186,20 @@ def main(argv=None) -> int:
         steps = max(3, min(200, args.env_steps // batch))
         fns = {}
         fns["step"], _ = ours_fn(params, batch, dtype, args.dt, args.integrator, steps, False)
-        if not args.no_compile:
+        compiled = not args.no_compile and n in (args.compile_n_links or [n]) and dname in (args.compile_dtype or [dname])
+        if compiled:
             fns["step+c"], warm = ours_fn(params, batch, dtype, args.dt, args.integrator, steps, True)
             warmups.append((n, batch, dname, warm))
         if use_env:
             fns["env.step"], fns["env.rollout"] = env_fns(n, batch, dtype, args.dt, args.integrator, steps)
+            if args.env_compile and compiled:
+                fns["env.step+c"], _ = env_fns(n, batch, dtype, args.dt, args.integrator, steps, compile_=True)
         if not args.no_mujoco and args.integrator == "rk4":
             fns["mujoco"] = mujoco_fn(params, batch, args.dt, steps, args.threads)
         best = best_of(fns, args.repeats)
         rate = {k: batch * steps / t for k, t in best.items()}
         mj = rate.get("mujoco")
-        row = [str(n), str(batch), dname] + [fmt(rate.get(k)) for k in cols[3:8]]
+        row = [str(n), str(batch), dname] + [fmt(rate.get(k)) for k in cols[3:-2]]
         row += [fmt(rate[k] / mj) if (mj and k in rate) else "-" for k in ("step", "step+c")]
         rows.append(row)
         if tqdm is None:

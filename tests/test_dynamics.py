@@ -11,7 +11,7 @@ from snake_rl.dynamics import SnakeDynamics, SnakeParams
 
 pytest.importorskip("pinocchio")
 
-N_LINKS = [1, 2, 3, 10]
+N_LINKS = [1, 2, 3, 10, 20]
 RTOL = 1e-9
 
 
