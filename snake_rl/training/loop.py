@@ -98,6 +98,7 @@ class Trainer:
         self.state = _State(self.t.avg_window)
         self.t0 = time.time()
         self.ckpt_path = ckpt.checkpoint_path(run_dir)
+        os.makedirs(run_dir, exist_ok=True)
 
     # ----------------------------------------------------------------- set-up
     def setup(self) -> Optional[dict]:
