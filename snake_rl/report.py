@@ -135,15 +135,18 @@ def find_runs(path: Path) -> list[Run]:
 
 
 def spread(values: Sequence[float], scale: float = 1.0, digits: int = 4) -> str:
-    """``mean ± std (n)`` of ``values / scale`` (just the value for one; ``–`` for none)."""
+    """``mean ± std (n)`` of ``values / scale`` (just the value for one; ``–`` for none), with
+    ``digits`` decimals, or in scientific notation when the mean is below ``10 ** (1 - digits)``."""
     vals = [v / scale for v in values if v is not None and math.isfinite(v)]
     if not vals:
         return "–"
     mean = sum(vals) / len(vals)
+    # fixed digits, or 3 significant ones (scientific) for values too small to show
+    fmt = (lambda v: f"{v:.3e}") if 0 < abs(mean) < 10 ** (1 - digits) else (lambda v: f"{v:.{digits}f}")
     if len(vals) == 1:
-        return f"{mean:.{digits}f}"
+        return fmt(mean)
     std = math.sqrt(sum((v - mean) ** 2 for v in vals) / len(vals))
-    return f"{mean:.{digits}f} ± {std:.{digits}f} ({len(vals)})"
+    return f"{fmt(mean)} ± {fmt(std)} ({len(vals)})"
 
 
 def _md_table(header: Sequence[str], rows: Iterable[Sequence[str]]) -> str:

@@ -34,6 +34,7 @@ def test_spread():
     assert report.spread([0.5]) == "0.5000"
     assert report.spread([1.0, 3.0], digits=2) == "2.00 ± 1.00 (2)"
     assert report.spread([2e-5, 4e-5], scale=1e-5, digits=1) == "3.0 ± 1.0 (2)"
+    assert report.spread([1.6e-6]) == "1.600e-06"
 
 
 def test_table2_two_seeds(tmp_path):
