@@ -179,10 +179,35 @@ class _FlakyDynamics(SnakeDynamics):
     def step(self, q, qd, tau, dt):
         q, qd = super().step(q, qd, tau, dt)
         self.calls += 1
-        if self.calls > 20:
+        if self.calls > 20 and q.shape[0] == 3:  # the full batch; once flagged, row 1 is no longer stepped
             q = q.clone()
             q[1] = float("nan")
         return q, qd
+
+
+class _RaisingDynamics(SnakeDynamics):
+    """After 20 steps, a batch holding row 1 (recognised by its start posture) raises, as a Cholesky failure would."""
+
+    def __init__(self, *a, **k):
+        super().__init__(*a, **k)
+        self.calls, self.marker = 0, None
+
+    def step(self, q, qd, tau, dt):
+        self.calls += 1
+        if self.marker is None:
+            self.marker = q[1].clone()
+        if self.calls > 20 and bool((q - self.marker).abs().amax(-1).lt(0.05).any()):
+            raise RuntimeError("linalg.cholesky: The factorization could not be completed")
+        return super().step(q, qd, tau, dt)
+
+
+def test_a_raising_row_is_isolated(tmp_path, monkeypatch):
+    monkeypatch.setattr(build_mod, "make_arm", lambda c: _RaisingDynamics(SnakeParams(**c["arm"])))
+    with pytest.warns(UserWarning, match="dropped 1 failed closed loop"):
+        path = build_mod.build_database(compose_cfg(SMALL + ["n_trajectories=2", "duration=2", f"out={tmp_path / 'db'}"]))
+    db = load_database(path)
+    assert [f["drawn_index"] for f in db.meta["extra"]["build"]["failed"]] == [1]
+    assert db.n_trajectories == 2
 
 
 def test_failed_rows_are_dropped_and_listed(tmp_path, monkeypatch):

@@ -95,10 +95,12 @@ def default_config(overrides: Optional[Mapping | list] = None) -> dict:
 class GuardedDynamics:
     """The plant, seen by :func:`closed_loop` through this wrapper: rows whose state stops being finite are frozen.
 
-    :meth:`step` advances every row with the real dynamics; a row whose new ``q`` or ``qd`` is not
-    finite is flagged in :attr:`failed` (with the time in :attr:`failed_at`) and kept at its last
-    finite posture with zero velocity, so the other rows of the batch run on (closed_loop would
-    otherwise abort the whole batch). Every other attribute is the wrapped plant's.
+    :meth:`step` advances every row with the real dynamics. A row whose new ``q`` or ``qd`` is not
+    finite (or, when the batched step raises a ``RuntimeError``, whose own one-row step raises) is
+    flagged in :attr:`failed` (with the time in :attr:`failed_at`), kept at its last finite posture
+    with zero velocity and not stepped again, so the other rows run on (closed_loop would otherwise
+    abort the whole batch). Every other attribute is the wrapped plant's. The plant must not be
+    ``scaled`` per row (rows are sliced when some have failed).
     """
 
     def __init__(self, dyn, batch_size: int) -> None:
@@ -110,9 +112,28 @@ class GuardedDynamics:
     def __getattr__(self, name):
         return getattr(self._dyn, name)
 
+    def _step_rows(self, q, qd, tau, dt):
+        try:
+            return self._dyn.step(q, qd, tau, dt)
+        except RuntimeError:  # e.g. a Cholesky failure of one row (paper kinematics): step the rows one by one
+            q_new, qd_new = torch.full_like(q, math.nan), torch.full_like(qd, math.nan)
+            for i in range(q.shape[0]):
+                try:
+                    q_new[i : i + 1], qd_new[i : i + 1] = self._dyn.step(q[i : i + 1], qd[i : i + 1], tau[i : i + 1], dt)
+                except RuntimeError:
+                    pass  # stays NaN: flagged by step()
+            return q_new, qd_new
+
     def step(self, q, qd, tau, dt):
-        q_new, qd_new = self._dyn.step(q, qd, torch.nan_to_num(tau, nan=0.0, posinf=0.0, neginf=0.0), dt)
+        tau = torch.nan_to_num(tau, nan=0.0, posinf=0.0, neginf=0.0)
         self._t += float(dt)
+        if not bool(self.failed.any()):
+            q_new, qd_new = self._step_rows(q, qd, tau, dt)
+        else:  # failed rows stay frozen and are not stepped again
+            alive = (~self.failed).nonzero().flatten()
+            q_new, qd_new = q.clone(), torch.zeros_like(qd)
+            if alive.numel():
+                q_new[alive], qd_new[alive] = self._step_rows(q[alive], qd[alive], tau[alive], dt)
         bad = ~(torch.isfinite(q_new).all(-1) & torch.isfinite(qd_new).all(-1))
         if bool(bad.any()):
             new = bad & ~self.failed
