@@ -69,6 +69,8 @@ class SnakeDynamics:
             ``torch.compile`` (fast steady state, but the first call of each dtype / batch
             layout compiles for seconds to minutes; inductor caches the result on disk).
             Falls back to eager with a warning if compilation fails. No effect on ``"paper"``.
+            On a machine with more runnable processes than cores the compiled kernels'
+            OpenMP barriers made it slower than eager (``docs/benchmarks.md``): off by default.
     """
 
     def __init__(
