@@ -4,8 +4,8 @@
 Rows: n_links x batch x dtype. Columns, in environment steps per second (batch x steps / s):
 
 * ``step``: ``SnakeDynamics.step`` (RK4 unless ``--integrator``, eager);
-* ``step+c``: the same with ``SnakeDynamics(compile=True)`` (torch.compile; its one-off warm-up
-  is printed separately and not counted);
+* ``step+c`` (``--compile``): the same with ``SnakeDynamics(compile=True)`` (torch.compile; its
+  one-off warm-up is printed separately and not counted);
 * ``env.step`` / ``env.rollout``: through ``snake_rl.envs.SnakeEnv`` (``substeps=1``, same dt),
   ``env.rollout`` with the env's random policy; ``env.step+c`` (``--env-compile``) with
   ``compile_dynamics=True``;
@@ -17,6 +17,7 @@ Rows: n_links x batch x dtype. Columns, in environment steps per second (batch x
 Examples::
 
     python scripts/bench_env.py --quick                  # n=10, batch 64 and 4096, float32
+    python scripts/bench_env.py --quick --compile        # plus the torch.compile column
     python scripts/bench_env.py                          # the full table
     python scripts/bench_env.py --markdown table.md      # also write the table as markdown
 """
@@ -46,7 +47,9 @@ def parse_args(argv=None) -> argparse.Namespace:
     ap.add_argument("--threads", type=int, default=2, help="torch and MuJoCo threads (default 2)")
     ap.add_argument("--repeats", type=int, default=5, help="best of this many interleaved tries (default 5)")
     ap.add_argument("--env-steps", type=int, default=20000, help="batch x steps per timed try (default 20000)")
-    ap.add_argument("--no-compile", action="store_true", help="skip the torch.compile column")
+    ap.add_argument("--compile", action="store_true",
+                    help="add the SnakeDynamics(compile=True) column (a cold inductor compile takes minutes)")
+    ap.add_argument("--no-compile", action="store_true", help="no compiled column (the default; overrides --compile)")
     ap.add_argument("--compile-n-links", type=int, nargs="+", default=None,
                     help="only these n_links get the compiled column (default: all); a cold compile takes minutes")
     ap.add_argument("--compile-dtype", choices=sorted(DTYPES), nargs="+", default=None,
@@ -186,7 +189,7 @@ def main(argv=None) -> int:
         steps = max(3, min(200, args.env_steps // batch))
         fns = {}
         fns["step"], _ = ours_fn(params, batch, dtype, args.dt, args.integrator, steps, False)
-        compiled = not args.no_compile and n in (args.compile_n_links or [n]) and dname in (args.compile_dtype or [dname])
+        compiled = args.compile and not args.no_compile and n in (args.compile_n_links or [n]) and dname in (args.compile_dtype or [dname])
         if compiled:
             fns["step+c"], warm = ours_fn(params, batch, dtype, args.dt, args.integrator, steps, True)
             warmups.append((n, batch, dname, warm))
