@@ -4,7 +4,7 @@
 
 Loads the run's actor (``RUN_DIR/checkpoints/last.pt``) and its database, rebuilds the arm and the
 data-generating controller from the database's build config (:mod:`snake_rl.data.build`) and the
-trajectories from its trajectory-set config, then runs :func:`compare_closed_loop` (the corrector
+desired paths (:func:`database_trajectories`), then runs :func:`compare_closed_loop` (the corrector
 as the controller's set-point against the plain controller) on the chosen rows for every plant
 condition, and writes ``RUN_DIR/closed_loop.md`` (a Markdown table) and ``closed_loop.json``.
 """
@@ -34,9 +34,39 @@ def load_actor(run_dir: Path):
     return agent.actor, cfg, env
 
 
+#: Largest difference (m) between a regenerated trajectory and the database's x_des to accept it.
+MATCH_TOL = 1e-5
+
+
+def database_trajectories(db, rows, dyn):
+    """The desired paths of database ``rows``: the build's own trajectories regenerated from its config
+    when they reproduce the stored ``x_des`` (within :data:`MATCH_TOL`), else a Catmull-Rom spline
+    through the stored ``x_des`` samples (the generator's code may have changed since the build).
+    Returns ``(trajectories, sources)`` with ``sources[i]`` ``"regenerated"`` or ``"spline through x_des"``."""
+    from snake_rl.data.trajectory_set import TrajectorySetConfig, make_trajectory_set
+    from snake_rl.trajectories import CatmullRom
+
+    build = db.meta["config"]
+    try:
+        regen, _, _ = make_trajectory_set(build["n_trajectories"], dyn.params.reach, float(build["duration"]),
+                                          build["seed"], TrajectorySetConfig.from_dict(build.get("trajectories")))
+    except Exception:  # a generator that no longer accepts the stored config
+        regen = []
+    t = db.samples.get("t")[0].to(torch.float64)
+    out, sources = [], []
+    for r in rows:
+        x_des = db.samples.get("x_des")[r].to(torch.float64)
+        if r < len(regen) and float((regen[r].positions(t) - x_des).abs().max()) < MATCH_TOL:
+            out.append(regen[r])
+            sources.append("regenerated")
+        else:
+            out.append(CatmullRom(x_des, knot_dt=float(db.sample_dt)))
+            sources.append("spline through x_des")
+    return out, sources
+
+
 def main(argv=None) -> Path:
     from snake_rl.data.build import make_arm, make_controller
-    from snake_rl.data.trajectory_set import TrajectorySetConfig, make_trajectory_set
     from snake_rl.envs.dataset_kind import cached_database, split_rows
     from snake_rl.evaluation.closed_loop import DEFAULT_CONDITIONS, closed_loop_table, compare_closed_loop
 
@@ -59,15 +89,16 @@ def main(argv=None) -> Path:
         raise SystemExit(f"--rows {args.rows}: no trajectory selected")
     dyn = make_arm(build)
     duration = float(args.duration or build["duration"])
-    trajs, names, _ = make_trajectory_set(build["n_trajectories"], dyn.params.reach, float(build["duration"]),
-                                          build["seed"], TrajectorySetConfig.from_dict(build.get("trajectories")))
+    trajs, sources = database_trajectories(db, rows, dyn)
+    names = db.trajectory_names
     conditions = DEFAULT_CONDITIONS if args.conditions == "all" else DEFAULT_CONDITIONS[:1]
     res = compare_closed_loop(
         actor, dyn, lambda m: make_controller(build["controller"], m, build["control_dt"], build.get("controller_params"))[0],
-        [trajs[r] for r in rows], duration, build["control_dt"], build["sample_dt"], conditions=conditions,
+        trajs, duration, build["control_dt"], build["sample_dt"], conditions=conditions,
         low=env.action_low, high=env.action_high)
-    text = (f"Closed loop, {build['controller']} on rows {rows} ({', '.join(names[r] for r in rows)}), "
-            f"{duration:g} s, corrector from `{args.run_dir}`\n\n" + closed_loop_table(res) + "\n")
+    text = (f"Closed loop, {build['controller']} on rows {rows} ({', '.join(names[r] for r in rows)}; desired "
+            f"path: {', '.join(sources)}), {duration:g} s, corrector from `{args.run_dir}`\n\n"
+            + closed_loop_table(res) + "\n")
     out = args.run_dir / "closed_loop.md"
     out.write_text(text)
     (args.run_dir / "closed_loop.json").write_text(json.dumps(res, indent=2))
