@@ -1,6 +1,6 @@
 """Closed-loop evaluation of a trained data-driven run:
 
-    python -m snake_rl.evaluation RUN_DIR [--duration S] [--rows heldout|train|all|0,3] [--conditions all|nominal]
+    python -m snake_rl.evaluation RUN_DIR [--duration S] [--rows heldout|train|all|0,3] [--conditions all|nominal] [--out FILE]
 
 Loads the run's actor (``RUN_DIR/checkpoints/last.pt``) and its database, rebuilds the arm and the
 data-generating controller from the database's build config (:mod:`snake_rl.data.build`) and the
@@ -76,6 +76,7 @@ def main(argv=None) -> Path:
     p.add_argument("--rows", default="heldout", help="heldout | train | all | comma-separated rows")
     p.add_argument("--conditions", default="all", help="all (nominal and +-20%% masses/lengths) | nominal")
     p.add_argument("--threads", type=int, default=1)
+    p.add_argument("--out", type=Path, default=None, help="Markdown file (default RUN_DIR/closed_loop.md; JSON beside it)")
     args = p.parse_args(argv)
     torch.set_num_threads(args.threads)
     actor, cfg, env = load_actor(args.run_dir)
@@ -99,9 +100,10 @@ def main(argv=None) -> Path:
     text = (f"Closed loop, {build['controller']} on rows {rows} ({', '.join(names[r] for r in rows)}; desired "
             f"path: {', '.join(sources)}), {duration:g} s, corrector from `{args.run_dir}`\n\n"
             + closed_loop_table(res) + "\n")
-    out = args.run_dir / "closed_loop.md"
+    out = args.out or args.run_dir / "closed_loop.md"
+    out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(text)
-    (args.run_dir / "closed_loop.json").write_text(json.dumps(res, indent=2))
+    out.with_suffix(".json").write_text(json.dumps(res, indent=2))
     print(text)
     return out
 
