@@ -53,3 +53,13 @@ def test_rows_match_separate_runs(setup):
 def test_bad_condition():
     with pytest.raises(ValueError, match="mass_scale"):
         Condition("bad", mass_scale=0.0)
+
+
+def test_unreachable_condition_is_skipped(setup):
+    dyn, _ = setup
+    far = [Circle(center=(0.0, 0.5, 0.0), radius=0.05, period=4.0)]  # 0.55 m: out of reach when 20 % shorter
+    rows = compare_closed_loop(shift, dyn, make_pid, far, 0.2, DT, SAMPLE_DT,
+                               conditions=[Condition("short", length_scale=0.8), Condition("nominal")])
+    assert "skipped" in rows[0] and "reach" in rows[0]["skipped"]
+    assert rows[1]["condition"] == "nominal" and "pid_mean_error" in rows[1]
+    assert "not run" in closed_loop_table(rows)

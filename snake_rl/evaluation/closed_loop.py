@@ -87,15 +87,32 @@ def compare_closed_loop(
         closed_loop_kw: further keyword arguments of ``closed_loop`` (``sensor_noise``, ``generator``, ...).
 
     Returns:
-        one dict per condition: ``condition``, ``length_scale``, ``mass_scale``, then the
+        one dict per condition (a condition whose plant cannot reach a trajectory, checked like
+        ``closed_loop`` does with ``reach_margin``, gets only a ``skipped`` reason):
+        ``condition``, ``length_scale``, ``mass_scale``, then the
         :func:`~snake_rl.evaluation.metrics.error_stats` of the uncorrected run (``pid_*``) and of
         the corrected run (``corrected_*``), pooled over trajectories and samples.
     """
     from snake_rl.controllers import closed_loop
 
+    from snake_rl.trajectories import DEFAULT_REACH_MARGIN
+
     trajectories = list(trajectories)
     if not trajectories or not conditions:
         raise ValueError("compare_closed_loop needs at least one trajectory and one condition")
+    margin = closed_loop_kw.pop("reach_margin", DEFAULT_REACH_MARGIN)
+    skipped = {}
+    if margin is not None:  # a shorter plant may not reach every trajectory: skip those conditions
+        for c in conditions:
+            try:
+                for tr in trajectories:
+                    tr.check_reachable(dyn.scaled(length_scale=c.length_scale), margin=margin, horizon=duration)
+            except ValueError as exc:
+                skipped[c.name] = str(exc)
+    all_conditions = list(conditions)
+    conditions = [c for c in conditions if c.name not in skipped]
+    if not conditions:
+        return [_skipped_row(c, skipped[c.name]) for c in all_conditions]
     n_tr = len(trajectories)
     kw = dict(dtype=dyn.dtype, device=dyn.device)
     ls = torch.tensor([c.length_scale for c in conditions for _ in trajectories], **kw).unsqueeze(-1)
@@ -105,15 +122,19 @@ def compare_closed_loop(
     runs = {}
     for name, fn in (("pid", None), ("corrected", actor_setpoint_fn(actor, low, high, actor_dtype))):
         td = closed_loop(plant, make_controller(dyn), rows_tr, duration, control_dt=control_dt,
-                         sample_dt=sample_dt, setpoint_fn=fn, **closed_loop_kw)
+                         sample_dt=sample_dt, setpoint_fn=fn, reach_margin=margin, **closed_loop_kw)
         runs[name] = tip_errors(td.get("x_tip"), td.get("x_des")).reshape(len(conditions), n_tr, -1)
-    out = []
+    done = {}
     for i, c in enumerate(conditions):
         row = {"condition": c.name, "length_scale": c.length_scale, "mass_scale": c.mass_scale}
         for name, err in runs.items():
             row.update({f"{name}_{k}": v for k, v in error_stats(err[i]).items()})
-        out.append(row)
-    return out
+        done[c.name] = row
+    return [done[c.name] if c.name in done else _skipped_row(c, skipped[c.name]) for c in all_conditions]
+
+
+def _skipped_row(c: Condition, reason: str) -> dict:
+    return {"condition": c.name, "length_scale": c.length_scale, "mass_scale": c.mass_scale, "skipped": reason}
 
 
 def closed_loop_table(rows: Sequence[dict]) -> str:
@@ -121,6 +142,9 @@ def closed_loop_table(rows: Sequence[dict]) -> str:
     head = "| plant | mean error, controller (mm) | mean error, corrected (mm) | change | error variance, controller (1e-5 m²) | error variance, corrected (1e-5 m²) |"
     lines = [head, "|---|---|---|---|---|---|"]
     for r in rows:
+        if "skipped" in r:
+            lines.append(f"| {r['condition']} | not run: a trajectory is out of this plant's reach | | | | |")
+            continue
         a, b = r["pid_mean_error"], r["corrected_mean_error"]
         change = f"{100 * (b - a) / a:+.1f} %" if a > 0 else "–"
         lines.append(f"| {r['condition']} | {1e3 * a:.3f} | {1e3 * b:.3f} | {change} | "
