@@ -43,11 +43,12 @@ def _close(actual, expected, rtol=RTOL):
 
 
 # ---------------------------------------------------------------------------------------- rigid vs Pinocchio
+@pytest.mark.parametrize("algorithm", ["aba", "cholesky"])
 @pytest.mark.parametrize("n", N_LINKS)
-def test_rigid_matches_pinocchio(n):
+def test_rigid_matches_pinocchio(n, algorithm):
     params = _params(n, damping=0.02)
     ref = PinRef(params)
-    dyn = SnakeDynamics(params, dtype=torch.float64)
+    dyn = SnakeDynamics(params, dtype=torch.float64, algorithm=algorithm)
     q, qd, tau = _states(n)
     t = lambda x: torch.as_tensor(x, dtype=torch.float64)  # noqa: E731
     H = dyn.mass_matrix(t(q)).numpy()
@@ -294,3 +295,24 @@ def test_invalid_dt_raises(dt):
     z = torch.zeros(4, dtype=torch.float64)
     with pytest.raises(ValueError, match="dt"):
         dyn.step(z, z, z, dt)
+
+
+def test_auto_algorithm_switches_by_batch_and_both_paths_agree():
+    params = _params(3, damping=0.02)
+    auto = SnakeDynamics(params, aba_min_batch=8)
+    assert not auto._use_aba(torch.Size([7])) and auto._use_aba(torch.Size([2, 4]))
+    assert not SnakeDynamics(_params(3, kinematics="paper"), aba_min_batch=0)._use_aba(torch.Size([64]))
+    aba, chol = (SnakeDynamics(params, algorithm=a) for a in ("aba", "cholesky"))
+    q, qd, tau = (torch.as_tensor(x) for x in _states(3, count=16))
+    for a, b in zip(aba.step(q, qd, tau, 0.01), chol.step(q, qd, tau, 0.01)):
+        torch.testing.assert_close(a, b, rtol=1e-10, atol=1e-10)
+    for a, b in zip(auto.step(q, qd, tau, 0.01), aba.step(q, qd, tau, 0.01)):  # 16 >= 8: ABA
+        torch.testing.assert_close(a, b, rtol=0, atol=0)
+
+
+@pytest.mark.parametrize("kwargs,field", [(dict(algorithm="lu"), "algorithm"), (dict(aba_min_batch=-1), "aba_min_batch")])
+def test_invalid_algorithm_options_raise(kwargs, field):
+    with pytest.raises(ValueError, match=field):
+        SnakeDynamics(SnakeParams(), **kwargs)
+    with pytest.raises(ValueError, match="algorithm"):
+        SnakeDynamics(SnakeParams(kinematics="paper"), algorithm="aba")

@@ -27,12 +27,15 @@ from __future__ import annotations
 
 from typing import NamedTuple, Optional
 
+import math
+
 import torch
 
 from snake_rl.dynamics.fast import RigidFastPath
 from snake_rl.dynamics.params import SnakeParams
 
 INTEGRATORS = ("rk4", "semi_implicit_euler")
+ALGORITHMS = ("auto", "aba", "cholesky")
 
 
 class ChainState(NamedTuple):
@@ -71,6 +74,14 @@ class SnakeDynamics:
             Falls back to eager with a warning if compilation fails. No effect on ``"paper"``.
             On a machine with more runnable processes than cores the compiled kernels'
             OpenMP barriers made it slower than eager (``docs/benchmarks.md``): off by default.
+        algorithm: forward dynamics of :meth:`forward_dynamics` and :meth:`step`:
+            ``"aba"`` (O(n) articulated-body recursion, rigid model only: many small ops, best
+            for large batches), ``"cholesky"`` (H and the bias from the Jacobian recursion, then a
+            batched Cholesky solve: fewer ops, best for small batches), or ``"auto"`` (ABA for
+            the rigid model when the batch holds at least ``aba_min_batch`` states or when
+            ``compile=True``, else Cholesky).
+        aba_min_batch: the batch size from which ``"auto"`` picks ABA (measured crossover on
+            2 cores: ``python scripts/bench_algorithms.py``, see ``docs/benchmarks.md``).
     """
 
     def __init__(
@@ -81,7 +92,17 @@ class SnakeDynamics:
         integrator: str = "rk4",
         substeps: int = 1,
         compile: bool = False,
+        algorithm: str = "auto",
+        aba_min_batch: int = 512,
     ) -> None:
+        if algorithm not in ALGORITHMS:
+            raise ValueError(f"algorithm must be one of {ALGORITHMS}, got {algorithm!r}")
+        if isinstance(aba_min_batch, bool) or not isinstance(aba_min_batch, int) or aba_min_batch < 0:
+            raise ValueError(f"aba_min_batch must be an integer >= 0, got {aba_min_batch!r}")
+        if algorithm == "aba" and params.kinematics != "rigid":
+            raise ValueError('algorithm="aba" needs kinematics="rigid" (the paper model is no rigid chain)')
+        self.algorithm = algorithm
+        self.aba_min_batch = aba_min_batch
         if integrator not in INTEGRATORS:
             raise ValueError(f"integrator must be one of {INTEGRATORS}, got {integrator!r}")
         if isinstance(substeps, bool) or not isinstance(substeps, int) or substeps < 1:
@@ -104,6 +125,11 @@ class SnakeDynamics:
             raise ValueError(f"compile must be a bool, got {compile!r}")
         self.compile = compile
         self._fast = RigidFastPath(compile=compile)  # shared by scaled() copies, with its compiled graph
+
+    def _use_aba(self, batch: torch.Size) -> bool:
+        if self.params.kinematics != "rigid" or self.algorithm == "cholesky":
+            return False
+        return self.algorithm == "aba" or self.compile or math.prod(batch) >= self.aba_min_batch
 
     # ------------------------------------------------------------------ parameters
     def scaled(self, length_scale: torch.Tensor | float = 1.0, mass_scale: torch.Tensor | float = 1.0) -> "SnakeDynamics":
@@ -240,8 +266,11 @@ class SnakeDynamics:
     def forward_dynamics(self, q: torch.Tensor, qd: torch.Tensor, tau: torch.Tensor) -> torch.Tensor:
         """qdd = H^-1 (tau - bias - D qd), ``(..., 2n)``."""
         batch = torch.broadcast_shapes(q.shape[:-1], qd.shape[:-1], tau.shape[:-1])
-        if self.params.kinematics == "rigid":
+        if self._use_aba(batch):
             return self._fast.forward_dynamics(self, q, qd, tau)
+        return self._forward_dynamics_cholesky(q, qd, tau, batch)
+
+    def _forward_dynamics_cholesky(self, q, qd, tau, batch):
         q, qd, tau = q.expand(*batch, -1), qd.expand(*batch, -1), tau.expand(*batch, -1)
         st = self._chain(q, qd)
         H = self._mass_matrix(st, batch)
@@ -273,7 +302,7 @@ class SnakeDynamics:
         if not (isinstance(dt, (int, float)) and dt > 0 and dt == dt and dt != float("inf")):
             raise ValueError(f"dt must be a finite float > 0, got {dt!r}")
         h = float(dt) / self.substeps
-        if self.params.kinematics == "rigid":
+        if self._use_aba(torch.broadcast_shapes(q.shape[:-1], qd.shape[:-1], tau.shape[:-1])):
             return self._fast.step(self, q, qd, tau, h, self.substeps, self.integrator)
         f = self.forward_dynamics
         for _ in range(self.substeps):
