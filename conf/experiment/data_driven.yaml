@@ -14,6 +14,11 @@ run_name: data_driven
 env:
   samples_per_episode: 100
 agent:
+  # No discounting: in a replayed data set the action never changes the next observation, so
+  # the discounted future term of Q is action-independent noise for the actor's gradient.
+  # Measured (docs/results.md, Table 2): gamma 0 reached 0.0061 m at episode 3000, the MATLAB
+  # default gamma 0.99 diverged to 0.126 m. The paper's setting is one override away: agent.gamma=0.99
+  gamma: 0.0
   # Exploration noise in metres (the action is a position): OU with sigma 5 cm at the
   # database's 1 s sample time (the paper gives no value; MATLAB's default 0.3 would span
   # most of the workspace box).
