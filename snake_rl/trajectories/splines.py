@@ -25,6 +25,16 @@ class _Piecewise(Trajectory):
         inside = ((t >= knots[0]) & (t <= knots[-1])).to(t.dtype)  # derivatives vanish outside
         return t, idx, s, h, inside
 
+    # subclasses define _eval(t, k): the k-th time derivative (k in {0, 1, 2})
+    def positions(self, t):
+        return self._eval(t, 0)
+
+    def velocities(self, t):
+        return self._eval(t, 1)
+
+    def accelerations(self, t):
+        return self._eval(t, 2)
+
 
 class Waypoints(_Piecewise):
     """Straight segments between waypoints, each traversed with a smooth (quintic) time scaling.
@@ -70,14 +80,6 @@ class Waypoints(_Piecewise):
             sig = 60 * s * (1 - s) * (1 - 2 * s) / (h * h)
         return (sig * inside).unsqueeze(-1) * d
 
-    def positions(self, t):
-        return self._eval(t, 0)
-
-    def velocities(self, t):
-        return self._eval(t, 1)
-
-    def accelerations(self, t):
-        return self._eval(t, 2)
 
 
 class CatmullRom(_Piecewise):
@@ -116,14 +118,6 @@ class CatmullRom(_Piecewise):
         out = sum(bi.unsqueeze(-1) * x for bi, x in zip(b, (p0, m0, p1, m1)))
         return out * scale.unsqueeze(-1)
 
-    def positions(self, t):
-        return self._eval(t, 0)
-
-    def velocities(self, t):
-        return self._eval(t, 1)
-
-    def accelerations(self, t):
-        return self._eval(t, 2)
 
 
 class RandomSpline(CatmullRom):
