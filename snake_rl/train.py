@@ -12,17 +12,23 @@ See ``docs/training.md`` for the config groups, outputs and resume rules.
 
 from __future__ import annotations
 
+import sys
+
 import hydra
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig
 
 import snake_rl.config  # noqa: F401  (registers the structured-config schema)
-from snake_rl.config import validate
+from snake_rl.config import ConfigError, validate
 
 
 @hydra.main(version_base="1.3", config_path="../conf", config_name="config")
 def main(cfg: DictConfig) -> float:
-    validate(cfg)  # ranges first, before any work
+    try:
+        validate(cfg)  # ranges first, before any work
+    except ConfigError as err:  # a user's mistake: the message, not a traceback
+        print(f"snake_rl.train: {err}", file=sys.stderr)
+        raise SystemExit(2) from None
     from snake_rl.training import train
 
     summary = train(cfg, HydraConfig.get().runtime.output_dir)
