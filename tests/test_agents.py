@@ -1,6 +1,7 @@
 """The paper's networks (layer sizes, extra layer, tanh-scale), the TorchRL losses and target
 updates, and the OU noise's per-episode reset."""
 
+import copy
 import math
 
 import pytest
@@ -167,3 +168,61 @@ def test_reward_scale_is_a_rescaled_reward():
     assert a.last_losses == b.last_losses
     assert torch.allclose(a.q_value(batch), b.q_value(batch) / 0.1)
     assert torch.equal(batch.get(("next", "reward")), _batch().get(("next", "reward")))  # input untouched
+
+
+def _all_tensors(agent):
+    """Online and target actor/critic tensors of the loss module, flattened into one vector."""
+    tds = (agent.loss.actor_network_params, agent.loss.value_network_params,
+           agent.loss.target_actor_network_params, agent.loss.target_value_network_params)
+    return torch.cat([t.detach().flatten() for td in tds for t in td.values(True, True)])
+
+
+@pytest.mark.parametrize("overrides", [
+    [],
+    ["agent.reward_scale=0.1", "agent.policy_delay=2", "network.actor_extra_hidden=[16]", "agent.tau=0.3"],
+    ["agent.loss_function=smooth_l1", "agent.grad_clip=0.5"],
+])
+def test_fast_ddpg_update_matches_the_torchrl_loss_path(overrides):
+    """The plain-torch DDPG update (agent.fast_update) gives the TorchRL DDPGLoss + SoftUpdate path's
+    parameters, targets and losses after several updates from the same seed and batches."""
+    cfg = validate(compose(overrides))
+    agents = []
+    for fast in (False, True):
+        torch.manual_seed(4)
+        agents.append(Agent(cfg, 8, TORQUE, dt=0.05, fast_update=fast))
+    ref, fast = agents
+    assert ref.fast is None and fast.fast is not None
+    assert torch.equal(_all_tensors(ref), _all_tensors(fast))
+    g = torch.Generator().manual_seed(7)
+    start = _all_tensors(ref)
+    for i in range(6):
+        batch = _batch()
+        batch["observation"] = torch.randn(32, 8, generator=g)
+        batch[("next", "terminated")] = torch.rand(32, 1, generator=g) < 0.3  # some terminal transitions
+        l_ref, l_fast = ref.update(batch), fast.update(batch)
+        assert l_ref.keys() == l_fast.keys()
+        for k in l_ref:
+            assert math.isclose(l_ref[k], l_fast[k], rel_tol=1e-6, abs_tol=1e-7), (i, k)
+    assert not torch.allclose(start, _all_tensors(ref))  # the updates moved the parameters
+    assert torch.allclose(_all_tensors(ref), _all_tensors(fast), rtol=0, atol=1e-6)
+    assert torch.allclose(ref.q_value(batch), fast.q_value(batch), rtol=0, atol=1e-5)
+
+
+def test_fast_ddpg_update_after_load_state_dict():
+    """After a checkpoint load the fast path steps the loaded tensors (it rebinds to them)."""
+    cfg = validate(compose([]))
+    a1 = Agent(cfg, 8, TORQUE, dt=0.05, fast_update=False)
+    a1.update(_batch())
+    a2 = Agent(cfg, 8, TORQUE, dt=0.05, fast_update=True)
+    # a copy, as through a checkpoint file: Optimizer.load_state_dict keeps same-dtype tensors
+    # (step, exp_avg) shared with the source optimiser
+    a2.load_state_dict(copy.deepcopy(a1.state_dict()))
+    b = _batch()
+    a1.update(b)
+    a2.update(b)
+    assert torch.allclose(_all_tensors(a1), _all_tensors(a2), rtol=0, atol=1e-6)
+
+
+def test_adam_impl_is_checked():
+    with pytest.raises(ValueError, match="adam_impl"):
+        Agent(validate(compose([])), 8, TORQUE, dt=0.05, adam_impl="sgd")

@@ -6,6 +6,11 @@ estimator (``make_value_estimator(gamma=...)``), the target networks' ``SoftUpda
 Adam optimiser per network and the exploration module (:mod:`snake_rl.agents.exploration`).
 :meth:`Agent.update` is one gradient step on a replay batch: a critic step, and every
 ``policy_delay``-th call an actor step followed by the soft target update.
+
+For DDPG the update runs by default through :class:`snake_rl.agents.fast_update.FastDDPGUpdate`
+(the same update in plain torch on the loss module's tensors, tested against the TorchRL-loss path
+in ``tests/test_agents.py``); ``fast_update=False`` (or a config field ``agent.fast_update: false``)
+uses the TorchRL loss calls. TD3 / TD3+BC always use the TorchRL losses.
 """
 
 from __future__ import annotations
@@ -19,9 +24,22 @@ from torchrl.data import TensorSpec
 from torchrl.objectives import DDPGLoss, SoftUpdate, TD3BCLoss, TD3Loss
 
 from snake_rl.agents.exploration import make_exploration
+from snake_rl.agents.fast_update import FastDDPGUpdate
 from snake_rl.agents.networks import make_actor, make_critic
 
 VALUE_KEY = "state_action_value"
+ADAM_IMPLS = ("fused", "foreach", "loop")
+DEFAULT_ADAM_IMPL = "fused"  # torch's fused Adam kernel; on CPU (torch 2.13, the paper's critic) about 2.5x the
+# foreach and 3.7x the per-tensor loop (torch's CPU default) per step: see docs/benchmarks.md
+
+
+def make_adam(params, lr: float, impl: str = DEFAULT_ADAM_IMPL) -> torch.optim.Adam:
+    """``torch.optim.Adam(params, lr)`` with the kernel ``impl``: ``fused``, ``foreach`` or ``loop``
+    (one tensor at a time). The three compute the same Adam step (up to rounding)."""
+    if impl not in ADAM_IMPLS:
+        raise ValueError(f"adam_impl must be one of {ADAM_IMPLS}, got {impl!r}")
+    kwargs = {"fused": dict(fused=True), "foreach": dict(foreach=True), "loop": dict(foreach=False)}[impl]
+    return torch.optim.Adam(params, lr=lr, **kwargs)
 
 
 def make_loss(agent_cfg, actor, critic, action_spec: TensorSpec):
@@ -55,10 +73,14 @@ class Agent:
         action_spec: the env's unbatched bounded action spec.
         device: where the networks live.
         dt: the env's sample time (OU's dt when ``agent.ou_dt`` is None).
+        fast_update: run DDPG updates through :class:`FastDDPGUpdate` (None: ``cfg.agent.fast_update``
+            when the config has that field, else True; ignored for td3/td3bc, which use the TorchRL losses).
+        adam_impl: the Adam kernel of both optimisers (:func:`make_adam`: ``fused``, ``foreach``, ``loop``).
     """
 
     def __init__(self, cfg, obs_dim: int, action_spec: TensorSpec, device: torch.device | str = "cpu",
-                 dt: Optional[float] = None) -> None:
+                 dt: Optional[float] = None, fast_update: Optional[bool] = None,
+                 adam_impl: str = DEFAULT_ADAM_IMPL) -> None:
         a, n = cfg.agent, cfg.network
         self.cfg = a
         self.device = torch.device(device)
@@ -71,12 +93,15 @@ class Agent:
         self.is_ddpg = a.name == "ddpg"
         self._critic_params = self.loss.value_network_params if self.is_ddpg else self.loss.qvalue_network_params
         self.target_updater = SoftUpdate(self.loss, tau=a.tau)
-        self.actor_opt = torch.optim.Adam(list(self.loss.actor_network_params.values(True, True)), lr=a.actor_lr)
-        self.critic_opt = torch.optim.Adam(list(self._critic_params.values(True, True)), lr=a.critic_lr)
+        self.actor_opt = make_adam(list(self.loss.actor_network_params.values(True, True)), a.actor_lr, adam_impl)
+        self.critic_opt = make_adam(list(self._critic_params.values(True, True)), a.critic_lr, adam_impl)
         self.exploration = make_exploration(a, action_spec, dt=dt, device=self.device)
         self.policy = self.actor if self.exploration is None else TensorDictSequential(self.actor, self.exploration)
         self.n_updates = 0
         self.last_losses: dict[str, float] = {}
+        if fast_update is None:
+            fast_update = bool(getattr(a, "fast_update", True))
+        self.fast = FastDDPGUpdate(self) if fast_update and self.is_ddpg else None
 
     # ------------------------------------------------------------------ learning
     def _critic_loss(self, batch: TensorDictBase) -> torch.Tensor:
@@ -91,9 +116,9 @@ class Agent:
             return self.loss.loss_actor(batch)[0]
         return self.loss.actor_loss(batch)[0]
 
-    def _step(self, opt: torch.optim.Optimizer, loss: torch.Tensor) -> None:
+    def _step(self, opt: torch.optim.Optimizer, loss: torch.Tensor, backward=None) -> None:
         opt.zero_grad(set_to_none=True)
-        loss.backward()
+        loss.backward() if backward is None else backward(loss)
         if self.cfg.grad_clip is not None:
             params = [p for group in opt.param_groups for p in group["params"]]
             torch.nn.utils.clip_grad_norm_(params, self.cfg.grad_clip)
@@ -105,6 +130,8 @@ class Agent:
         if self.cfg.reward_scale != 1.0:
             batch = batch.clone(False)
             batch.set(("next", "reward"), batch.get(("next", "reward")) * self.cfg.reward_scale)
+        if self.fast is not None:
+            return self._fast_update(batch)
         critic_loss = self._critic_loss(batch)
         self._step(self.critic_opt, critic_loss)
         self.last_losses["loss_critic"] = float(critic_loss.detach())
@@ -113,6 +140,21 @@ class Agent:
             actor_loss = self._actor_loss(batch)
             self._step(self.actor_opt, actor_loss)
             self.target_updater.step()
+            self.last_losses["loss_actor"] = float(actor_loss.detach())
+        return dict(self.last_losses)
+
+    def _fast_update(self, batch: TensorDictBase) -> dict[str, float]:
+        f, nxt = self.fast, batch.get("next")
+        obs = batch.get("observation")
+        critic_loss = f.critic_loss(obs, batch.get("action"), nxt.get("reward"), nxt.get("observation"),
+                                    nxt.get("terminated"))
+        self._step(self.critic_opt, critic_loss)
+        self.last_losses["loss_critic"] = float(critic_loss.detach())
+        self.n_updates += 1
+        if self.n_updates % self.cfg.policy_delay == 0:
+            actor_loss = f.actor_loss(obs)
+            self._step(self.actor_opt, actor_loss, backward=f.actor_backward)
+            f.soft_update()
             self.last_losses["loss_actor"] = float(actor_loss.detach())
         return dict(self.last_losses)
 
@@ -146,6 +188,8 @@ class Agent:
         self.loss.load_state_dict(state["loss"])
         self.actor_opt.load_state_dict(state["actor_opt"])
         self.critic_opt.load_state_dict(state["critic_opt"])
+        if self.fast is not None:
+            self.fast.rebind()
         self.n_updates = int(state["n_updates"])
         self.last_losses = dict(state["last_losses"])
         if self.exploration is not None:
