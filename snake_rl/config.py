@@ -105,6 +105,7 @@ class SnakeArmEnvConfig(EnvConfig):
     disturbance_hold: int = _ENV_D["disturbance_hold"]
     mass_scale_range: List[float] = _list("mass_scale_range")
     length_scale_range: List[float] = _list("length_scale_range")
+    wrap_angles: bool = _ENV_D["wrap_angles"]
     dtype: str = "float32"
     extra: Dict[str, Any] = field(default_factory=dict)
 
@@ -168,13 +169,16 @@ class NetworkConfig:
     Critic: observation path ``critic_obs_layers`` (FC128-ReLU-FC200), action path one FC of
     ``critic_action_layer`` (200) units, added, ReLU, FC1. Actor: ``actor_layers`` (FC128-ReLU-
     FC200-ReLU), then ``actor_extra_hidden`` (the paper's ablation: ``[150]``, each with ReLU),
-    then FC(action)-tanh-scale to the action spec's bounds.
+    then FC(action)-tanh-scale to the action spec's bounds. ``actor_out_init``: 0 keeps PyTorch's
+    default init of the actor's output layer; a value > 0 draws its weights and bias uniformly in
+    [-value, value] (DDPG, Lillicrap et al. 2015: 3e-3), so the untrained actor outputs ~0.
     """
 
     critic_obs_layers: List[int] = field(default_factory=lambda: [128, 200])
     critic_action_layer: int = 200
     actor_layers: List[int] = field(default_factory=lambda: [128, 200])
     actor_extra_hidden: List[int] = field(default_factory=list)
+    actor_out_init: float = 0.0
 
 
 @dataclass
@@ -381,6 +385,7 @@ def validate(cfg: DictConfig) -> DictConfig:
     _layers(n, "network", "critic_obs_layers", allow_empty=False)
     _layers(n, "network", "actor_layers", allow_empty=False)
     _layers(n, "network", "actor_extra_hidden", allow_empty=True)
+    _need(n.actor_out_init >= 0, "network.actor_out_init", "a float >= 0", n.actor_out_init)
     _pos_int(n, "network", "critic_action_layer")
     _need(n.critic_action_layer == n.critic_obs_layers[-1], "network.critic_action_layer",
           f"equal to the last critic_obs_layers width ({n.critic_obs_layers[-1]}) so the paths can be added",

@@ -373,6 +373,7 @@ def test_energy_conserved_without_torque_and_damping(gravity, tol):
         (dict(mass_scale_range=(0.0, 1.0)), "mass_scale_range"),
         (dict(length_scale_range=(1.2, 1.1)), "length_scale_range"),
         (dict(compile_dynamics="yes"), "compile_dynamics"),
+        (dict(wrap_angles="yes"), "wrap_angles"),
         (dict(dtype=torch.float16), "dtype"),
         (dict(device="gpu0"), "device"),
         (dict(seed=1.5), "seed"),
@@ -392,3 +393,31 @@ def test_config_object_and_sequences():
     assert env.observation_spec["observation"].shape == (2, 12 + 3)
     with pytest.raises(ValueError, match="config"):
         SnakeEnv(config=cfg, n_links=2)
+
+
+def test_wrap_angles_same_motion_modulo_two_pi_and_wrapped_reward():
+    # two arms from the same pose, one started 2 pi further in every joint: with wrap_angles both
+    # follow the same motion (the dynamics are 2 pi periodic), report q in (-pi, pi] and the reward
+    # of the wrapped angle error, computed here independently with atan2(sin, cos)
+    kw = dict(batch_size=[2], dtype=torch.float64, damping=0.1, armature=0.05)
+    q0 = torch.tensor([[2.9, -1.0, 3.1, 0.4], [2.9 + 2 * math.pi, -1.0 - 2 * math.pi, 3.1, 0.4 + 4 * math.pi]],
+                      dtype=torch.float64)
+    qd0 = torch.tensor([[4.0, 1.0, 6.0, -2.0]] * 2, dtype=torch.float64)
+    plain = SnakeEnv(seed=0, **kw)
+    wrapped = SnakeEnv(seed=0, wrap_angles=True, q_target=[0.2, 0.0, -3.0, 0.0], **kw)
+    state = TensorDict({"q": q0, "qd": qd0}, batch_size=[2])
+    plain.reset(state.clone(), set_state=True)
+    td_w = wrapped.reset(state.clone(), set_state=True)
+    assert (td_w["q"][0] - td_w["q"][1]).abs().max() < 1e-12
+    target = torch.tensor([0.2, 0.0, -3.0, 0.0], dtype=torch.float64)
+    action = torch.tensor([[2.0, -1.0, 1.5, 0.5]] * 2, dtype=torch.float64)
+    for _ in range(10):
+        p, w = _step(plain, action), _step(wrapped, action)
+        q_ref = torch.atan2(p["q"].sin(), p["q"].cos())  # the plain env's q, wrapped independently
+        assert torch.allclose(w["q"], q_ref, atol=1e-9) and torch.allclose(w["qd"], p["qd"], atol=1e-9)
+        assert w["q"].abs().max() <= math.pi
+        err = torch.atan2((q_ref - target).sin(), (q_ref - target).cos())
+        expected = -(7.0 * err.square().sum(-1) + w["qd"].square().sum(-1))
+        assert torch.allclose(w["reward"].squeeze(-1), expected, rtol=1e-9)
+        assert torch.allclose(w["reward"][0], w["reward"][1])
+    assert p["q"].abs().max() > math.pi  # the plain env's q wound past pi: the test saw a wrap

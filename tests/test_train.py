@@ -100,3 +100,45 @@ def test_joblib_two_job_sweep(tmp_path):
     r0, r1 = (read_csv(sweep / str(i) / "metrics.csv") for i in (0, 1))
     assert len(r0) == len(r1) == 2
     assert r0[0]["episode_reward"] != r1[0]["episode_reward"]  # different seeds, different runs
+
+
+def test_updates_run_with_num_threads_after_an_evaluation_changed_them(tmp_path, monkeypatch):
+    # closing a TorchRL SerialEnv (e.g. an evaluator's) raises torch's thread count by its workers;
+    # on the shared 2-core machine that made updates ~13x slower: the Trainer sets it back
+    from snake_rl.agents import Agent
+    from snake_rl.training import loop
+
+    seen = []
+    update, evaluate = Agent.update, loop.evaluate
+
+    def spy_update(self, batch):
+        seen.append(torch.get_num_threads())
+        return update(self, batch)
+
+    def evaluate_then_raise_threads(*args, **kwargs):
+        out = evaluate(*args, **kwargs)
+        torch.set_num_threads(2)  # what SerialEnv.close() does with 1 thread and 1+ workers
+        return out
+
+    monkeypatch.setattr(Agent, "update", spy_update)
+    monkeypatch.setattr(loop, "evaluate", evaluate_then_raise_threads)
+    cfg = compose([*TINY, "num_threads=1", "train.episodes=4", "train.eval_at=[0,2]", "train.plots=false"])
+    train(cfg, str(tmp_path))
+    assert seen and set(seen) == {1}
+
+
+def test_actor_out_init_bounds_the_output_layer_and_is_validated():
+    from snake_rl.agents import Agent
+    from snake_rl.config import validate
+    from snake_rl.envs import SnakeEnv
+
+    env = SnakeEnv(batch_size=[1])
+    cfg = compose(["network.actor_out_init=3e-3"])
+    agent = Agent(cfg, 8, env.action_spec_unbatched)
+    last = [m for m in agent.actor.modules() if isinstance(m, torch.nn.Linear)][-1]
+    assert last.weight.abs().max() <= 3e-3 and last.bias.abs().max() <= 3e-3
+    default = [m for m in Agent(compose([]), 8, env.action_spec_unbatched).actor.modules()
+               if isinstance(m, torch.nn.Linear)][-1]
+    assert default.weight.abs().max() > 3e-3  # PyTorch's default init is wider (1/sqrt(200))
+    with pytest.raises(ValueError, match="network.actor_out_init"):
+        validate(compose(["network.actor_out_init=-1.0"]))

@@ -1,6 +1,15 @@
 # @package _global_
-# The paper's Section 3: DDPG on the 2-link model-based snake arm, torque actions bounded by
-# 5 N m, 1800 episodes of 200 steps of 0.05 s. Run: python -m snake_rl.train +experiment=model_based
+# The paper's Section 3: DDPG on the 2-link model-based snake arm, torque actions tanh x 5 N m,
+# 200 steps of 0.05 s per episode, reward -(7 |q|^2 + |qd|^2), target q = 0, 1800 episodes.
+# Run: python -m snake_rl.train +experiment=model_based
+# The learnable settings (why: docs/training.md, "Model-based: what makes it learnable"):
+# - env.wrap_angles: the pose is 2 pi periodic, so reward and observation use q in (-pi, pi];
+# - geared joints: reflected rotor inertia armature 0.05 kg m^2 and gear friction damping
+#   0.1 N m s/rad (with armature 1e-3 the distal yaw inertia is ~0.01 kg m^2 and one 0.05 s step
+#   of 5 N m adds ~20 rad/s: not controllable at this sample rate);
+# - agent.reward_scale 1e-2: per-step rewards of -0.01..-0.5, critic targets O(1-10).
+# OU exploration keeps MATLAB's sigma 0.3 (stationary std 0.3 / sqrt(2 theta) = 0.55 N m, 11 %
+# of the 5 N m bound).
 defaults:
   - override /env: snake_arm
   - override /agent: ddpg
@@ -9,6 +18,12 @@ defaults:
 run_name: model_based
 env:
   disturbance: none
+  wrap_angles: true
+  armature: 0.05
+  damping: 0.1
+  init_q_range: [-1.0, 1.0]
+agent:
+  reward_scale: 1.0e-2
 train:
   episodes: 1800
   num_envs: 8

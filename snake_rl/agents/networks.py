@@ -59,16 +59,22 @@ class PaperCritic(nn.Module):
 
 
 def make_actor(obs_dim: int, action_spec: TensorSpec, layers: Sequence[int] = (128, 200),
-               extra_hidden: Sequence[int] = ()) -> TensorDictSequential:
+               extra_hidden: Sequence[int] = (), out_init: float = 0.0) -> TensorDictSequential:
     """Deterministic actor: MLP (``layers`` + ``extra_hidden``, ReLU each) -> FC(action) -> tanh-scale.
 
     ``action_spec`` is the unbatched bounded action spec (shape ``(action_dim,)``); its bounds set
-    the tanh-scale layer. Reads ``observation``, writes ``action``.
+    the tanh-scale layer. Reads ``observation``, writes ``action``. ``out_init`` > 0: the output
+    layer's weights and bias uniform in [-out_init, out_init] (0: PyTorch's default).
     """
     if len(action_spec.shape) != 1:
         raise ValueError(f"make_actor needs an unbatched 1-d action spec, got shape {tuple(action_spec.shape)}")
     action_dim = int(action_spec.shape[-1])
     net = mlp(obs_dim, [*layers, *extra_hidden], action_dim)
+    if out_init < 0:
+        raise ValueError(f"out_init must be >= 0, got {out_init}")
+    if out_init > 0:
+        torch.nn.init.uniform_(net[-1].weight, -out_init, out_init)
+        torch.nn.init.uniform_(net[-1].bias, -out_init, out_init)
     body = TensorDictModule(net, in_keys=[OBS_KEY], out_keys=[ACTION_PARAM_KEY])
     scale = TanhModule(in_keys=[ACTION_PARAM_KEY], out_keys=[ACTION_KEY], spec=action_spec)
     return TensorDictSequential(body, scale)

@@ -136,6 +136,12 @@ class SnakeArmConfig:
         disturbance_hold: steps between draws for ``"steps"`` (>= 1).
     Model uncertainty (per env and per link, resampled at reset; default (1, 1): none):
         mass_scale_range, length_scale_range: ``(lo, hi)`` with 0 < lo <= hi, floats or N values.
+    Angles:
+        wrap_angles: ``False`` (default, the angles wind up freely). ``True``: after every step
+            and reset the joint angles are wrapped to (-pi, pi], and the reward's angle error is
+            ``wrap(q - q_target)``: the arm's pose (and its dynamics, which see q only through
+            sines and cosines) is 2 pi periodic in every joint, so a joint that turned once is
+            back at the target instead of 2 pi away from it.
     """
 
     n_links: int = 2
@@ -166,6 +172,7 @@ class SnakeArmConfig:
     disturbance_hold: int = 20
     mass_scale_range: Range = (1.0, 1.0)
     length_scale_range: Range = (1.0, 1.0)
+    wrap_angles: bool = False
 
     def __post_init__(self) -> None:
         set_ = object.__setattr__
@@ -195,6 +202,8 @@ class SnakeArmConfig:
         if self.kinematics not in KINEMATICS:
             raise ValueError(f"kinematics must be one of {KINEMATICS}, got {self.kinematics!r}")
         set_(self, "substeps", _check_int("substeps", self.substeps, low=1))
+        if not isinstance(self.wrap_angles, bool):
+            raise ValueError(f"wrap_angles must be a bool, got {self.wrap_angles!r}")
         if not isinstance(self.compile_dynamics, bool):
             raise ValueError(f"compile_dynamics must be a bool, got {self.compile_dynamics!r}")
         if self.disturbance not in DISTURBANCES:

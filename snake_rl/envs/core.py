@@ -28,12 +28,18 @@ def snake_reward(
     """Per-step reward ``-(w_q |q - q_target|^2 + w_qd |qd|^2 + w_tau |tau|^2)`` and its parts.
 
     All inputs ``(..., 2n)``; returns ``(...,)`` tensors ``reward``, ``reward_q``, ``reward_qd``,
-    ``reward_tau`` (signed, so that the parts sum to ``reward``). Angles are not wrapped.
+    ``reward_tau`` (signed, so that the parts sum to ``reward``). Angles are not wrapped here
+    (``SnakeArmConfig.wrap_angles`` wraps them before the call).
     """
     r_q = -w_q * (q - q_target).square().sum(-1)
     r_qd = -w_qd * qd.square().sum(-1)
     r_tau = -w_tau * tau.square().sum(-1)
     return {"reward": r_q + r_qd + r_tau, "reward_q": r_q, "reward_qd": r_qd, "reward_tau": r_tau}
+
+
+def wrap_angle(x: torch.Tensor) -> torch.Tensor:
+    """``x`` wrapped to (-pi, pi] (elementwise)."""
+    return torch.pi - torch.remainder(torch.pi - x, 2 * torch.pi)
 
 
 def _uniform(lo: torch.Tensor, hi: torch.Tensor, batch: int, gen: torch.Generator) -> torch.Tensor:
@@ -152,6 +158,8 @@ class SnakeArmCore:
         else:
             target = self._q_target_fixed.expand(B, nd)
         ms, ls = _uniform(*self._mass_range, B, g), _uniform(*self._length_range, B, g)
+        if self.config.wrap_angles:
+            q_new = wrap_angle(q_new)
         self.q, self.qd = self._rows(mask, q_new, self.q), self._rows(mask, qd_new, self.qd)
         self.q_target = self._rows(mask, target, self.q_target)
         self.mass_scale = self._rows(mask, ms, self.mass_scale)
@@ -226,7 +234,13 @@ class SnakeArmCore:
         q1 = torch.where(keep[:, None], self.q, q1)
         qd1 = torch.where(keep[:, None], self.qd, qd1)
         diverged = keep | (qd1.abs().amax(-1) > cfg.qd_max)
-        r = snake_reward(q1, qd1, tau, self.q_target, cfg.w_q, cfg.w_qd, cfg.w_tau)
+        if cfg.wrap_angles:  # exact: the dynamics see q only through sines and cosines
+            q1 = wrap_angle(q1)
+            # the angle error wrapped too: q_target + wrap(q1 - q_target) is q1's nearest copy
+            r = snake_reward(self.q_target + wrap_angle(q1 - self.q_target), qd1, tau, self.q_target,
+                             cfg.w_q, cfg.w_qd, cfg.w_tau)
+        else:
+            r = snake_reward(q1, qd1, tau, self.q_target, cfg.w_q, cfg.w_qd, cfg.w_tau)
         # a finite but huge state can overflow a square: keep every part finite (and their sum)
         floor = torch.finfo(self.dtype).min / 8
         r = {k: torch.nan_to_num(v, nan=floor, neginf=floor).clamp_min(floor) for k, v in r.items()}

@@ -51,7 +51,7 @@ class SnakeEnv(EnvBase):
                  link_length=0.3, link_mass=0.5, gravity=9.81, armature=1e-3, damping=0.0,
                  kinematics="rigid", integrator="rk4", substeps=10, compile_dynamics=False,
                  disturbance="none", disturbance_scale=1.0, disturbance_hold=20,
-                 mass_scale_range=(1.0, 1.0), length_scale_range=(1.0, 1.0))
+                 mass_scale_range=(1.0, 1.0), length_scale_range=(1.0, 1.0), wrap_angles=False)
 
     Every option after ``seed`` is a field of :class:`~snake_rl.envs.config.SnakeArmConfig`,
     which documents it; a bad value raises ``ValueError`` naming the option. ``config=`` takes a

@@ -104,8 +104,7 @@ class Trainer:
     def setup(self) -> Optional[dict]:
         cfg, t = self.cfg, self.t
         self._threads_before = torch.get_num_threads()
-        if cfg.num_threads > 0:
-            torch.set_num_threads(cfg.num_threads)
+        self._apply_threads()
         seed_everything(cfg.seed)
         self.T = episode_steps(cfg)
         self.env = make_env(cfg, t.num_envs, self.device, cfg.seed)
@@ -147,6 +146,13 @@ class Trainer:
         self.state.wandb_id = getattr(exp, "id", None) if cfg.logger.backend == "wandb" else None
         return resumed
 
+    def _apply_threads(self) -> None:
+        """Set torch's intra-op threads to ``num_threads`` (again: closing a TorchRL batched env,
+        e.g. the evaluator's ``SerialEnv``, raises the count by its number of workers, and on a
+        shared 2-core machine 2 threads made each update ~13x slower than 1)."""
+        if self.cfg.num_threads > 0 and torch.get_num_threads() != self.cfg.num_threads:
+            torch.set_num_threads(self.cfg.num_threads)
+
     def _restore(self, state: dict) -> None:
         self.agent.load_state_dict(state["agent"])
         if state.get("buffer") is not None:
@@ -181,6 +187,7 @@ class Trainer:
         if not due:
             return
         metrics = evaluate(self.agent.actor, self.cfg, self.device)
+        self._apply_threads()
         if self.eval_table is None:
             self.eval_table = CsvTable(self._eval_path, ["episode", "requested", *metrics])
             self.eval_table.open(append=self._eval_append)
