@@ -226,3 +226,25 @@ def test_fast_ddpg_update_after_load_state_dict():
 def test_adam_impl_is_checked():
     with pytest.raises(ValueError, match="adam_impl"):
         Agent(validate(compose([])), 8, TORQUE, dt=0.05, adam_impl="sgd")
+
+
+@pytest.mark.parametrize("loss_function", ["l2", "l1", "smooth_l1"])
+def test_fast_update_hand_written_gradients_match_autograd(loss_function):
+    """FastDDPGUpdate's hand-written critic and actor gradients equal autograd's on its own
+    autograd-form losses (critic_loss / actor_loss), including the actor's tanh-scale."""
+    torch.manual_seed(6)
+    cfg = validate(compose([f"agent.loss_function={loss_function}", "network.actor_extra_hidden=[16]"]))
+    agent = Agent(cfg, 8, Bounded(torch.tensor([-1.0, 0.0, -3.0, -5.0]), torch.tensor([1.0, 2.0, 3.0, 5.0]),
+                                  shape=(4,)), dt=0.05)
+    f, b = agent.fast, _batch()
+    b[("next", "reward")] = b[("next", "reward")] * 5  # |TD error| on both sides of smooth_l1's beta
+    args = (b["observation"], b["action"], b[("next", "reward")], b[("next", "observation")], b[("next", "terminated")])
+    for tensors, loss_auto, grads_fn in ((f._online_critic, f.critic_loss(*args), lambda: f.critic_grads(*args)),
+                                         (f._online_actor, f.actor_loss(args[0]), lambda: f.actor_grads(args[0]))):
+        expected = torch.autograd.grad(loss_auto, tensors)
+        loss = grads_fn()
+        assert torch.allclose(loss, loss_auto.detach(), rtol=1e-6, atol=1e-7)
+        for t, g in zip(tensors, expected):
+            assert t.grad is not None and t.grad.shape == t.shape
+            assert torch.allclose(t.grad, g, rtol=1e-5, atol=1e-7)
+            t.grad = None

@@ -86,8 +86,7 @@ class Agent:
         self.device = torch.device(device)
         action_spec = action_spec.to(self.device)
         self.action_spec = action_spec
-        self.actor = make_actor(obs_dim, action_spec, n.actor_layers, n.actor_extra_hidden,
-                                out_init=float(n.actor_out_init)).to(self.device)
+        self.actor = make_actor(obs_dim, action_spec, n.actor_layers, n.actor_extra_hidden).to(self.device)
         self.critic = make_critic(obs_dim, int(action_spec.shape[-1]), n.critic_obs_layers,
                                   n.critic_action_layer).to(self.device)
         self.loss = make_loss(a, self.actor, self.critic, action_spec)
@@ -117,9 +116,13 @@ class Agent:
             return self.loss.loss_actor(batch)[0]
         return self.loss.actor_loss(batch)[0]
 
-    def _step(self, opt: torch.optim.Optimizer, loss: torch.Tensor, backward=None) -> None:
+    def _step(self, opt: torch.optim.Optimizer, loss: torch.Tensor) -> None:
         opt.zero_grad(set_to_none=True)
-        loss.backward() if backward is None else backward(loss)
+        loss.backward()
+        self._apply(opt)
+
+    def _apply(self, opt: torch.optim.Optimizer) -> None:
+        """Clip (``agent.grad_clip``) and apply the gradients in ``opt``'s parameters' ``.grad``."""
         if self.cfg.grad_clip is not None:
             params = [p for group in opt.param_groups for p in group["params"]]
             torch.nn.utils.clip_grad_norm_(params, self.cfg.grad_clip)
@@ -147,14 +150,16 @@ class Agent:
     def _fast_update(self, batch: TensorDictBase) -> dict[str, float]:
         f, nxt = self.fast, batch.get("next")
         obs = batch.get("observation")
-        critic_loss = f.critic_loss(obs, batch.get("action"), nxt.get("reward"), nxt.get("observation"),
-                                    nxt.get("terminated"))
-        self._step(self.critic_opt, critic_loss)
+        self.critic_opt.zero_grad(set_to_none=True)
+        critic_loss = f.critic_grads(obs, batch.get("action"), nxt.get("reward"), nxt.get("observation"),
+                                     nxt.get("terminated"))
+        self._apply(self.critic_opt)
         self.last_losses["loss_critic"] = float(critic_loss.detach())
         self.n_updates += 1
         if self.n_updates % self.cfg.policy_delay == 0:
-            actor_loss = f.actor_loss(obs)
-            self._step(self.actor_opt, actor_loss, backward=f.actor_backward)
+            self.actor_opt.zero_grad(set_to_none=True)
+            actor_loss = f.actor_grads(obs)
+            self._apply(self.actor_opt)
             f.soft_update()
             self.last_losses["loss_actor"] = float(actor_loss.detach())
         return dict(self.last_losses)

@@ -108,23 +108,98 @@ class FastDDPGUpdate:
         self.target = _Nets(loss.target_actor_network_params, loss.target_value_network_params,
                             self._actor_prefixes, self._critic_prefixes)
         self._online_actor = self.online.actor_tensors()
+        self._online_critic = self.online.critic_tensors()
         self._targets = self.target.actor_tensors() + self.target.critic_tensors()
         self._sources = [t.data for t in self._online_actor + self.online.critic_tensors()]
         self._targets = [t.data for t in self._targets]
         self._lerp_weight = 1 - self.agent.target_updater.eps  # SoftUpdate: lerp_(source, 1 - eps)
 
+    # ---------------------------------------------------------------- reference (autograd) form
     def critic_loss(self, obs, action, reward, next_obs, terminated) -> torch.Tensor:
-        with torch.no_grad():
-            next_q = self.target.q(next_obs, self.target.act(next_obs))
-            y = (reward + self.gamma * (~terminated).int() * next_q).squeeze(-1)
+        """The critic loss as an autograd graph (used by the tests to check :meth:`critic_grads`)."""
+        y = self.target_value(reward, next_obs, terminated)
         pred = self.online.q(obs, action).squeeze(-1)
         return self.loss_fn(pred, y, reduction="none").mean()  # torchrl: distance_loss, then mean
 
     def actor_loss(self, obs) -> torch.Tensor:
+        """The actor loss as an autograd graph (used by the tests to check :meth:`actor_grads`)."""
         return -self.online.q(obs, self.online.act(obs)).squeeze(-1).mean()
 
-    def actor_backward(self, loss: torch.Tensor) -> None:
-        torch.autograd.backward(loss, inputs=self._online_actor)  # critic weights get no grads
+    @torch.no_grad()
+    def target_value(self, reward, next_obs, terminated) -> torch.Tensor:
+        """TD(0) target r + gamma * (1 - terminated) * Q'(s', mu'(s')), shape (n,)."""
+        next_q = self.target.q(next_obs, self.target.act(next_obs))
+        return (reward + self.gamma * (~terminated).int() * next_q).squeeze(-1)
+
+    # ---------------------------------------------------------------- hand-written backward
+    @torch.no_grad()
+    def _critic_forward(self, obs, action):
+        net = self.online
+        xs = [obs]
+        for w, b in net.critic_obs[:-1]:
+            xs.append(torch.relu(F.linear(xs[-1], w, b)))
+        h = torch.relu(F.linear(xs[-1], *net.critic_obs[-1]) + F.linear(action, *net.critic_action))
+        return xs, h, F.linear(h, *net.critic_head)
+
+    @torch.no_grad()
+    def _critic_backward_to_h(self, dq, h):
+        """dL/dz of the critic's pre-ReLU sum z (h = relu(z)) and the head's weight/bias grads."""
+        wh = self.online.critic_head[0]
+        gz = (dq @ wh).mul_(h > 0)
+        return gz, dq.t() @ h, dq.sum(0)
+
+    @torch.no_grad()
+    def critic_grads(self, obs, action, reward, next_obs, terminated) -> torch.Tensor:
+        """Sets ``.grad`` of the online critic tensors to d(critic loss); returns the loss."""
+        y = self.target_value(reward, next_obs, terminated)
+        xs, h, q = self._critic_forward(obs, action)
+        d = q.squeeze(-1) - y
+        n = d.shape[0]
+        kind = self.agent.cfg.loss_function
+        if kind == "l2":
+            loss, dd = d.square().mean(), d * (2.0 / n)
+        elif kind == "l1":
+            loss, dd = d.abs().mean(), d.sign() / n
+        else:  # smooth_l1, beta 1
+            a = d.abs()
+            loss = torch.where(a < 1, 0.5 * d * d, a - 0.5).mean()
+            dd = d.clamp(-1.0, 1.0) / n
+        gz, gwh, gbh = self._critic_backward_to_h(dd.unsqueeze(-1), h)
+        net = self.online
+        wa, ba = net.critic_action
+        grads = {id(wa): gz.t() @ action, id(ba): gz.sum(0), id(net.critic_head[0]): gwh, id(net.critic_head[1]): gbh}
+        g = gz
+        for i in range(len(net.critic_obs) - 1, -1, -1):
+            w, b = net.critic_obs[i]
+            grads[id(w)], grads[id(b)] = g.t() @ xs[i], g.sum(0)
+            if i > 0:
+                g = (g @ w).mul_(xs[i] > 0)
+        for t in self._online_critic:
+            t.grad = grads[id(t)]
+        return loss
+
+    @torch.no_grad()
+    def actor_grads(self, obs) -> torch.Tensor:
+        """Sets ``.grad`` of the online actor tensors to d(-mean Q(s, mu(s))) (critic fixed);
+        returns the loss."""
+        net = self.online
+        xs = [obs]
+        for w, b in net.actor[:-1]:
+            xs.append(torch.relu(F.linear(xs[-1], w, b)))
+        t = F.linear(xs[-1], *net.actor[-1]).tanh()
+        half = (net.high - net.low) / 2
+        action = net.low + (net.high - net.low) * (t + 1) / 2
+        _, h, q = self._critic_forward(obs, action)
+        n = q.shape[0]
+        dq = torch.full_like(q, -1.0 / n)
+        gz, _, _ = self._critic_backward_to_h(dq, h)
+        g = (gz @ net.critic_action[0]).mul_(half).mul_(1 - t * t)  # d/du of low + (high-low)(tanh u + 1)/2
+        for i in range(len(net.actor) - 1, -1, -1):
+            w, b = net.actor[i]
+            w.grad, b.grad = g.t() @ xs[i], g.sum(0)
+            if i > 0:
+                g = (g @ w).mul_(xs[i] > 0)
+        return -q.mean()
 
     @torch.no_grad()
     def soft_update(self) -> None:
