@@ -2,12 +2,16 @@
 # The paper's Section 3: DDPG on the 2-link model-based snake arm, torque actions tanh x 5 N m,
 # 200 steps of 0.05 s per episode, reward -(7 |q|^2 + |qd|^2), target q = 0, 1800 episodes.
 # Run: python -m snake_rl.train +experiment=model_based
-# The learnable settings (why: docs/training.md, "Model-based: what makes it learnable"):
+# The learnable settings (why and what was measured: docs/training.md, "Model-based: what
+# makes it learnable", and docs/results.md, "Model-based"):
 # - env.wrap_angles: the pose is 2 pi periodic, so reward and observation use q in (-pi, pi];
-# - geared joints: reflected rotor inertia armature 0.05 kg m^2 and gear friction damping
-#   0.1 N m s/rad (with armature 1e-3 the distal yaw inertia is ~0.01 kg m^2 and one 0.05 s step
-#   of 5 N m adds ~20 rad/s: not controllable at this sample rate);
-# - agent.reward_scale 1e-2: per-step rewards of -0.01..-0.5, critic targets O(1-10).
+# - geared joints: reflected rotor inertia armature 0.1 kg m^2 and gear friction damping
+#   0.5 N m s/rad (with armature 1e-3 the distal yaw inertia is ~0.01 kg m^2 and one 0.05 s step
+#   of 5 N m adds ~20 rad/s; with damping 0.1 the arm still spun at 50 rad/s and DDPG failed);
+# - agent.reward_scale 1e-2; network.actor_out_init 3e-3 (DDPG's output-layer init: the
+#   untrained actor outputs ~0 instead of spinning the arm). The paper's learning rates are
+#   kept (actor 1e-3, critic 5e-4); DDPG's ratio agent.actor_lr=1e-4 agent.critic_lr=1e-3 was
+#   tried as an override (docs/results.md): it did not fix the learning either.
 # OU exploration keeps MATLAB's sigma 0.3 (stationary std 0.3 / sqrt(2 theta) = 0.55 N m, 11 %
 # of the 5 N m bound).
 defaults:
@@ -19,11 +23,13 @@ run_name: model_based
 env:
   disturbance: none
   wrap_angles: true
-  armature: 0.05
-  damping: 0.1
+  armature: 0.1
+  damping: 0.5
   init_q_range: [-1.0, 1.0]
 agent:
   reward_scale: 1.0e-2
+network:
+  actor_out_init: 3.0e-3
 train:
   episodes: 1800
   num_envs: 8
