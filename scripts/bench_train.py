@@ -35,26 +35,52 @@ import numpy as np
 import torch
 
 
-def ours_update_rate(cfg, n_updates: int, warmup: int = 50) -> float:
-    from tensordict import TensorDict
+def ours_updater(cfg, fast_update: bool, adam_impl: str, warmup: int = 50):
+    """A callable running n of our updates on a filled TorchRL replay buffer (8 envs x 200 steps)."""
     from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
 
     from snake_rl.agents import Agent
     from snake_rl.training.envs import make_base_env
 
     env = make_base_env(cfg, 8, seed=0)
-    agent = Agent(cfg, int(env.observation_spec["observation"].shape[-1]), env.action_spec[0])
+    torch.manual_seed(0)
+    agent = Agent(cfg, int(env.observation_spec["observation"].shape[-1]), env.action_spec[0],
+                  fast_update=fast_update, adam_impl=adam_impl)
     with torch.no_grad():
         td = env.rollout(200, break_when_any_done=False).reshape(-1)
     rb = TensorDictReplayBuffer(storage=LazyTensorStorage(len(td)), batch_size=int(cfg.agent.batch_size))
     rb.extend(td.select("observation", "action", ("next", "observation"), ("next", "reward"), ("next", "done"),
                         ("next", "terminated"), ("next", "truncated")))
-    for _ in range(warmup):
-        agent.update(rb.sample())
-    t = time.perf_counter()
-    for _ in range(n_updates):
-        agent.update(rb.sample())
-    return n_updates / (time.perf_counter() - t)
+
+    def run(n: int) -> None:
+        for _ in range(n):
+            agent.update(rb.sample())
+
+    run(warmup)
+    return run
+
+
+def sb3_updater(batch_size: int, warmup: int = 50):
+    """A callable running n SB3 DDPG updates (``DDPG.train``) on a buffer filled with 1600 steps."""
+    model, _ = make_sb3(batch_size, learning_starts=1600)
+    model.learn(total_timesteps=1600)  # fills the buffer (no updates before learning_starts)
+
+    def run(n: int) -> None:
+        model.train(gradient_steps=n, batch_size=batch_size)
+
+    run(warmup)
+    return run
+
+
+def best_rates(runners: dict, n: int, rounds: int) -> dict:
+    """Updates/s of each runner: best of ``rounds`` interleaved timings of n updates each."""
+    best = {k: 0.0 for k in runners}
+    for _ in range(rounds):
+        for k, run in runners.items():
+            t = time.perf_counter()
+            run(n)
+            best[k] = max(best[k], n / (time.perf_counter() - t))
+    return best
 
 
 def make_sb3(batch_size: int, learning_starts: int, seed: int = 0):
@@ -71,15 +97,6 @@ def make_sb3(batch_size: int, learning_starts: int, seed: int = 0):
                  batch_size=batch_size, tau=0.01, gamma=0.99, train_freq=1, gradient_steps=1, action_noise=noise,
                  policy_kwargs=dict(net_arch=dict(pi=[128, 200], qf=[128, 200])), device="cpu", seed=seed, verbose=0)
     return model, env
-
-
-def sb3_update_rate(batch_size: int, n_updates: int) -> float:
-    model, _ = make_sb3(batch_size, learning_starts=1600)
-    model.learn(total_timesteps=1600)  # fills the buffer (no updates before learning_starts)
-    model.train(gradient_steps=50, batch_size=batch_size)
-    t = time.perf_counter()
-    model.train(gradient_steps=n_updates, batch_size=batch_size)
-    return n_updates / (time.perf_counter() - t)
 
 
 def sb3_loop_rate(batch_size: int, n_steps: int) -> float:
@@ -136,7 +153,8 @@ def gym_env_rate(n_steps: int) -> float:
 
 def main(argv=None) -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--updates", type=int, default=1000, help="timed gradient updates per side")
+    p.add_argument("--updates", type=int, default=300, help="timed gradient updates per side and round")
+    p.add_argument("--rounds", type=int, default=5, help="interleaved rounds (the best round counts)")
     p.add_argument("--steps", type=int, default=2000, help="timed env steps of the online loops")
     p.add_argument("--threads", type=int, default=1, help="torch threads (both sides)")
     p.add_argument("--loop-envs", type=int, default=8, help="our batched envs in the online loop")
@@ -148,14 +166,26 @@ def main(argv=None) -> None:
 
     cfg = compose([])
     bs = int(cfg.agent.batch_size)
-    print(f"# torch threads {args.threads}, batch size {bs}, networks actor {list(cfg.network.actor_layers)}, "
-          f"critic {list(cfg.network.critic_obs_layers)}/{cfg.network.critic_action_layer}")
+    print("# command: python " + " ".join([sys.argv[0], *(argv if argv is not None else sys.argv[1:])]))
+    print(f"# torch threads {torch.get_num_threads()} (both sides), batch size {bs}, networks actor "
+          f"{list(cfg.network.actor_layers)}, critic {list(cfg.network.critic_obs_layers)}/{cfg.network.critic_action_layer}, "
+          f"load average {os.getloadavg()[0]:.1f} at start, best of {args.rounds} interleaved rounds of {args.updates}")
     print(f"{'measurement':<62}  {'snake_rl':>10}  {'SB3':>10}  {'ratio':>6}")
 
     def row(name, a, b):
         print(f"{name:<62}  {a:>10.1f}  {b:>10.1f}  {a / b:>6.2f}", flush=True)
 
-    row("gradient updates/s (filled buffer)", ours_update_rate(cfg, args.updates), sb3_update_rate(bs, args.updates))
+    rates = best_rates({
+        "fast": ours_updater(cfg, True, "fused"),           # the default Agent (fast DDPG update, fused Adam)
+        "torchrl": ours_updater(cfg, False, "fused"),       # DDPGLoss + SoftUpdate calls, fused Adam
+        "torchrl_loop_adam": ours_updater(cfg, False, "loop"),  # the previous default (per-tensor Adam)
+        "sb3": sb3_updater(bs),
+    }, args.updates, args.rounds)
+    sb3 = rates["sb3"]
+    row("gradient updates/s, default (fast DDPG update, fused Adam)", rates["fast"], sb3)
+    row("gradient updates/s, TorchRL DDPGLoss path, fused Adam", rates["torchrl"], sb3)
+    row("gradient updates/s, TorchRL DDPGLoss path, per-tensor Adam", rates["torchrl_loop_adam"], sb3)
+    print(f"# load average {os.getloadavg()[0]:.1f} after the update timings", flush=True)
     gym_e = gym_env_rate(args.steps)
     row("env steps/s, ours B=1 vs the Gymnasium env", ours_env_rate(cfg, 1, args.steps), gym_e)
     row("env steps/s, ours B=64 vs the Gymnasium env", ours_env_rate(cfg, 64, max(args.steps // 16, 10)), gym_e)

@@ -42,6 +42,11 @@ def _linear_chain(seq: nn.Sequential, name: str) -> list[str]:
     return [str(i) for i in range(0, len(mods), 2)]
 
 
+def _relu_grad(grad: torch.Tensor, out: torch.Tensor) -> torch.Tensor:
+    """grad * (out > 0) for out = relu(.) in one kernel (autograd's ReLU backward)."""
+    return torch.ops.aten.threshold_backward(grad, out, 0)
+
+
 def _mlp(x: torch.Tensor, layers: list[tuple[torch.Tensor, torch.Tensor]]) -> torch.Tensor:
     for w, b in layers[:-1]:
         x = torch.relu(F.linear(x, w, b))
@@ -145,7 +150,7 @@ class FastDDPGUpdate:
     def _critic_backward_to_h(self, dq, h):
         """dL/dz of the critic's pre-ReLU sum z (h = relu(z)) and the head's weight/bias grads."""
         wh = self.online.critic_head[0]
-        gz = (dq @ wh).mul_(h > 0)
+        gz = _relu_grad(dq @ wh, h)
         return gz, dq.t() @ h, dq.sum(0)
 
     @torch.no_grad()
@@ -173,7 +178,7 @@ class FastDDPGUpdate:
             w, b = net.critic_obs[i]
             grads[id(w)], grads[id(b)] = g.t() @ xs[i], g.sum(0)
             if i > 0:
-                g = (g @ w).mul_(xs[i] > 0)
+                g = _relu_grad(g @ w, xs[i])
         for t in self._online_critic:
             t.grad = grads[id(t)]
         return loss
@@ -198,7 +203,7 @@ class FastDDPGUpdate:
             w, b = net.actor[i]
             w.grad, b.grad = g.t() @ xs[i], g.sum(0)
             if i > 0:
-                g = (g @ w).mul_(xs[i] > 0)
+                g = _relu_grad(g @ w, xs[i])
         return -q.mean()
 
     @torch.no_grad()
