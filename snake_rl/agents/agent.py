@@ -86,7 +86,8 @@ class Agent:
         self.device = torch.device(device)
         action_spec = action_spec.to(self.device)
         self.action_spec = action_spec
-        self.actor = make_actor(obs_dim, action_spec, n.actor_layers, n.actor_extra_hidden).to(self.device)
+        self.actor = make_actor(obs_dim, action_spec, n.actor_layers, n.actor_extra_hidden,
+                                out_init=float(n.actor_out_init)).to(self.device)
         self.critic = make_critic(obs_dim, int(action_spec.shape[-1]), n.critic_obs_layers,
                                   n.critic_action_layer).to(self.device)
         self.loss = make_loss(a, self.actor, self.critic, action_spec)
