@@ -29,8 +29,8 @@ from snake_rl.agents.networks import make_actor, make_critic
 
 VALUE_KEY = "state_action_value"
 ADAM_IMPLS = ("fused", "foreach", "loop")
-DEFAULT_ADAM_IMPL = "fused"  # torch's fused Adam kernel; on CPU (torch 2.13, the paper's critic) about 2.5x the
-# foreach and 3.7x the per-tensor loop (torch's CPU default) per step: see docs/benchmarks.md
+DEFAULT_ADAM_IMPL = "fused"  # torch's fused Adam kernel (CPU too, torch 2.13); faster than torch's CPU default,
+# the per-tensor loop: docs/benchmarks.md, "Training throughput against SB3"
 
 
 def make_adam(params, lr: float, impl: str = DEFAULT_ADAM_IMPL) -> torch.optim.Adam:
