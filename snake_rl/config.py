@@ -127,7 +127,9 @@ class AgentConfig:
 
     ``tau`` is the soft-update coefficient of the target networks (paper: 0.01; MATLAB's
     default 1e-3 is ``agent.tau=0.001``). ``policy_delay`` updates the actor (and the targets)
-    every k critic updates (TD3's 2; DDPG's 1). ``reward_scale`` multiplies the rewards the losses
+    every k critic updates (TD3's 2; DDPG's 1). ``fast_update`` (DDPG only) runs the update as plain
+    torch on the ``DDPGLoss`` tensors (tested equal to the TorchRL-loss path; false: the loss module).
+    ``reward_scale`` multiplies the rewards the losses
     see (not the logged ones; the logged Q0 is divided by it back to reward units; the paper and
     MATLAB: 1). OU defaults are MATLAB's (mean attraction
     ``ou_theta`` 0.15, ``ou_sigma`` 0.3, no annealing: ``ou_eps_init == ou_eps_end``); ``ou_dt``
@@ -144,6 +146,7 @@ class AgentConfig:
     policy_delay: int = 1
     grad_clip: Optional[float] = None
     reward_scale: float = 1.0
+    fast_update: bool = True
     exploration: str = "ou"
     ou_theta: float = 0.15
     ou_sigma: float = 0.3

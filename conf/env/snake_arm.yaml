@@ -22,3 +22,10 @@ disturbance: none
 wrap_angles: true
 armature: 0.1
 damping: 0.5
+# RK4 substeps per 0.05 s control step. The geared joints (armature 0.1, damping 0.5) are slow
+# enough that 4 substeps reach float32 accuracy: one step from random states (|q| < pi,
+# |qd| < 10, |tau| < 5) against a 200-substep float64 reference, p99 error 1.1e-6 rad and
+# 1.2e-5 rad/s (2 substeps: 1.7e-5, 2.0e-4; 10: 5.6e-7, 1.8e-6), measured with the snippet in
+# docs/environment.md ("Substeps with the geared-joint physics").
+substeps: 4
+
