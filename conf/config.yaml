@@ -10,6 +10,10 @@ defaults:
   - network: paper
   - buffer: default
   - logger: csv
+  # sweeps (-m, or an experiment with hydra.mode: MULTIRUN) run as local processes by default
+  # (joblib, one job per core: hydra.launcher.n_jobs=N to change); hydra/launcher=basic runs
+  # them one after the other in this process, submitit_local / submitit_slurm on clusters
+  - override hydra/launcher: joblib
 
 hydra:
   run:
