@@ -1,4 +1,4 @@
-# Two entry points on a fresh machine: `make train` (a short default training run) and `make test`.
+# Two entry points on a fresh machine: `make train` (the main job: a short training run) and `make test`.
 # Each creates and fills .venv when it is missing. The CPU wheel of torch is installed first, so
 # that no multi-GB CUDA build is pulled; for a CUDA build, install it into .venv before `make`.
 PY ?= python3
@@ -19,7 +19,7 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 train: $(STAMP)
-	$(BIN)/python -m snake_rl.train
+	$(BIN)/python -m snake_rl.train preset=main_job
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q

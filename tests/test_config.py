@@ -129,3 +129,11 @@ def test_snake_arm_schema_mirrors_the_env_options():
     options = snake_arm_options(validate(compose(["+env.extra.damping=0.1"])).env)
     assert options["damping"] == 0.1  # extra options reach the env
     SnakeArmConfig(**options)  # and the env accepts every option
+
+
+def test_main_job_preset_composes():
+    cfg = validate(compose(["preset=main_job"]))
+    assert (cfg.agent.name, cfg.agent.actor_lr, cfg.agent.critic_lr, cfg.agent.reward_scale) == ("td3", 1e-4, 1e-3, 1e-2)
+    assert (cfg.train.episodes, cfg.train.num_envs, cfg.train.updates_per_batch, cfg.run_name) == (96, 8, 1600, "main_job")
+    plain = validate(compose([]))  # without the preset: the groups' defaults (DDPG, the paper's rates)
+    assert (plain.agent.name, plain.agent.actor_lr, plain.agent.reward_scale) == ("ddpg", 1e-3, 1.0)

@@ -6,6 +6,7 @@
 # The database is built into the cache on first use (env.database=DIR to use another one).
 # Run: python -m snake_rl.train +experiment=data_driven ; report: python -m snake_rl.report RUN_DIR
 defaults:
+  - override /preset: none
   - override /env: dataset_tracking
   - override /agent: ddpg
   - override /network: paper

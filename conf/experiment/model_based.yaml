@@ -15,6 +15,7 @@
 # OU exploration keeps MATLAB's sigma 0.3 (stationary std 0.3 / sqrt(2 theta) = 0.55 N m, 11 %
 # of the 5 N m bound).
 defaults:
+  - override /preset: none
   - override /env: snake_arm
   - override /agent: ddpg
   - override /network: paper

@@ -1,0 +1,2 @@
+# @package _global_
+# No preset: the groups' own defaults (every experiment selects this).
