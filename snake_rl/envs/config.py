@@ -22,7 +22,7 @@ import math
 from dataclasses import dataclass, fields
 from typing import Any, Optional, Sequence, Union
 
-from snake_rl.dynamics import INTEGRATORS, KINEMATICS
+from snake_rl.dynamics import INTEGRATORS, KINEMATICS, SnakeParams
 
 DISTURBANCES = ("none", "constant", "gaussian", "steps")
 EXTRA_OBS = ("q_target", "tip", "tip_target", "mass_scale", "length_scale")
@@ -158,12 +158,13 @@ class SnakeArmConfig:
     qd_max: float = 100.0
     divergence_penalty: float = 0.0
     extra_obs: Sequence[str] = ()
-    link_length: FloatOrSeq = 0.3
-    link_mass: FloatOrSeq = 0.5
-    gravity: float = 9.81
-    armature: FloatOrSeq = 1e-3
-    damping: FloatOrSeq = 0.0
-    kinematics: str = "rigid"
+    # the physics defaults are SnakeParams' own (one place to change them)
+    link_length: FloatOrSeq = SnakeParams.link_length
+    link_mass: FloatOrSeq = SnakeParams.link_mass
+    gravity: float = SnakeParams.gravity
+    armature: FloatOrSeq = SnakeParams.armature
+    damping: FloatOrSeq = SnakeParams.damping
+    kinematics: str = SnakeParams.kinematics
     integrator: str = "rk4"
     substeps: int = 10
     compile_dynamics: bool = False
