@@ -302,9 +302,13 @@ class SnakeDynamics:
         if not (isinstance(dt, (int, float)) and dt > 0 and dt == dt and dt != float("inf")):
             raise ValueError(f"dt must be a finite float > 0, got {dt!r}")
         h = float(dt) / self.substeps
-        if self._use_aba(torch.broadcast_shapes(q.shape[:-1], qd.shape[:-1], tau.shape[:-1])):
+        batch = torch.broadcast_shapes(q.shape[:-1], qd.shape[:-1], tau.shape[:-1])
+        if self._use_aba(batch):
             return self._fast.step(self, q, qd, tau, h, self.substeps, self.integrator)
-        f = self.forward_dynamics
+
+        def f(q, qd, tau):  # the path is chosen once per step, not at every stage
+            return self._forward_dynamics_cholesky(q, qd, tau, batch)
+
         for _ in range(self.substeps):
             if self.integrator == "rk4":
                 q, qd = self._rk4(f, q, qd, tau, h)
