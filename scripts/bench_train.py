@@ -10,7 +10,8 @@ and the same Gymnasium task ``snake_rl/SnakeArm-v0`` (2-link arm, 200 steps of 0
 Measured (each a rate over the timed section only, after a warm-up):
 
 1. ``update``: gradient updates per second on a filled replay buffer (sample + critic step + actor
-   step + soft target update). Ours: ``snake_rl.agents.Agent.update`` on a TorchRL replay buffer;
+   step + soft target update). Ours: ``snake_rl.agents.Agent.update_from`` (what the training loop
+   calls) on a TorchRL replay buffer;
    SB3: ``DDPG.train(gradient_steps=K)``.
 2. ``loop``: the whole online loop with one update per env step. SB3: ``DDPG.learn`` with
    ``train_freq=1, gradient_steps=1``; ours: ``snake_rl.training.train`` with ``train.num_envs``
@@ -35,8 +36,10 @@ import numpy as np
 import torch
 
 
-def ours_updater(cfg, fast_update: bool, adam_impl: str, warmup: int = 50):
-    """A callable running n of our updates on a filled TorchRL replay buffer (8 envs x 200 steps)."""
+def ours_updater(cfg, fast_update: bool, adam_impl: str, warmup: int = 50, chunked: bool = True):
+    """A callable running n of our updates on a filled TorchRL replay buffer (8 envs x 200 steps):
+    ``Agent.update_from(rb, n)`` as the training loop calls it (``chunked``: minibatches of
+    ``buffer.sample_chunk`` updates per buffer sample call), or one ``rb.sample()`` per update."""
     from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
 
     from snake_rl.agents import Agent
@@ -52,9 +55,10 @@ def ours_updater(cfg, fast_update: bool, adam_impl: str, warmup: int = 50):
     rb.extend(td.select("observation", "action", ("next", "observation"), ("next", "reward"), ("next", "done"),
                         ("next", "terminated"), ("next", "truncated")))
 
+    chunk = None if chunked else 1  # None: the config's buffer.sample_chunk
+
     def run(n: int) -> None:
-        for _ in range(n):
-            agent.update(rb.sample())
+        agent.update_from(rb, n, chunk)
 
     run(warmup)
     return run
@@ -177,12 +181,14 @@ def main(argv=None) -> None:
 
     rates = best_rates({
         "fast": ours_updater(cfg, True, "fused"),           # the default Agent (fast DDPG update, fused Adam)
+        "fast_per_call": ours_updater(cfg, True, "fused", chunked=False),  # one rb.sample() per update
         "torchrl": ours_updater(cfg, False, "fused"),       # DDPGLoss + SoftUpdate calls, fused Adam
         "torchrl_loop_adam": ours_updater(cfg, False, "loop"),  # the previous default (per-tensor Adam)
         "sb3": sb3_updater(bs),
     }, args.updates, args.rounds)
     sb3 = rates["sb3"]
     row("gradient updates/s, default (fast DDPG update, fused Adam)", rates["fast"], sb3)
+    row("gradient updates/s, default but one rb.sample() per update", rates["fast_per_call"], sb3)
     row("gradient updates/s, TorchRL DDPGLoss path, fused Adam", rates["torchrl"], sb3)
     row("gradient updates/s, TorchRL DDPGLoss path, per-tensor Adam", rates["torchrl_loop_adam"], sb3)
     print(f"# load average {os.getloadavg()[0]:.1f} after the update timings", flush=True)

@@ -186,10 +186,13 @@ class NetworkConfig:
 
 @dataclass
 class BufferConfig:
-    """Replay buffer: ``capacity`` transitions in a ``lazy_tensor`` (RAM) or ``lazy_memmap`` storage."""
+    """Replay buffer: ``capacity`` transitions in a ``lazy_tensor`` (RAM) or ``lazy_memmap`` storage.
+    ``sample_chunk``: minibatches drawn per buffer sample call (uniform with replacement, so the
+    same distribution as one call per update; :meth:`snake_rl.agents.Agent.update_from`)."""
 
     capacity: int = 1_000_000
     storage: str = "lazy_tensor"
+    sample_chunk: int = 256
 
 
 @dataclass
@@ -396,6 +399,7 @@ def validate(cfg: DictConfig) -> DictConfig:
 
     _pos_int(cfg.buffer, "buffer", "capacity")
     _choice(cfg.buffer, "buffer", "storage", STORAGES)
+    _pos_int(cfg.buffer, "buffer", "sample_chunk")
     _choice(cfg.logger, "logger", "backend", LOGGERS)
 
     t = cfg.train

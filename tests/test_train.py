@@ -109,18 +109,18 @@ def test_updates_run_with_num_threads_after_an_evaluation_changed_them(tmp_path,
     from snake_rl.training import loop
 
     seen = []
-    update, evaluate = Agent.update, loop.evaluate
+    update, evaluate = Agent.update_from, loop.evaluate
 
-    def spy_update(self, batch):
+    def spy_update(self, *args, **kwargs):
         seen.append(torch.get_num_threads())
-        return update(self, batch)
+        return update(self, *args, **kwargs)
 
     def evaluate_then_raise_threads(*args, **kwargs):
         out = evaluate(*args, **kwargs)
         torch.set_num_threads(2)  # what SerialEnv.close() does with 1 thread and 1+ workers
         return out
 
-    monkeypatch.setattr(Agent, "update", spy_update)
+    monkeypatch.setattr(Agent, "update_from", spy_update)
     monkeypatch.setattr(loop, "evaluate", evaluate_then_raise_threads)
     cfg = compose([*TINY, "num_threads=1", "train.episodes=4", "train.eval_at=[0,2]", "train.plots=false"])
     train(cfg, str(tmp_path))

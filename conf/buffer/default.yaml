@@ -5,3 +5,4 @@ defaults:
 
 capacity: 1000000
 storage: lazy_tensor
+sample_chunk: 256  # minibatches per buffer sample call (uniform sampling: same distribution as one per update)

@@ -17,14 +17,18 @@ from __future__ import annotations
 
 from typing import Optional
 
+import warnings
+
 import torch
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictSequential
-from torchrl.data import TensorSpec
+from torchrl.data import ReplayBuffer, TensorSpec
+from torchrl.data.replay_buffers.samplers import RandomSampler
 from torchrl.objectives import DDPGLoss, SoftUpdate, TD3BCLoss, TD3Loss
 
 from snake_rl.agents.exploration import make_exploration
 from snake_rl.agents.fast_update import FastDDPGUpdate
+from snake_rl.agents.fused_adam import DirectFusedAdam
 from snake_rl.agents.networks import make_actor, make_critic
 
 VALUE_KEY = "state_action_value"
@@ -76,6 +80,10 @@ class Agent:
         fast_update: run DDPG updates through :class:`FastDDPGUpdate` (None: ``cfg.agent.fast_update``
             when the config has that field, else True; ignored for td3/td3bc, which use the TorchRL losses).
         adam_impl: the Adam kernel of both optimisers (:func:`make_adam`: ``fused``, ``foreach``, ``loop``).
+            The fast DDPG path with ``fused`` steps them through :class:`DirectFusedAdam`.
+
+    ``cfg.buffer.sample_chunk`` (when the config has it, else 1) is :meth:`update_from`'s default
+    number of minibatches per replay sample call.
     """
 
     def __init__(self, cfg, obs_dim: int, action_spec: TensorSpec, device: torch.device | str = "cpu",
@@ -103,6 +111,18 @@ class Agent:
         if fast_update is None:
             fast_update = bool(getattr(a, "fast_update", True))
         self.fast = FastDDPGUpdate(self) if fast_update and self.is_ddpg else None
+        self.adam_impl = adam_impl
+        buffer_cfg = getattr(cfg, "buffer", None)  # a run config has it; agent-only configs sample per update
+        self.sample_chunk = int(buffer_cfg.sample_chunk) if buffer_cfg is not None and "sample_chunk" in buffer_cfg else 1
+        self._bind_direct_adam()
+
+    def _bind_direct_adam(self) -> None:
+        """The fast DDPG path with fused Adam steps the optimisers from gradient lists
+        (:class:`DirectFusedAdam`), skipping ``.grad``, ``zero_grad`` and ``Optimizer.step``'s wrapper."""
+        self._direct = None
+        if self.fast is not None and self.adam_impl == "fused":
+            self._direct = (DirectFusedAdam(self.critic_opt, self.fast.critic_params),
+                            DirectFusedAdam(self.actor_opt, self.fast.actor_params))
 
     # ------------------------------------------------------------------ learning
     def _critic_loss(self, batch: TensorDictBase) -> torch.Tensor:
@@ -129,9 +149,19 @@ class Agent:
             torch.nn.utils.clip_grad_norm_(params, self.cfg.grad_clip)
         opt.step()
 
+    def _clip(self, grads: list[torch.Tensor]) -> None:
+        """``clip_grad_norm_``'s clipping (``agent.grad_clip``) applied to a list of gradients."""
+        if self.cfg.grad_clip is not None:
+            total = torch.nn.utils.get_total_norm(grads)
+            torch._foreach_mul_(grads, torch.clamp(self.cfg.grad_clip / (total + 1e-6), max=1.0))
+
     def update(self, batch: TensorDictBase) -> dict[str, float]:
         """One gradient update on ``batch``; returns the losses (actor loss of the last actor step)."""
         batch = batch.to(self.device)
+        if self._direct is not None:
+            nxt = batch.get("next")
+            return self.update_tensors(batch.get("observation"), batch.get("action"), nxt.get("reward"),
+                                       nxt.get("observation"), nxt.get("terminated"))
         if self.cfg.reward_scale != 1.0:
             batch = batch.clone(False)
             batch.set(("next", "reward"), batch.get(("next", "reward")) * self.cfg.reward_scale)
@@ -165,6 +195,65 @@ class Agent:
             self.last_losses["loss_actor"] = float(actor_loss.detach())
         return dict(self.last_losses)
 
+    def update_tensors(self, obs: torch.Tensor, action: torch.Tensor, reward: torch.Tensor,
+                       next_obs: torch.Tensor, terminated: torch.Tensor) -> dict[str, float]:
+        """:meth:`update` on a batch given as tensors (``reward`` unscaled, ``terminated`` bool,
+        shapes (n, obs), (n, action), (n, 1), (n, obs), (n, 1)). Fast DDPG path with fused Adam only
+        (``ValueError`` otherwise): the training loop feeds it slices of one large replay sample."""
+        if self._direct is None:
+            raise ValueError("Agent.update_tensors needs agent.name=ddpg with fast_update and adam_impl='fused'")
+        f, (critic_adam, actor_adam) = self.fast, self._direct
+        if self.cfg.reward_scale != 1.0:
+            reward = reward * self.cfg.reward_scale
+        critic_loss, grads = f.critic_grad_list(obs, action, reward, next_obs, terminated)
+        self._clip(grads)
+        critic_adam.step(grads)
+        self.last_losses["loss_critic"] = critic_loss.item()
+        self.n_updates += 1
+        if self.n_updates % self.cfg.policy_delay == 0:
+            actor_loss, grads = f.actor_grad_list(obs)
+            self._clip(grads)
+            actor_adam.step(grads)
+            f.soft_update()
+            self.last_losses["loss_actor"] = actor_loss.item()
+        return dict(self.last_losses)
+
+    def update_from(self, rb: ReplayBuffer, n_updates: int, chunk: Optional[int] = None) -> dict[str, float]:
+        """``n_updates`` updates, each on a minibatch of ``agent.batch_size`` transitions from ``rb``;
+        returns the last losses.
+
+        With ``rb``'s default ``RandomSampler`` (uniform with replacement) the minibatches of up to
+        ``chunk`` updates come from one ``rb.sample(chunk * batch_size)`` call, split in order: the
+        same distribution as one ``rb.sample()`` per update (the buffer does not change between the
+        updates), without the per-call cost of the buffer's sample machinery. Any other sampler
+        (prioritised, slice, ...) is called once per update. ``chunk`` None: :attr:`sample_chunk`."""
+        chunk = self.sample_chunk if chunk is None else chunk
+        if n_updates < 0 or chunk < 1:
+            raise ValueError(f"update_from needs n_updates >= 0 and chunk >= 1, got {n_updates}, {chunk}")
+        bs = int(self.cfg.batch_size)
+        losses = dict(self.last_losses)
+        if type(rb.sampler) is not RandomSampler or chunk == 1:
+            for _ in range(n_updates):
+                losses = self.update(rb.sample(bs))
+            return losses
+        done = 0
+        while done < n_updates:
+            k = min(chunk, n_updates - done)
+            with warnings.catch_warnings():  # the buffer's own batch_size differs on purpose here
+                warnings.filterwarnings("ignore", message="Got conflicting batch_sizes")
+                big = rb.sample(k * bs).to(self.device)
+            if self._direct is not None:
+                nxt = big.get("next")
+                tensors = (big.get("observation"), big.get("action"), nxt.get("reward"), nxt.get("observation"),
+                           nxt.get("terminated"))
+                for i in range(k):
+                    losses = self.update_tensors(*(t[i * bs:(i + 1) * bs] for t in tensors))
+            else:
+                for part in big.split(bs):
+                    losses = self.update(part)
+            done += k
+        return losses
+
     # ------------------------------------------------------------------ inspection
     @torch.no_grad()
     def q_value(self, td: TensorDictBase) -> torch.Tensor:
@@ -197,6 +286,7 @@ class Agent:
         self.critic_opt.load_state_dict(state["critic_opt"])
         if self.fast is not None:
             self.fast.rebind()
+            self._bind_direct_adam()
         self.n_updates = int(state["n_updates"])
         self.last_losses = dict(state["last_losses"])
         if self.exploration is not None:

@@ -156,6 +156,14 @@ class FastDDPGUpdate:
     @torch.no_grad()
     def critic_grads(self, obs, action, reward, next_obs, terminated) -> torch.Tensor:
         """Sets ``.grad`` of the online critic tensors to d(critic loss); returns the loss."""
+        loss, grads = self.critic_grad_list(obs, action, reward, next_obs, terminated)
+        for t, g in zip(self._online_critic, grads):
+            t.grad = g
+        return loss
+
+    @torch.no_grad()
+    def critic_grad_list(self, obs, action, reward, next_obs, terminated) -> tuple[torch.Tensor, list[torch.Tensor]]:
+        """The critic loss and its gradients, one per tensor of :attr:`critic_params` (same order)."""
         y = self.target_value(reward, next_obs, terminated)
         xs, h, q = self._critic_forward(obs, action)
         d = q.squeeze(-1) - y
@@ -179,14 +187,21 @@ class FastDDPGUpdate:
             grads[id(w)], grads[id(b)] = g.t() @ xs[i], g.sum(0)
             if i > 0:
                 g = _relu_grad(g @ w, xs[i])
-        for t in self._online_critic:
-            t.grad = grads[id(t)]
-        return loss
+        return loss, [grads[id(t)] for t in self._online_critic]
 
     @torch.no_grad()
     def actor_grads(self, obs) -> torch.Tensor:
         """Sets ``.grad`` of the online actor tensors to d(-mean Q(s, mu(s))) (critic fixed);
         returns the loss."""
+        loss, grads = self.actor_grad_list(obs)
+        for t, g in zip(self._online_actor, grads):
+            t.grad = g
+        return loss
+
+    @torch.no_grad()
+    def actor_grad_list(self, obs) -> tuple[torch.Tensor, list[torch.Tensor]]:
+        """The actor loss -mean Q(s, mu(s)) (critic fixed) and its gradients, one per tensor of
+        :attr:`actor_params` (same order)."""
         net = self.online
         xs = [obs]
         for w, b in net.actor[:-1]:
@@ -199,12 +214,23 @@ class FastDDPGUpdate:
         dq = torch.full_like(q, -1.0 / n)
         gz, _, _ = self._critic_backward_to_h(dq, h)
         g = (gz @ net.critic_action[0]).mul_(half).mul_(1 - t * t)  # d/du of low + (high-low)(tanh u + 1)/2
+        grads = [None] * (2 * len(net.actor))
         for i in range(len(net.actor) - 1, -1, -1):
             w, b = net.actor[i]
-            w.grad, b.grad = g.t() @ xs[i], g.sum(0)
+            grads[2 * i], grads[2 * i + 1] = g.t() @ xs[i], g.sum(0)
             if i > 0:
                 g = _relu_grad(g @ w, xs[i])
-        return -q.mean()
+        return -q.mean(), grads
+
+    @property
+    def critic_params(self) -> list[torch.Tensor]:
+        """The online critic tensors, in the order of :meth:`critic_grad_list`'s gradients."""
+        return list(self._online_critic)
+
+    @property
+    def actor_params(self) -> list[torch.Tensor]:
+        """The online actor tensors (weights and biases), in the order of :meth:`actor_grad_list`'s gradients."""
+        return list(self._online_actor)
 
     @torch.no_grad()
     def soft_update(self) -> None:

@@ -275,8 +275,7 @@ class Trainer:
         if self.agent.exploration is not None:
             self.agent.exploration.step(frames)
         if len(self.rb) >= max(t.warmup_frames, self.cfg.agent.batch_size):
-            for _ in range(t.updates_per_batch):
-                self.agent.update(self.rb.sample())
+            self.agent.update_from(self.rb, t.updates_per_batch)
         self.collector.update_policy_weights_()
         sps = frames / max(time.time() - tic, 1e-9)
         self._write_rows(rows, sps)
@@ -291,8 +290,7 @@ class Trainer:
 
     def _offline_iteration(self) -> tuple[float, object]:
         tic = time.time()
-        for _ in range(self.t.updates_per_episode):
-            self.agent.update(self.rb.sample())
+        self.agent.update_from(self.rb, self.t.updates_per_episode)
         td = self._greedy_episode()
         mask = first_episode_mask(td.get(("next", "done")))
         reward = td.get(("next", "reward")).squeeze(-1)

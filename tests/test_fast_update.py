@@ -1,0 +1,145 @@
+"""The update hot path: DirectFusedAdam against torch's own Adam step, and Agent.update_from's
+chunked replay sampling against one replay sample per update."""
+
+import copy
+
+import pytest
+import torch
+from tensordict import TensorDict
+from torchrl.data import Bounded, LazyTensorStorage, TensorDictReplayBuffer
+from torchrl.data.replay_buffers.samplers import SamplerWithoutReplacement
+
+from snake_rl.agents import Agent
+from snake_rl.agents.fused_adam import DirectFusedAdam
+from snake_rl.config import compose, validate
+
+TORQUE = Bounded(-5.0, 5.0, shape=(4,))
+
+
+@pytest.fixture(autouse=True)
+def _one_torch_thread():
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(n)
+
+
+def _params(seed):
+    g = torch.Generator().manual_seed(seed)
+    return [torch.randn(5, 3, generator=g).requires_grad_(), torch.randn(5, generator=g).requires_grad_()]
+
+
+@pytest.mark.parametrize("weight_decay", [0.0, 0.01])
+def test_direct_fused_adam_equals_optimizer_step(weight_decay):
+    ref, mine = _params(0), _params(0)
+    opt_ref = torch.optim.Adam(ref, lr=1e-2, betas=(0.8, 0.99), eps=1e-6, weight_decay=weight_decay, fused=True)
+    opt_mine = torch.optim.Adam(mine, lr=1e-2, betas=(0.8, 0.99), eps=1e-6, weight_decay=weight_decay, fused=True)
+    direct = DirectFusedAdam(opt_mine, mine)
+    g = torch.Generator().manual_seed(1)
+    for _ in range(6):
+        grads = [torch.randn(p.shape, generator=g) for p in ref]
+        for p, gr in zip(ref, grads):
+            p.grad = gr.clone()
+        opt_ref.step()
+        direct.step(grads)
+    for a, b in zip(ref, mine):
+        assert not torch.equal(a, _params(0)[0]) and torch.allclose(a, b, rtol=0, atol=1e-7)
+    # the optimiser owns the state that was stepped: same step count and moments as torch's
+    s_ref, s_mine = opt_ref.state_dict()["state"], opt_mine.state_dict()["state"]
+    for k in s_ref:
+        assert float(s_mine[k]["step"]) == float(s_ref[k]["step"]) == 6.0
+        assert torch.allclose(s_mine[k]["exp_avg_sq"], s_ref[k]["exp_avg_sq"], rtol=0, atol=1e-9)
+
+
+def test_direct_fused_adam_rebind_after_load_state_dict():
+    a, b = _params(0), _params(0)
+    opt_a, opt_b = torch.optim.Adam(a, lr=1e-2, fused=True), torch.optim.Adam(b, lr=1e-2, fused=True)
+    da, db = DirectFusedAdam(opt_a, a), DirectFusedAdam(opt_b, b)
+    grads = [torch.ones(5, 3), torch.ones(5)]
+    for _ in range(3):
+        da.step(grads)
+    db.step(grads)
+    with torch.no_grad():
+        for x, y in zip(a, b):
+            y.copy_(x)
+    opt_b.load_state_dict(copy.deepcopy(opt_a.state_dict()))  # replaces opt_b's state tensors
+    db.rebind()
+    da.step(grads)
+    db.step(grads)
+    assert float(opt_b.state[b[0]]["step"]) == 4.0
+    for x, y in zip(a, b):
+        assert torch.equal(x, y)
+
+
+def test_direct_fused_adam_rejects_what_it_does_not_implement():
+    p = _params(0)
+    with pytest.raises(ValueError, match="fused=True"):
+        DirectFusedAdam(torch.optim.Adam(p, lr=1e-3), p)
+    with pytest.raises(ValueError, match="amsgrad"):
+        DirectFusedAdam(torch.optim.Adam(p, lr=1e-3, amsgrad=True, fused=True), p)
+    with pytest.raises(ValueError, match="one of the optimiser's parameters"):
+        DirectFusedAdam(torch.optim.Adam(p[:1], lr=1e-3, fused=True), p)
+
+
+def _buffer(n=300, sampler=None, batch_size=16):
+    g = torch.Generator().manual_seed(3)
+    td = TensorDict({
+        "observation": torch.randn(n, 8, generator=g), "action": torch.rand(n, 4, generator=g) * 10 - 5,
+        "next": {"observation": torch.randn(n, 8, generator=g), "reward": -torch.rand(n, 1, generator=g) * 5,
+                 "done": torch.rand(n, 1, generator=g) < 0.1},
+    }, [n])
+    td[("next", "terminated")] = td[("next", "done")].clone()
+    td[("next", "truncated")] = torch.zeros(n, 1, dtype=torch.bool)
+    kw = {} if sampler is None else {"sampler": sampler}
+    rb = TensorDictReplayBuffer(storage=LazyTensorStorage(n), batch_size=batch_size, **kw)
+    rb.extend(td)
+    return rb
+
+
+def _flat(agent):
+    return torch.cat([t.detach().flatten() for t in agent.loss.parameters()])
+
+
+@pytest.mark.parametrize("name", ["ddpg", "td3"])
+def test_update_from_chunks_are_one_big_sample_split_in_order(name):
+    """update_from(rb, n, chunk) == updates on the consecutive slices of rb.sample(chunk * bs)
+    (with the same RNG state), for the fast DDPG path and the TorchRL-loss path (td3)."""
+    cfg = validate(compose([f"agent={name}", "agent.batch_size=16", "agent.reward_scale=0.5"]))
+    agents = []
+    for _ in range(2):
+        torch.manual_seed(0)
+        agents.append(Agent(cfg, 8, TORQUE, dt=0.05))
+    chunked, manual = agents
+    rb = _buffer()
+    torch.manual_seed(11)
+    chunked.update_from(rb, 7, chunk=3)  # chunks of 3, 3, 1
+    torch.manual_seed(11)
+    for k in (3, 3, 1):
+        big = rb.sample(k * 16)
+        for i in range(k):
+            manual.update(big[i * 16:(i + 1) * 16])
+    assert chunked.n_updates == manual.n_updates == 7
+    assert not torch.equal(_flat(chunked), _flat(Agent(cfg, 8, TORQUE, dt=0.05)))
+    assert torch.allclose(_flat(chunked), _flat(manual), rtol=0, atol=1e-6)
+    assert chunked.last_losses == pytest.approx(manual.last_losses, rel=1e-5)
+
+
+def test_update_from_calls_other_samplers_once_per_update():
+    """A sampler that is not uniform-with-replacement (here: without replacement) is not chunked:
+    each update gets its own rb.sample(), so an epoch of 300 / 16 batches visits distinct rows."""
+    cfg = validate(compose(["agent.batch_size=16"]))
+    agent = Agent(cfg, 8, TORQUE, dt=0.05)
+    rb = _buffer(sampler=SamplerWithoutReplacement())
+    calls = []
+    sample = rb.sample
+    rb.sample = lambda *a, **k: calls.append(a or k) or sample(*a, **k)
+    agent.update_from(rb, 5, chunk=64)
+    assert agent.n_updates == 5 and calls == [(16,)] * 5
+
+
+def test_update_tensors_needs_the_fast_fused_path():
+    agent = Agent(validate(compose(["agent=td3"])), 8, TORQUE, dt=0.05)
+    with pytest.raises(ValueError, match="update_tensors"):
+        agent.update_tensors(*(torch.zeros(2, d) for d in (8, 4, 1, 8)), torch.zeros(2, 1, dtype=torch.bool))
+    with pytest.raises(ValueError, match="chunk >= 1"):
+        agent.update_from(_buffer(), 3, chunk=0)
