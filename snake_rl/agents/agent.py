@@ -18,8 +18,10 @@ from __future__ import annotations
 from typing import Optional
 
 import warnings
+from types import SimpleNamespace
 
 import torch
+from omegaconf import DictConfig, OmegaConf
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictSequential
 from torchrl.data import ReplayBuffer, TensorSpec
@@ -90,7 +92,8 @@ class Agent:
                  dt: Optional[float] = None, fast_update: Optional[bool] = None,
                  adam_impl: str = DEFAULT_ADAM_IMPL) -> None:
         a, n = cfg.agent, cfg.network
-        self.cfg = a
+        # plain attributes: OmegaConf's attribute access cost ~50 us per read, several per update
+        self.cfg = SimpleNamespace(**OmegaConf.to_container(a, resolve=True)) if isinstance(a, DictConfig) else a
         self.device = torch.device(device)
         action_spec = action_spec.to(self.device)
         self.action_spec = action_spec

@@ -102,7 +102,8 @@ class FastDDPGUpdate:
             raise ValueError(f"agent.fast_update needs the PaperCritic, got {type(critic).__name__}")
         self._actor_prefixes = _linear_chain(agent.actor[0].module, "the actor MLP")
         self._critic_prefixes = _linear_chain(critic.obs_path, "the critic observation path")
-        self.loss_fn = _LOSSES[agent.cfg.loss_function]
+        self.loss_kind = agent.cfg.loss_function
+        self.loss_fn = _LOSSES[self.loss_kind]
         self.gamma = float(agent.cfg.gamma)
         self.rebind()
 
@@ -168,7 +169,7 @@ class FastDDPGUpdate:
         xs, h, q = self._critic_forward(obs, action)
         d = q.squeeze(-1) - y
         n = d.shape[0]
-        kind = self.agent.cfg.loss_function
+        kind = self.loss_kind
         if kind == "l2":
             loss, dd = d.square().mean(), d * (2.0 / n)
         elif kind == "l1":
