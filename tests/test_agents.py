@@ -108,6 +108,28 @@ def test_agents_learn_a_fixed_batch(name):
         assert agent.n_updates == 26 and "loss_actor" in agent.last_losses  # policy_delay 2 ran the actor
 
 
+@pytest.mark.parametrize("fast", [False, True])
+def test_ddpg_target_bootstraps_through_truncation(fast):
+    """A time-limit end (done and truncated, not terminated) keeps the bootstrap gamma * Q'(s', mu'(s'));
+    only a terminated transition drops it. Checked against the critic loss computed by hand from
+    the untrained networks (the targets start as copies of them)."""
+    torch.manual_seed(1)
+    agent = Agent(validate(compose(["agent.gamma=0.9"])), 8, TORQUE, dt=0.05, fast_update=fast)
+    batch = _batch()
+    terminated = torch.arange(32).unsqueeze(-1) % 2 == 0
+    batch[("next", "done")] = torch.ones(32, 1, dtype=torch.bool)
+    batch[("next", "truncated")] = ~terminated
+    batch[("next", "terminated")] = terminated
+    with torch.no_grad():
+        nxt = agent.actor(TensorDict({"observation": batch["next", "observation"]}, [32]))
+        q_next = agent.critic(nxt)["state_action_value"]
+        y = batch["next", "reward"] + 0.9 * (~terminated).float() * q_next
+        q = agent.critic(batch.select("observation", "action").clone())["state_action_value"]
+    assert (q_next[~terminated].abs() > 1e-3).all()  # the bootstrap term is not negligible
+    expected = (q - y).square().mean().item()
+    assert agent.update(batch)["loss_critic"] == pytest.approx(expected, rel=1e-5)
+
+
 def test_agent_state_round_trip():
     cfg = validate(compose(["agent=td3"]))
     a1 = Agent(cfg, 8, TORQUE, dt=0.05)

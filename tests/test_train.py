@@ -142,3 +142,30 @@ def test_actor_out_init_bounds_the_output_layer_and_is_validated():
     assert default.weight.abs().max() > 3e-3  # PyTorch's default init is wider (1/sqrt(200))
     with pytest.raises(ValueError, match="network.actor_out_init"):
         validate(compose(["network.actor_out_init=-1.0"]))
+
+
+def test_stored_time_limit_transitions_bootstrap_from_the_true_successor(tmp_path):
+    """The transitions the loop stores at the time limit are truncated, not terminated (so the
+    critic bootstraps through them), and their next observation is the arm's real successor
+    state, re-simulated here from the stored state and action, not the next episode's start."""
+    from snake_rl.envs.core import SnakeArmCore
+    from snake_rl.training.loop import Trainer
+
+    cfg = compose([*TINY, "env.max_steps=3", "train.warmup_frames=10000", "train.plots=false"])
+    tr = Trainer(cfg, str(tmp_path))
+    tr.setup()
+    it = iter(tr.collector)
+    tr._online_iteration(it)
+    _, second = tr._online_iteration(it)
+    tr.collector.shutdown()
+    data = tr.rb.storage[: len(tr.rb)]
+    last = data[data["next", "truncated"].squeeze(-1)]
+    assert last.shape[0] == 4  # 2 envs x 2 episodes
+    assert not last["next", "terminated"].any() and last["next", "done"].all()
+    core = SnakeArmCore(tr.env.base_env.config, last.shape[0])
+    n = core.n_dof
+    core.reset(q=last["observation"][:, :n], qd=last["observation"][:, n:2 * n])
+    core.step(last["action"])
+    assert torch.allclose(last["next", "observation"], core.observation()["observation"], atol=1e-5)
+    # the episode after the first one starts elsewhere: no reset state leaked into "next"
+    assert not torch.allclose(last["next", "observation"][:2], second["observation"][:, 0], atol=1e-3)
