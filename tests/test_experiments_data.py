@@ -51,6 +51,9 @@ def test_data_driven_tiny_run_writes_dataset_metrics(database, tmp_path):
     assert 0 < rows[2]["mean_error"] < 10
     text = report.build_report(tmp_path)
     assert "| Average (m), paper | 0.0119 |" in text
+    # Figure 12 of every evaluation, named after the training episode it was made at
+    assert sorted(p.name for p in (tmp_path / "figures").glob("fig12_*.png")) == ["fig12_ep0_row0.png",
+                                                                                "fig12_ep2_row0.png"]
 
 
 def test_ablation_layers_sweep_runs_four_groups(database, tmp_path):

@@ -16,7 +16,8 @@ a few diverging starts whose rewards are huge),
 
 from __future__ import annotations
 
-from typing import Callable, Dict
+import inspect
+from typing import Callable, Dict, Optional
 
 import torch
 from tensordict import TensorDictBase
@@ -30,7 +31,9 @@ EVAL_SEED_OFFSET = 1_000_003  # eval seed = cfg.seed + this: a stream apart from
 
 
 def register_evaluator(kind: str, fn: Evaluator) -> None:
-    """Register the evaluator of env ``kind``: ``fn(actor, cfg, device, seed) -> dict``."""
+    """Register the evaluator of env ``kind``: ``fn(actor, cfg, device, seed) -> dict``; an
+    evaluator with ``episode`` / ``run_dir`` keywords also gets the training episode count and
+    the run directory (for its figures)."""
     _EVALUATORS[kind] = fn
 
 
@@ -38,12 +41,18 @@ def eval_seed(cfg) -> int:
     return (int(cfg.seed) + EVAL_SEED_OFFSET) % 2**32
 
 
-def evaluate(actor, cfg, device: torch.device | str = "cpu") -> Dict[str, float]:
-    """Metrics of the greedy ``actor`` on ``cfg.env`` (dispatch on ``cfg.env.kind``)."""
+def evaluate(actor, cfg, device: torch.device | str = "cpu", episode: Optional[int] = None,
+             run_dir: Optional[str] = None) -> Dict[str, float]:
+    """Metrics of the greedy ``actor`` on ``cfg.env`` (dispatch on ``cfg.env.kind``). ``episode``
+    (the training episode count) and ``run_dir`` go to evaluators that take such keywords (the
+    ``dataset_tracking`` evaluator names its figures after the episode)."""
     kind = cfg.env.kind
     if kind not in _EVALUATORS:
         raise ValueError(f"no evaluator registered for env.kind {kind!r}; registered: {sorted(_EVALUATORS)}")
-    return _EVALUATORS[kind](actor, cfg, torch.device(device), eval_seed(cfg))
+    fn = _EVALUATORS[kind]
+    params = inspect.signature(fn).parameters
+    kwargs = {k: v for k, v in (("episode", episode), ("run_dir", run_dir)) if v is not None and k in params}
+    return fn(actor, cfg, torch.device(device), eval_seed(cfg), **kwargs)
 
 
 @torch.no_grad()

@@ -186,7 +186,7 @@ class Trainer:
             due = [st.episodes]
         if not due:
             return
-        metrics = evaluate(self.agent.actor, self.cfg, self.device)
+        metrics = evaluate(self.agent.actor, self.cfg, self.device, episode=st.episodes, run_dir=self.run_dir)
         self._apply_threads()
         if self.eval_table is None:
             self.eval_table = CsvTable(self._eval_path, ["episode", "requested", *metrics])
