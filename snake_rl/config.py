@@ -290,6 +290,21 @@ def register_configs() -> None:
 
 
 # --------------------------------------------------------------------------- validation
+def _check_device_available(dev: str) -> None:
+    """``device`` names hardware this torch build and machine have (before any work starts)."""
+    import torch
+
+    if dev.startswith("cuda"):
+        n = torch.cuda.device_count() if torch.cuda.is_available() else 0
+        if n == 0:
+            raise ConfigError(f"config field device must be cpu here: {dev!r} was asked for, but this torch "
+                              f"build or machine has no CUDA device (torch {torch.__version__})")
+        index = dev.partition(":")[2]
+        _need(index == "" or (index.isdigit() and int(index) < n), "device", f"cuda or cuda:N with 0 <= N < {n}", dev)
+    elif dev == "mps" and not torch.backends.mps.is_available():
+        raise ConfigError("config field device must be cpu here: 'mps' was asked for, but MPS is not available")
+
+
 def _need(ok: bool, name: str, allowed: str, value: Any) -> None:
     if not ok:
         raise ConfigError(f"config field {name} must be {allowed}, got {value!r}")
@@ -360,6 +375,7 @@ def validate(cfg: DictConfig) -> DictConfig:
     _need(isinstance(cfg.seed, int) and 0 <= cfg.seed < 2**32, "seed", "an integer in [0, 2**32)", cfg.seed)
     dev = str(cfg.device)
     _need(dev == "cpu" or dev == "cuda" or dev.startswith("cuda:") or dev == "mps", "device", "cpu, cuda, cuda:N or mps", dev)
+    _check_device_available(dev)
     _need(cfg.num_threads >= 0, "num_threads", "an integer >= 0", cfg.num_threads)
 
     kind = cfg.env.kind

@@ -56,6 +56,20 @@ def test_out_of_range_names_field(override, field):
         validate(cfg)
 
 
+def test_device_must_exist_on_this_machine(monkeypatch):
+    """device=cuda without a CUDA device is a config error naming the field, not a torch assertion."""
+    import torch
+
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: False)
+    with pytest.raises(ConfigError, match=r"config field device must be cpu here: 'cuda:1'"):
+        validate(compose(["device=cuda:1", "train.episodes=40"]))
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: True)
+    monkeypatch.setattr(torch.cuda, "device_count", lambda: 1)
+    with pytest.raises(ConfigError, match=r"config field device must be cuda or cuda:N with 0 <= N < 1"):
+        validate(compose(["device=cuda:1", "train.episodes=40"]))
+    validate(compose(["device=cuda:0", "train.episodes=40"]))  # one GPU: cuda:0 is there
+
+
 def test_cli_rejects_before_any_work(tmp_path):
     run_dir = tmp_path / "run"
     proc = subprocess.run(
