@@ -1,12 +1,16 @@
-"""Closed-loop evaluation of a trained data-driven run:
+"""Closed-loop evaluation of a trained run:
 
     python -m snake_rl.evaluation RUN_DIR [--duration S] [--rows heldout|train|all|0,3] [--conditions all|nominal] [--out FILE]
+    python -m snake_rl.evaluation MODEL_BASED_RUN_DIR [--starts N] [--conditions all|nominal] [--out FILE]
 
-Loads the run's actor (``RUN_DIR/checkpoints/last.pt``) and its database, rebuilds the arm and the
-data-generating controller from the database's build config (:mod:`snake_rl.data.build`) and the
-desired paths (:func:`database_trajectories`), then runs :func:`compare_closed_loop` (the corrector
-as the controller's set-point against the plain controller) on the chosen rows for every plant
-condition, and writes ``RUN_DIR/closed_loop.md`` (a Markdown table) and ``closed_loop.json``.
+Loads the run's actor (``RUN_DIR/checkpoints/last.pt``). For a data-driven run it loads the
+database, rebuilds the arm and the data-generating controller from the database's build config
+(:mod:`snake_rl.data.build`) and the desired paths (:func:`database_trajectories`), then runs
+:func:`compare_closed_loop` (the corrector as the controller's set-point against the plain
+controller) on the chosen rows for every plant condition. For a model-based (``snake_arm``) run it
+runs :func:`snake_rl.evaluation.model_based.evaluate_plant_conditions` (the torque controller under
+mass / length mismatch, an untrained disturbance and wider starts, beside PD + gravity
+compensation). Both write ``RUN_DIR/closed_loop.md`` (a Markdown table) and ``closed_loop.json``.
 """
 
 from __future__ import annotations
@@ -28,8 +32,14 @@ def load_actor(run_dir: Path):
 
     payload = ckpt.load(ckpt.checkpoint_path(str(run_dir)))
     cfg = OmegaConf.create(payload["config"])
-    env = make_dataset_env(cfg.env, 1)
-    agent = Agent(cfg, 3, env.action_spec[0])
+    if cfg.env.kind == "snake_arm":
+        from snake_rl.training.envs import make_base_env
+
+        env = make_base_env(cfg, 1, seed=0)
+        agent = Agent(cfg, int(env.observation_spec["observation"].shape[-1]), env.action_spec_unbatched)
+    else:
+        env = make_dataset_env(cfg.env, 1)
+        agent = Agent(cfg, 3, env.action_spec[0])
     agent.load_state_dict(payload["agent"])
     return agent.actor, cfg, env
 
@@ -75,11 +85,15 @@ def main(argv=None) -> Path:
     p.add_argument("--duration", type=float, default=None, help="seconds (default: the database's duration)")
     p.add_argument("--rows", default="heldout", help="heldout | train | all | comma-separated rows")
     p.add_argument("--conditions", default="all", help="all (nominal and +-20%% masses/lengths) | nominal")
+    p.add_argument("--starts", type=int, default=None,
+                   help="model-based runs: random starts per condition (default: the run's train.eval_envs)")
     p.add_argument("--threads", type=int, default=1)
     p.add_argument("--out", type=Path, default=None, help="Markdown file (default RUN_DIR/closed_loop.md; JSON beside it)")
     args = p.parse_args(argv)
     torch.set_num_threads(args.threads)
     actor, cfg, env = load_actor(args.run_dir)
+    if cfg.env.kind == "snake_arm":
+        return _model_based(args, actor, cfg)
     db = cached_database(cfg.env)
     build = db.meta["config"]
     train, held = split_rows(cfg.env, db.n_trajectories)
@@ -100,12 +114,32 @@ def main(argv=None) -> Path:
     text = (f"Closed loop, {build['controller']} on rows {rows} ({', '.join(names[r] for r in rows)}; desired "
             f"path: {', '.join(sources)}), {duration:g} s, corrector from `{args.run_dir}`\n\n"
             + closed_loop_table(res) + "\n")
+    return _write(args, text, res)
+
+
+def _write(args, text: str, res) -> Path:
     out = args.out or args.run_dir / "closed_loop.md"
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(text)
     out.with_suffix(".json").write_text(json.dumps(res, indent=2))
     print(text)
     return out
+
+
+def _model_based(args, actor, cfg) -> Path:
+    from snake_rl.evaluation.model_based import (DEFAULT_PLANT_CONDITIONS, evaluate_plant_conditions,
+                                                 plant_conditions_table)
+
+    if args.starts is not None and args.starts < 1:
+        raise SystemExit(f"--starts must be >= 1, got {args.starts}")
+    conditions = DEFAULT_PLANT_CONDITIONS if args.conditions == "all" else DEFAULT_PLANT_CONDITIONS[:1]
+    rows = evaluate_plant_conditions(actor, cfg, conditions, n_starts=args.starts)
+    n = args.starts or int(cfg.train.eval_envs)
+    text = (f"Closed loop, model-based run `{args.run_dir}` (env disturbance {cfg.env.disturbance}, starts in "
+            f"{list(cfg.env.init_q_range)} rad in training): the greedy actor against PD + gravity compensation "
+            f"(nominal model), {n} random starts per condition, {int(cfg.env.max_steps)} steps of {cfg.env.dt} s\n\n"
+            + plant_conditions_table(rows) + "\n")
+    return _write(args, text, rows)
 
 
 if __name__ == "__main__":

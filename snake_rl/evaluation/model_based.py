@@ -1,0 +1,141 @@
+"""Closed-loop evaluation of a model-based run (the paper's Section 3 regulation task) beyond its
+training conditions: plant mismatch (link masses and lengths off by +-20 %), a torque disturbance
+the run did not train with, and starts outside the training range, each beside a PD + gravity
+compensation baseline that knows only the *nominal* model.
+
+:func:`evaluate_plant_conditions` runs, for every :class:`PlantCondition`, the greedy actor and the
+baseline on the same ``n_starts`` random starts of the run's env with that condition applied
+(through the env's own options: ``mass_scale_range``, ``length_scale_range``, ``disturbance``,
+``init_q_range``), and reports the training evaluator's metrics (``snake_rl.training.evaluation``:
+episode reward, final |q| and |qd| after the episode, settling time, settled and diverged
+fractions). ``python -m snake_rl.evaluation RUN_DIR`` calls it for a ``snake_arm`` run.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Optional, Sequence
+
+import torch
+from omegaconf import OmegaConf
+from tensordict.nn import TensorDictModule
+from torch import nn
+
+from snake_rl.envs.core import wrap_angle
+
+#: The baseline's gains (N m / rad, N m s / rad): ``scripts/model_based_baseline.py``'s hand-tuned
+#: values for the geared-joint arm of ``conf/env/snake_arm.yaml`` (docs/results.md, "Model-based").
+PD_KP, PD_KD = 8.0, 1.5
+
+
+@dataclass(frozen=True)
+class PlantCondition:
+    """One evaluation condition: every env of the evaluation gets link masses times ``mass_scale``
+    and lengths times ``length_scale``; ``disturbance`` / ``disturbance_scale`` replace the run's
+    own (None: keep them); ``init_q`` (rad) replaces the start range by [-init_q, init_q]."""
+
+    name: str
+    mass_scale: float = 1.0
+    length_scale: float = 1.0
+    disturbance: Optional[str] = None
+    disturbance_scale: Optional[float] = None
+    init_q: Optional[float] = None
+
+    def __post_init__(self) -> None:
+        for field in ("mass_scale", "length_scale"):
+            v = getattr(self, field)
+            if not (isinstance(v, (int, float)) and v > 0):
+                raise ValueError(f"PlantCondition.{field} must be a number > 0, got {v!r}")
+        if self.init_q is not None and not self.init_q > 0:
+            raise ValueError(f"PlantCondition.init_q must be > 0 rad, got {self.init_q!r}")
+
+    def apply(self, cfg):
+        """A copy of run config ``cfg`` with this condition in ``cfg.env``."""
+        cfg = OmegaConf.create(OmegaConf.to_container(cfg, resolve=True))
+        env = cfg.env
+        env.mass_scale_range = [float(self.mass_scale)] * 2
+        env.length_scale_range = [float(self.length_scale)] * 2
+        if self.disturbance is not None:
+            env.disturbance = self.disturbance
+        if self.disturbance_scale is not None:
+            env.disturbance_scale = float(self.disturbance_scale)
+        if self.init_q is not None:
+            env.init_q_range = [-float(self.init_q), float(self.init_q)]
+        return cfg
+
+
+DEFAULT_PLANT_CONDITIONS = (
+    PlantCondition("nominal"),
+    PlantCondition("masses +20 %", mass_scale=1.2),
+    PlantCondition("masses -20 %", mass_scale=0.8),
+    PlantCondition("lengths +20 %", length_scale=1.2),
+    PlantCondition("lengths -20 %", length_scale=0.8),
+    PlantCondition("constant disturbance 1 N m", disturbance="constant", disturbance_scale=1.0),
+    PlantCondition("starts in [-1.5, 1.5] rad", init_q=1.5),
+)
+
+
+class PDGravity(nn.Module):
+    """``tau = clip(G_nominal(q) - kp wrap(q - q_target) - kd qd, +-tau_max)``: PD with the nominal
+    model's gravity torque (``dynamics``), reading the env's ``q`` and ``qd`` entries."""
+
+    def __init__(self, dynamics, q_target: float, tau_max: torch.Tensor, kp: float = PD_KP, kd: float = PD_KD) -> None:
+        super().__init__()
+        self.dynamics, self.q_target, self.kp, self.kd = dynamics, float(q_target), float(kp), float(kd)
+        self.register_buffer("tau_max", torch.as_tensor(tau_max).clone())
+
+    def forward(self, q: torch.Tensor, qd: torch.Tensor) -> torch.Tensor:
+        tau = self.dynamics.gravity(q) - self.kp * wrap_angle(q - self.q_target) - self.kd * qd
+        return torch.maximum(torch.minimum(tau, self.tau_max), -self.tau_max)
+
+
+def pd_gravity_policy(cfg, kp: float = PD_KP, kd: float = PD_KD) -> TensorDictModule:
+    """The baseline as a TorchRL policy for the env of ``cfg`` (nominal model, fixed ``q_target``)."""
+    from snake_rl.training.envs import make_base_env
+
+    if cfg.env.get("q_target_range") is not None:
+        raise ValueError("pd_gravity_policy needs a fixed env.q_target (env.q_target_range must be null)")
+    nominal = OmegaConf.create(OmegaConf.to_container(cfg, resolve=True))
+    nominal.env.mass_scale_range, nominal.env.length_scale_range = [1.0, 1.0], [1.0, 1.0]
+    env = make_base_env(nominal, 1, seed=0)
+    module = PDGravity(env.core.base_dynamics, cfg.env.q_target, env.action_spec_unbatched.high, kp, kd)
+    return TensorDictModule(module, in_keys=["q", "qd"], out_keys=["action"])
+
+
+def evaluate_plant_conditions(actor, cfg, conditions: Sequence[PlantCondition] = DEFAULT_PLANT_CONDITIONS,
+                              n_starts: Optional[int] = None, baseline: bool = True,
+                              device: torch.device | str = "cpu") -> list[dict]:
+    """One row per (condition, controller): ``{"condition", "controller", **metrics}`` with the
+    ``snake_arm`` evaluator's metrics; ``controller`` is ``"learned"`` (the greedy ``actor``) or
+    ``"pd_gravity"`` (:func:`pd_gravity_policy`). ``n_starts`` (default ``cfg.train.eval_envs``)
+    random starts, the same for both controllers (the evaluation seed of ``cfg``)."""
+    from snake_rl.training.evaluation import evaluate
+
+    if cfg.env.kind != "snake_arm":
+        raise ValueError(f"evaluate_plant_conditions needs a snake_arm run, got env.kind={cfg.env.kind!r}")
+    controllers = [("learned", actor)] + ([("pd_gravity", pd_gravity_policy(cfg))] if baseline else [])
+    rows = []
+    for cond in conditions:
+        c = cond.apply(cfg)
+        if n_starts is not None:
+            c.train.eval_envs = int(n_starts)
+        for name, policy in controllers:
+            rows.append({"condition": cond.name, "controller": name, **evaluate(policy, c, device)})
+    return rows
+
+
+def plant_conditions_table(rows: Sequence[dict]) -> str:
+    """A Markdown table of :func:`evaluate_plant_conditions`'s rows: one line per condition, the
+    learned controller beside the baseline."""
+    by = {}
+    for r in rows:
+        by.setdefault(r["condition"], {})[r["controller"]] = r
+    ctrls = [c for c in ("learned", "pd_gravity") if any(c in v for v in by.values())]
+    cols = [("eval_reward", "episode reward", "{:.1f}"), ("final_q", "final abs(q) (rad)", "{:.3f}"),
+            ("final_qd", "final abs(qd) (rad/s)", "{:.3f}"), ("settled_frac", "settled", "{:.2f}")]
+    head = ["condition"] + [f"{label}, {c}" for c in ctrls for _, label, _ in cols]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for cond, v in by.items():
+        cells = [cond] + [fmt.format(v[c][k]) if c in v else "" for c in ctrls for k, _, fmt in cols]
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines)

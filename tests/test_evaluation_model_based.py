@@ -1,0 +1,81 @@
+"""Model-based closed-loop evaluation: plant conditions reach the plant (not the baseline's
+model), the PD + gravity baseline regulates the nominal arm, and the CLI on a tiny run."""
+
+import json
+
+import pytest
+import torch
+
+from snake_rl.config import compose
+from snake_rl.evaluation.model_based import (DEFAULT_PLANT_CONDITIONS, PlantCondition, evaluate_plant_conditions,
+                                             pd_gravity_policy, plant_conditions_table)
+from snake_rl.training.evaluation import evaluate
+
+# the model-based experiment's physics, short episodes, few starts
+SHORT = ["+experiment=model_based", "env.max_steps=60", "train.eval_envs=4"]
+
+
+@pytest.fixture(autouse=True)
+def _one_torch_thread():
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(n)
+
+
+def test_condition_applies_to_the_env_config_and_checks_its_fields():
+    cfg = compose(SHORT)
+    c = PlantCondition("x", mass_scale=1.2, length_scale=0.8, disturbance="constant", disturbance_scale=2.0,
+                       init_q=1.5).apply(cfg)
+    assert list(c.env.mass_scale_range) == [1.2, 1.2] and list(c.env.length_scale_range) == [0.8, 0.8]
+    assert c.env.disturbance == "constant" and c.env.disturbance_scale == 2.0
+    assert list(c.env.init_q_range) == [-1.5, 1.5]
+    assert list(cfg.env.mass_scale_range) == [1.0, 1.0]  # the run's config is untouched
+    with pytest.raises(ValueError, match="mass_scale"):
+        PlantCondition("bad", mass_scale=0)
+    with pytest.raises(ValueError, match="init_q"):
+        PlantCondition("bad", init_q=-1.0)
+
+
+def test_pd_baseline_regulates_nominal_and_suffers_from_mismatch():
+    """With the exact model the PD + gravity law drives q to 0 (up to gravity-free PD dynamics);
+    with 20 % heavier links its nominal gravity term is wrong by 20 %, which leaves a steady
+    offset of about dG / kp: the condition changed the plant, not the controller's model."""
+    cfg = compose(SHORT + ["env.max_steps=160"])
+    pd = pd_gravity_policy(cfg)
+    nominal = evaluate(pd, cfg)
+    heavy = evaluate(pd, PlantCondition("heavy", mass_scale=1.2).apply(cfg))
+    assert nominal["diverged_frac"] == 0 and nominal["final_q"] < 0.01
+    assert heavy["final_q"] > nominal["final_q"] + 0.01
+    # the offset from the static balance kp * e = dG = 0.2 G(q ~ 0) (measured 0.0756 against 0.0758 rad)
+    g0 = pd.module.dynamics.gravity(torch.zeros(1, 4))[0]
+    assert heavy["final_q"] == pytest.approx(float((0.2 * g0 / 8.0).norm()), rel=0.1)
+
+
+def test_evaluate_plant_conditions_rows_and_table():
+    cfg = compose(SHORT + ["env.max_steps=10"])
+    zero = pd_gravity_policy(cfg, kp=0.0, kd=0.0)  # any TorchRL policy stands in for the actor
+    rows = evaluate_plant_conditions(zero, cfg, DEFAULT_PLANT_CONDITIONS[:2], n_starts=2)
+    assert [(r["condition"], r["controller"]) for r in rows] == [
+        ("nominal", "learned"), ("nominal", "pd_gravity"), ("masses +20 %", "learned"), ("masses +20 %", "pd_gravity")]
+    table = plant_conditions_table(rows)
+    assert table.count("\n") == 3 and "| masses +20 % |" in table and "episode reward, pd_gravity" in table
+    with pytest.raises(ValueError, match="snake_arm"):
+        evaluate_plant_conditions(zero, compose(["+experiment=data_driven"]))
+
+
+def test_cli_on_a_tiny_model_based_run(tmp_path):
+    from snake_rl.evaluation.__main__ import main
+    from snake_rl.training import train
+
+    run = tmp_path / "run"
+    train(compose(["+experiment=model_based", "env.max_steps=10", "train.episodes=2", "train.num_envs=2",
+                   "train.updates_per_batch=2", "train.warmup_frames=8", "agent.batch_size=8", "train.eval_at=[]",
+                   "train.checkpoint_every=0", "train.progress=false", "train.plots=false", "train.eval_envs=2"]),
+          str(run))
+    out = main([str(run), "--conditions", "nominal", "--starts", "3"])
+    text = out.read_text()
+    assert "| nominal |" in text and "3 random starts per condition" in text
+    rows = json.loads(out.with_suffix(".json").read_text())
+    assert [r["controller"] for r in rows] == ["learned", "pd_gravity"]
+    assert all(r["eval_reward"] < 0 for r in rows)
