@@ -127,8 +127,9 @@ class AgentConfig:
 
     ``tau`` is the soft-update coefficient of the target networks (paper: 0.01; MATLAB's
     default 1e-3 is ``agent.tau=0.001``). ``policy_delay`` updates the actor (and the targets)
-    every k critic updates (TD3's 2; DDPG's 1). ``fast_update`` (DDPG only) runs the update as plain
-    torch on the ``DDPGLoss`` tensors (tested equal to the TorchRL-loss path; false: the loss module).
+    every k critic updates (TD3's 2; DDPG's 1). ``fast_update`` (DDPG and TD3) runs the update as plain
+    torch on the ``DDPGLoss`` / ``TD3Loss`` tensors (tested equal to the TorchRL-loss path; false: the
+    loss module; td3bc always uses the loss module).
     ``reward_scale`` multiplies the rewards the losses
     see (not the logged ones; the logged Q0 is divided by it back to reward units; the paper and
     MATLAB: 1). OU defaults are MATLAB's (mean attraction

@@ -138,8 +138,79 @@ def test_update_from_calls_other_samplers_once_per_update():
 
 
 def test_update_tensors_needs_the_fast_fused_path():
-    agent = Agent(validate(compose(["agent=td3"])), 8, TORQUE, dt=0.05)
+    agent = Agent(validate(compose(["agent=td3bc"])), 8, TORQUE, dt=0.05)
     with pytest.raises(ValueError, match="update_tensors"):
         agent.update_tensors(*(torch.zeros(2, d) for d in (8, 4, 1, 8)), torch.zeros(2, 1, dtype=torch.bool))
     with pytest.raises(ValueError, match="chunk >= 1"):
         agent.update_from(_buffer(), 3, chunk=0)
+
+
+def _td3_pair(overrides):
+    cfg = validate(compose(["agent=td3", *overrides]))
+    agents = []
+    for fast in (False, True):
+        torch.manual_seed(4)
+        agents.append(Agent(cfg, 8, TORQUE, dt=0.05, fast_update=fast))
+    return agents
+
+
+def _batch(g, n=32):
+    b = _buffer(n, batch_size=n).sample()
+    b["observation"] = torch.randn(n, 8, generator=g)
+    b[("next", "terminated")] = torch.rand(n, 1, generator=g) < 0.3
+    return b
+
+
+@pytest.mark.parametrize("overrides", [
+    [],
+    ["agent.reward_scale=0.1", "agent.policy_delay=3", "network.actor_extra_hidden=[16]", "agent.tau=0.3",
+     "agent.num_qvalue_nets=3"],
+    ["agent.loss_function=smooth_l1", "agent.grad_clip=0.5", "agent.noise_clip=0.05"],
+    ["agent.loss_function=l1"],
+])
+def test_fast_td3_update_matches_the_torchrl_loss_path(overrides):
+    """FastTD3Update gives TD3Loss + SoftUpdate's parameters, targets and losses after several
+    updates from the same seed and batches (the smoothing noise drawn at the same point)."""
+    ref, fast = _td3_pair(overrides)
+    assert ref.fast is None and type(fast.fast).__name__ == "FastTD3Update"
+    assert torch.equal(_flat(ref), _flat(fast))
+    g = torch.Generator().manual_seed(7)
+    start = _flat(ref)
+    for i in range(7):
+        batch = _batch(g)
+        torch.manual_seed(100 + i)  # the same smoothing noise on both sides
+        l_ref = ref.update(batch)
+        torch.manual_seed(100 + i)
+        l_fast = fast.update(batch)
+        assert l_ref.keys() == l_fast.keys()
+        for k in l_ref:
+            assert l_ref[k] == pytest.approx(l_fast[k], rel=1e-5, abs=1e-6), (i, k)
+    assert not torch.allclose(start, _flat(ref))
+    assert torch.allclose(_flat(ref), _flat(fast), rtol=0, atol=1e-6)
+    obs = TensorDict({"observation": torch.randn(5, 8, generator=g)}, [5])
+    assert torch.allclose(ref.q_value(obs), fast.q_value(obs), rtol=0, atol=1e-5)
+
+
+@pytest.mark.parametrize("loss_function", ["l2", "l1", "smooth_l1"])
+def test_fast_td3_hand_written_critic_gradients_match_autograd(loss_function):
+    torch.manual_seed(6)
+    cfg = validate(compose(["agent=td3", f"agent.loss_function={loss_function}", "network.critic_obs_layers=[16,24,20]",
+                            "network.critic_action_layer=20"]))
+    agent = Agent(cfg, 8, TORQUE, dt=0.05)
+    f, g = agent.fast, torch.Generator().manual_seed(2)
+    b = _batch(g)
+    args = (b["observation"], b["action"], b[("next", "reward")] * 5, b[("next", "observation")], b[("next", "terminated")])
+    torch.manual_seed(3)
+    loss_auto = f.critic_loss(*args)
+    expected = torch.autograd.grad(loss_auto, f.critic_params)
+    torch.manual_seed(3)
+    loss, grads = f.critic_grad_list(*args)
+    assert torch.allclose(loss, loss_auto.detach(), rtol=1e-6, atol=1e-7)
+    assert len(grads) == len(expected) == len(f.critic_params)
+    for p, got, want in zip(f.critic_params, grads, expected):
+        assert got.shape == p.shape and p.shape[0] == 2  # the twin critics' stacked tensors
+        assert torch.allclose(got, want, rtol=1e-5, atol=1e-7)
+
+
+def test_td3bc_keeps_the_torchrl_loss():
+    assert Agent(validate(compose(["agent=td3bc"])), 8, TORQUE, dt=0.05).fast is None

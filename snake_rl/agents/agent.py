@@ -7,10 +7,11 @@ Adam optimiser per network and the exploration module (:mod:`snake_rl.agents.exp
 :meth:`Agent.update` is one gradient step on a replay batch: a critic step, and every
 ``policy_delay``-th call an actor step followed by the soft target update.
 
-For DDPG the update runs by default through :class:`snake_rl.agents.fast_update.FastDDPGUpdate`
-(the same update in plain torch on the loss module's tensors, tested against the TorchRL-loss path
-in ``tests/test_agents.py``); ``fast_update=False`` (or a config field ``agent.fast_update: false``)
-uses the TorchRL loss calls. TD3 / TD3+BC always use the TorchRL losses.
+For DDPG and TD3 the update runs by default through :class:`snake_rl.agents.fast_update.FastDDPGUpdate`
+and :class:`snake_rl.agents.fast_td3.FastTD3Update` (the same update in plain torch on the loss
+module's tensors, tested against the TorchRL-loss path in ``tests/test_agents.py`` and
+``tests/test_fast_update.py``); ``fast_update=False`` (or a config field ``agent.fast_update: false``)
+uses the TorchRL loss calls. TD3+BC always uses the TorchRL loss.
 """
 
 from __future__ import annotations
@@ -29,11 +30,13 @@ from torchrl.data.replay_buffers.samplers import RandomSampler
 from torchrl.objectives import DDPGLoss, SoftUpdate, TD3BCLoss, TD3Loss
 
 from snake_rl.agents.exploration import make_exploration
+from snake_rl.agents.fast_td3 import FastTD3Update
 from snake_rl.agents.fast_update import FastDDPGUpdate
 from snake_rl.agents.fused_adam import DirectFusedAdam
 from snake_rl.agents.networks import make_actor, make_critic
 
 VALUE_KEY = "state_action_value"
+FAST_UPDATES = {"ddpg": FastDDPGUpdate, "td3": FastTD3Update}  # agent.fast_update; td3bc: TorchRL loss only
 ADAM_IMPLS = ("fused", "foreach", "loop")
 DEFAULT_ADAM_IMPL = "fused"  # torch's fused Adam kernel (CPU too, torch 2.13); faster than torch's CPU default,
 # the per-tensor loop: docs/benchmarks.md, "Training throughput against SB3"
@@ -79,10 +82,11 @@ class Agent:
         action_spec: the env's unbatched bounded action spec.
         device: where the networks live.
         dt: the env's sample time (OU's dt when ``agent.ou_dt`` is None).
-        fast_update: run DDPG updates through :class:`FastDDPGUpdate` (None: ``cfg.agent.fast_update``
-            when the config has that field, else True; ignored for td3/td3bc, which use the TorchRL losses).
+        fast_update: run DDPG / TD3 updates through :class:`FastDDPGUpdate` / :class:`FastTD3Update`
+            (None: ``cfg.agent.fast_update`` when the config has that field, else True; ignored for
+            td3bc, which uses the TorchRL loss).
         adam_impl: the Adam kernel of both optimisers (:func:`make_adam`: ``fused``, ``foreach``, ``loop``).
-            The fast DDPG path with ``fused`` steps them through :class:`DirectFusedAdam`.
+            The fast DDPG / TD3 path with ``fused`` steps them through :class:`DirectFusedAdam`.
 
     ``cfg.buffer.sample_chunk`` (when the config has it, else 1) is :meth:`update_from`'s default
     number of minibatches per replay sample call.
@@ -113,14 +117,16 @@ class Agent:
         self.last_losses: dict[str, float] = {}
         if fast_update is None:
             fast_update = bool(getattr(a, "fast_update", True))
-        self.fast = FastDDPGUpdate(self) if fast_update and self.is_ddpg else None
+        self.fast = None
+        if fast_update and a.name in FAST_UPDATES:
+            self.fast = FAST_UPDATES[a.name](self)
         self.adam_impl = adam_impl
         buffer_cfg = getattr(cfg, "buffer", None)  # a run config has it; agent-only configs sample per update
         self.sample_chunk = int(buffer_cfg.sample_chunk) if buffer_cfg is not None and "sample_chunk" in buffer_cfg else 1
         self._bind_direct_adam()
 
     def _bind_direct_adam(self) -> None:
-        """The fast DDPG path with fused Adam steps the optimisers from gradient lists
+        """The fast DDPG / TD3 path with fused Adam steps the optimisers from gradient lists
         (:class:`DirectFusedAdam`), skipping ``.grad``, ``zero_grad`` and ``Optimizer.step``'s wrapper."""
         self._direct = None
         if self.fast is not None and self.adam_impl == "fused":
@@ -201,10 +207,10 @@ class Agent:
     def update_tensors(self, obs: torch.Tensor, action: torch.Tensor, reward: torch.Tensor,
                        next_obs: torch.Tensor, terminated: torch.Tensor) -> dict[str, float]:
         """:meth:`update` on a batch given as tensors (``reward`` unscaled, ``terminated`` bool,
-        shapes (n, obs), (n, action), (n, 1), (n, obs), (n, 1)). Fast DDPG path with fused Adam only
+        shapes (n, obs), (n, action), (n, 1), (n, obs), (n, 1)). Fast DDPG / TD3 path with fused Adam only
         (``ValueError`` otherwise): the training loop feeds it slices of one large replay sample."""
         if self._direct is None:
-            raise ValueError("Agent.update_tensors needs agent.name=ddpg with fast_update and adam_impl='fused'")
+            raise ValueError("Agent.update_tensors needs agent.name=ddpg or td3 with fast_update and adam_impl='fused'")
         f, (critic_adam, actor_adam) = self.fast, self._direct
         if self.cfg.reward_scale != 1.0:
             reward = reward * self.cfg.reward_scale

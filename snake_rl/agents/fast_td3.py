@@ -1,0 +1,146 @@
+"""A plain-torch TD3 update on the TorchRL ``TD3Loss`` module's own parameters (``agent.fast_update``
+for ``agent.name=td3``), the twin-critic counterpart of :mod:`snake_rl.agents.fast_update`.
+
+It computes what :meth:`torchrl.objectives.TD3Loss.value_loss` / ``actor_loss`` and
+:class:`torchrl.objectives.SoftUpdate` compute, in :meth:`snake_rl.agents.Agent.update`'s order:
+
+- critic step: target policy smoothing ``noise = clamp(randn_like(a) * policy_noise, +-noise_clip)``
+  (drawn first, as TorchRL draws it), ``a' = clamp(mu'(s') + noise, action bounds)``,
+  ``y = r + gamma * (1 - terminated) * min_k Q'_k(s', a')`` under ``no_grad``, loss
+  ``sum_k mean_b l(Q_k(s, a), y)`` over the K stacked critics (``num_qvalue_nets``);
+- actor step (every ``policy_delay``-th update): ``-mean Q_0(s, mu(s))`` with the critics fixed;
+- soft update of the target actor and critics (one ``torch._foreach_lerp_``).
+
+The K critics are the loss module's stacked tensors (leading dimension K), run as batched
+matrix products; the actor step reuses :class:`FastDDPGUpdate`'s hand-written actor backward
+(and its autograd-form ``actor_loss``) on views of critic 0. ``tests/test_fast_update.py`` checks the parameters, targets and losses
+after several updates against the TorchRL-loss path from the same seed and batches, and the
+hand-written critic gradients against autograd.
+"""
+
+from __future__ import annotations
+
+import torch
+from torch.nn import functional as F
+
+from snake_rl.agents.fast_update import _LOSSES, FastDDPGUpdate, _linear_chain, _Nets, _relu_grad
+from snake_rl.agents.networks import PaperCritic
+
+
+def _blinear(x: torch.Tensor, w: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    """K stacked linear layers: x (B, in) shared or (K, B, in), w (K, out, in), b (K, out) -> (K, B, out)."""
+    if x.dim() == 2:
+        x = x.expand(w.shape[0], *x.shape)
+    return torch.baddbmm(b.unsqueeze(1), x, w.transpose(1, 2))
+
+
+class _StackedCritics:
+    """The K paper critics of a TD3 loss module: tensors with a leading critic dimension."""
+
+    def __init__(self, params, obs_prefixes):
+        def lin(prefix):
+            return params.get(tuple(f"{prefix}.weight".split("."))), params.get(tuple(f"{prefix}.bias".split(".")))
+
+        self.obs = [lin(f"module.obs_path.{p}") for p in obs_prefixes]
+        self.action = lin("module.action_path")
+        self.head = lin("module.head.1")
+
+    def tensors(self) -> list[torch.Tensor]:
+        return [t for wb in (*self.obs, self.action, self.head) for t in wb]
+
+    def forward(self, obs, action):
+        """(inputs of every obs-path layer, h = relu(obs_path + action_path), Q of shape (K, B, 1))."""
+        xs = [obs]
+        for w, b in self.obs[:-1]:
+            xs.append(torch.relu(_blinear(xs[-1], w, b)))
+        h = torch.relu(_blinear(xs[-1], *self.obs[-1]) + _blinear(action, *self.action))
+        return xs, h, _blinear(h, *self.head)
+
+
+class FastTD3Update(FastDDPGUpdate):
+    """The TD3 update of ``agent`` (``agent.name=td3``) in plain torch on its loss module's tensors.
+    Call :meth:`rebind` after the loss module's tensors were replaced."""
+
+    def __init__(self, agent) -> None:  # noqa: D107 (FastDDPGUpdate's checks, TD3's fields)
+        cfg = agent.cfg
+        if cfg.name != "td3":
+            raise ValueError(f"FastTD3Update supports agent.name=td3 only, got {cfg.name!r}")
+        if cfg.loss_function not in _LOSSES:
+            raise ValueError(f"agent.loss_function must be one of {tuple(_LOSSES)}, got {cfg.loss_function!r}")
+        self.agent = agent
+        critic = agent.critic.module
+        if not isinstance(critic, PaperCritic):
+            raise ValueError(f"agent.fast_update needs the PaperCritic, got {type(critic).__name__}")
+        self._actor_prefixes = _linear_chain(agent.actor[0].module, "the actor MLP")
+        self._critic_prefixes = _linear_chain(critic.obs_path, "the critic observation path")
+        self.loss_kind = cfg.loss_function
+        self.loss_fn = _LOSSES[self.loss_kind]
+        self.gamma = float(cfg.gamma)
+        self.policy_noise, self.noise_clip = float(cfg.policy_noise), float(cfg.noise_clip)
+        self.rebind()
+
+    def rebind(self) -> None:
+        loss = self.agent.loss
+        q, tq = loss.qvalue_network_params, loss.target_qvalue_network_params
+        # actor + views of critic 0: the actor step of FastDDPGUpdate runs on these unchanged
+        self.online = _Nets(loss.actor_network_params, q[0], self._actor_prefixes, self._critic_prefixes)
+        self.target = _Nets(loss.target_actor_network_params, tq[0], self._actor_prefixes, self._critic_prefixes)
+        self.critics = _StackedCritics(q, self._critic_prefixes)
+        self.target_critics = _StackedCritics(tq, self._critic_prefixes)
+        self.min_action, self.max_action = loss.min_action, loss.max_action
+        self._online_actor = self.online.actor_tensors()
+        self._online_critic = self.critics.tensors()
+        self._sources = [t.data for t in self._online_actor + self._online_critic]
+        self._targets = [t.data for t in self.target.actor_tensors() + self.target_critics.tensors()]
+        self._lerp_weight = 1 - self.agent.target_updater.eps
+
+    # ---------------------------------------------------------------- critic
+    def _noise(self, action: torch.Tensor) -> torch.Tensor:
+        return (torch.randn_like(action) * self.policy_noise).clamp(-self.noise_clip, self.noise_clip)
+
+    @torch.no_grad()
+    def target_value(self, reward, next_obs, terminated, noise=None) -> torch.Tensor:
+        """TD(0) target r + gamma * (1 - terminated) * min_k Q'_k(s', a'), shape (n,), with the
+        smoothed target action a' (``noise``: the smoothing noise; None draws it)."""
+        if noise is None:
+            noise = self._noise(self.target.act(next_obs))
+        next_action = (self.target.act(next_obs) + noise).clamp(self.min_action, self.max_action)
+        next_q = self.target_critics.forward(next_obs, next_action)[2].min(0).values  # (B, 1)
+        return (reward + self.gamma * (~terminated).int() * next_q).squeeze(-1)
+
+    def critic_loss(self, obs, action, reward, next_obs, terminated) -> torch.Tensor:
+        """The critic loss as an autograd graph (draws the smoothing noise; for the tests)."""
+        y = self.target_value(reward, next_obs, terminated, self._noise(action))
+        pred = self.critics.forward(obs, action)[2].squeeze(-1)  # (K, B)
+        return self.loss_fn(pred, y.expand_as(pred), reduction="none").sum(0).mean()
+
+    @torch.no_grad()
+    def critic_grad_list(self, obs, action, reward, next_obs, terminated) -> tuple[torch.Tensor, list[torch.Tensor]]:
+        """The critic loss and its gradients, one per tensor of :attr:`critic_params` (stacked)."""
+        y = self.target_value(reward, next_obs, terminated, self._noise(action))
+        c = self.critics
+        xs, h, q = c.forward(obs, action)
+        d = q.squeeze(-1) - y  # (K, B)
+        n = d.shape[1]
+        if self.loss_kind == "l2":
+            loss, dd = d.square().sum(0).mean(), d * (2.0 / n)
+        elif self.loss_kind == "l1":
+            loss, dd = d.abs().sum(0).mean(), d.sign() / n
+        else:  # smooth_l1, beta 1
+            a = d.abs()
+            loss = torch.where(a < 1, 0.5 * d * d, a - 0.5).sum(0).mean()
+            dd = d.clamp(-1.0, 1.0) / n
+        dq = dd.unsqueeze(-1)  # (K, B, 1)
+        wh = c.head[0]
+        gz = _relu_grad(torch.bmm(dq, wh), h)  # (K, B, width)
+        act = action.expand(wh.shape[0], *action.shape)
+        grads = [torch.bmm(gz.transpose(1, 2), act), gz.sum(1), torch.bmm(dq.transpose(1, 2), h), dq.sum(1)]
+        obs_grads = []
+        g = gz
+        for i in range(len(c.obs) - 1, -1, -1):
+            w, _ = c.obs[i]
+            x = xs[i] if xs[i].dim() == 3 else xs[i].expand(w.shape[0], *xs[i].shape)
+            obs_grads[:0] = [torch.bmm(g.transpose(1, 2), x), g.sum(1)]
+            if i > 0:
+                g = _relu_grad(torch.bmm(g, w), xs[i])
+        return loss, obs_grads + grads
