@@ -20,7 +20,9 @@ Measured (each a rate over the timed section only, after a warm-up):
 3. ``env``: env steps per second with random actions: ours batched (``SnakeEnv``, B envs per step,
    counted as B transitions), SB3's side the Gymnasium env stepped in a Python loop.
 
-Prints one line per measurement and the ratio ours / SB3. Timings are wall-clock on a shared
+The same update timing for TD3 (ours: ``agent=td3``, fast path and TorchRL ``TD3Loss`` path;
+SB3: ``TD3.train``, policy delay 2, target noise 0.2 clipped at 0.5). Prints one line per
+measurement and the ratio ours / SB3. Timings are wall-clock on a shared
 machine: compare ratios from one run, not absolute numbers across runs.
 """
 
@@ -36,7 +38,7 @@ import numpy as np
 import torch
 
 
-def ours_updater(cfg, fast_update: bool, adam_impl: str, warmup: int = 50, chunked: bool = True):
+def ours_updater(cfg, fast_update: bool, adam_impl: str, warmup: int = 50, chunked: bool = True, agent_name: str = "ddpg"):
     """A callable running n of our updates on a filled TorchRL replay buffer (8 envs x 200 steps):
     ``Agent.update_from(rb, n)`` as the training loop calls it (``chunked``: minibatches of
     ``buffer.sample_chunk`` updates per buffer sample call), or one ``rb.sample()`` per update."""
@@ -45,6 +47,10 @@ def ours_updater(cfg, fast_update: bool, adam_impl: str, warmup: int = 50, chunk
     from snake_rl.agents import Agent
     from snake_rl.training.envs import make_base_env
 
+    if agent_name != "ddpg":
+        from snake_rl.config import compose
+
+        cfg = compose([f"agent={agent_name}"])
     env = make_base_env(cfg, 8, seed=0)
     torch.manual_seed(0)
     agent = Agent(cfg, int(env.observation_spec["observation"].shape[-1]), env.action_spec[0],
@@ -64,9 +70,9 @@ def ours_updater(cfg, fast_update: bool, adam_impl: str, warmup: int = 50, chunk
     return run
 
 
-def sb3_updater(batch_size: int, warmup: int = 50):
-    """A callable running n SB3 DDPG updates (``DDPG.train``) on a buffer filled with 1600 steps."""
-    model, _ = make_sb3(batch_size, learning_starts=1600)
+def sb3_updater(batch_size: int, warmup: int = 50, algo: str = "ddpg"):
+    """A callable running n SB3 DDPG (or TD3) updates (``.train``) on a buffer filled with 1600 steps."""
+    model, _ = make_sb3(batch_size, learning_starts=1600, algo=algo)
     model.learn(total_timesteps=1600)  # fills the buffer (no updates before learning_starts)
 
     def run(n: int) -> None:
@@ -87,9 +93,11 @@ def best_rates(runners: dict, n: int, rounds: int) -> dict:
     return best
 
 
-def make_sb3(batch_size: int, learning_starts: int, seed: int = 0):
+def make_sb3(batch_size: int, learning_starts: int, seed: int = 0, algo: str = "ddpg"):
+    """SB3's DDPG (or, ``algo="td3"``, TD3 with ``conf/agent/td3.yaml``'s policy delay 2, target
+    noise 0.2 and clip 0.5, SB3's own defaults too) with the paper's network widths."""
     import gymnasium as gym
-    from stable_baselines3 import DDPG
+    from stable_baselines3 import DDPG, TD3
     from stable_baselines3.common.noise import OrnsteinUhlenbeckActionNoise
 
     import snake_rl  # noqa: F401  (registers snake_rl/SnakeArm-v0)
@@ -97,9 +105,13 @@ def make_sb3(batch_size: int, learning_starts: int, seed: int = 0):
     env = gym.make("snake_rl/SnakeArm-v0")
     n_act = env.action_space.shape[0]
     noise = OrnsteinUhlenbeckActionNoise(np.zeros(n_act), 0.3 * np.ones(n_act), theta=0.15, dt=0.05)
-    model = DDPG("MlpPolicy", env, learning_rate=1e-3, buffer_size=1_000_000, learning_starts=learning_starts,
-                 batch_size=batch_size, tau=0.01, gamma=0.99, train_freq=1, gradient_steps=1, action_noise=noise,
-                 policy_kwargs=dict(net_arch=dict(pi=[128, 200], qf=[128, 200])), device="cpu", seed=seed, verbose=0)
+    kwargs = dict(learning_rate=1e-3, buffer_size=1_000_000, learning_starts=learning_starts,
+                  batch_size=batch_size, tau=0.01, gamma=0.99, train_freq=1, gradient_steps=1, action_noise=noise,
+                  policy_kwargs=dict(net_arch=dict(pi=[128, 200], qf=[128, 200])), device="cpu", seed=seed, verbose=0)
+    if algo == "td3":
+        model = TD3("MlpPolicy", env, policy_delay=2, target_policy_noise=0.2, target_noise_clip=0.5, **kwargs)
+    else:
+        model = DDPG("MlpPolicy", env, **kwargs)
     return model, env
 
 
@@ -185,12 +197,17 @@ def main(argv=None) -> None:
         "torchrl": ours_updater(cfg, False, "fused"),       # DDPGLoss + SoftUpdate calls, fused Adam
         "torchrl_loop_adam": ours_updater(cfg, False, "loop"),  # the previous default (per-tensor Adam)
         "sb3": sb3_updater(bs),
+        "td3_fast": ours_updater(cfg, True, "fused", agent_name="td3"),
+        "td3_torchrl": ours_updater(cfg, False, "fused", agent_name="td3"),
+        "sb3_td3": sb3_updater(bs, algo="td3"),
     }, args.updates, args.rounds)
     sb3 = rates["sb3"]
     row("gradient updates/s, default (fast DDPG update, fused Adam)", rates["fast"], sb3)
     row("gradient updates/s, default but one rb.sample() per update", rates["fast_per_call"], sb3)
     row("gradient updates/s, TorchRL DDPGLoss path, fused Adam", rates["torchrl"], sb3)
     row("gradient updates/s, TorchRL DDPGLoss path, per-tensor Adam", rates["torchrl_loop_adam"], sb3)
+    row("TD3 gradient updates/s, default (fast TD3 update) vs SB3 TD3", rates["td3_fast"], rates["sb3_td3"])
+    row("TD3 gradient updates/s, TorchRL TD3Loss path vs SB3 TD3", rates["td3_torchrl"], rates["sb3_td3"])
     print(f"# load average {os.getloadavg()[0]:.1f} after the update timings", flush=True)
     gym_e = gym_env_rate(args.steps)
     row("env steps/s, ours B=1 vs the Gymnasium env", ours_env_rate(cfg, 1, args.steps), gym_e)
