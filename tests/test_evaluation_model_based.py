@@ -7,8 +7,8 @@ import pytest
 import torch
 
 from snake_rl.config import compose
-from snake_rl.evaluation.model_based import (DEFAULT_PLANT_CONDITIONS, PlantCondition, evaluate_plant_conditions,
-                                             pd_gravity_policy, plant_conditions_table)
+from snake_rl.evaluation.model_based import (DEFAULT_PLANT_CONDITIONS, PlantCondition, default_conditions,
+                                             evaluate_plant_conditions, pd_gravity_policy, plant_conditions_table)
 from snake_rl.training.evaluation import evaluate
 
 # the model-based experiment's physics, short episodes, few starts
@@ -35,6 +35,16 @@ def test_condition_applies_to_the_env_config_and_checks_its_fields():
         PlantCondition("bad", mass_scale=0)
     with pytest.raises(ValueError, match="init_q"):
         PlantCondition("bad", init_q=-1.0)
+
+
+def test_default_conditions_swap_the_disturbance_for_a_disturbed_run():
+    plain = [c.name for c in default_conditions(compose(SHORT))]
+    disturbed = [c.name for c in default_conditions(compose(["+experiment=model_based_disturbed"]))]
+    assert "constant disturbance 1 N m" in plain and "no disturbance" not in plain
+    assert "no disturbance" in disturbed and "constant disturbance 1 N m" not in disturbed
+    assert len(plain) == len(disturbed) == len(DEFAULT_PLANT_CONDITIONS)
+    none = [c for c in default_conditions(compose(["+experiment=model_based_disturbed"])) if c.name == "no disturbance"]
+    assert none[0].apply(compose(["+experiment=model_based_disturbed"])).env.disturbance == "none"
 
 
 def test_pd_baseline_regulates_nominal_and_suffers_from_mismatch():

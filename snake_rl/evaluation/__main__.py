@@ -127,12 +127,11 @@ def _write(args, text: str, res) -> Path:
 
 
 def _model_based(args, actor, cfg) -> Path:
-    from snake_rl.evaluation.model_based import (DEFAULT_PLANT_CONDITIONS, evaluate_plant_conditions,
-                                                 plant_conditions_table)
+    from snake_rl.evaluation.model_based import default_conditions, evaluate_plant_conditions, plant_conditions_table
 
     if args.starts is not None and args.starts < 1:
         raise SystemExit(f"--starts must be >= 1, got {args.starts}")
-    conditions = DEFAULT_PLANT_CONDITIONS if args.conditions == "all" else DEFAULT_PLANT_CONDITIONS[:1]
+    conditions = default_conditions(cfg) if args.conditions == "all" else default_conditions(cfg)[:1]
     rows = evaluate_plant_conditions(actor, cfg, conditions, n_starts=args.starts)
     n = args.starts or int(cfg.train.eval_envs)
     text = (f"Closed loop, model-based run `{args.run_dir}` (env disturbance {cfg.env.disturbance}, starts in "

@@ -75,6 +75,15 @@ DEFAULT_PLANT_CONDITIONS = (
 )
 
 
+def default_conditions(cfg) -> tuple[PlantCondition, ...]:
+    """:data:`DEFAULT_PLANT_CONDITIONS` for run config ``cfg``; a run trained with a disturbance
+    gets "no disturbance" in place of the (then nominal) constant 1 N m."""
+    if cfg.env.disturbance == "none":
+        return DEFAULT_PLANT_CONDITIONS
+    return tuple(PlantCondition("no disturbance", disturbance="none") if c.disturbance is not None else c
+                 for c in DEFAULT_PLANT_CONDITIONS)
+
+
 class PDGravity(nn.Module):
     """``tau = clip(G_nominal(q) - kp wrap(q - q_target) - kd qd, +-tau_max)``: PD with the nominal
     model's gravity torque (``dynamics``), reading the env's ``q`` and ``qd`` entries."""
@@ -102,17 +111,19 @@ def pd_gravity_policy(cfg, kp: float = PD_KP, kd: float = PD_KD) -> TensorDictMo
     return TensorDictModule(module, in_keys=["q", "qd"], out_keys=["action"])
 
 
-def evaluate_plant_conditions(actor, cfg, conditions: Sequence[PlantCondition] = DEFAULT_PLANT_CONDITIONS,
+def evaluate_plant_conditions(actor, cfg, conditions: Optional[Sequence[PlantCondition]] = None,
                               n_starts: Optional[int] = None, baseline: bool = True,
                               device: torch.device | str = "cpu") -> list[dict]:
     """One row per (condition, controller): ``{"condition", "controller", **metrics}`` with the
     ``snake_arm`` evaluator's metrics; ``controller`` is ``"learned"`` (the greedy ``actor``) or
-    ``"pd_gravity"`` (:func:`pd_gravity_policy`). ``n_starts`` (default ``cfg.train.eval_envs``)
-    random starts, the same for both controllers (the evaluation seed of ``cfg``)."""
+    ``"pd_gravity"`` (:func:`pd_gravity_policy`). ``conditions`` default: :func:`default_conditions`.
+    ``n_starts`` (default ``cfg.train.eval_envs``) random starts, the same for both controllers
+    (the evaluation seed of ``cfg``)."""
     from snake_rl.training.evaluation import evaluate
 
     if cfg.env.kind != "snake_arm":
         raise ValueError(f"evaluate_plant_conditions needs a snake_arm run, got env.kind={cfg.env.kind!r}")
+    conditions = default_conditions(cfg) if conditions is None else conditions
     controllers = [("learned", actor)] + ([("pd_gravity", pd_gravity_policy(cfg))] if baseline else [])
     rows = []
     for cond in conditions:
