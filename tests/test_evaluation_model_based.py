@@ -89,3 +89,15 @@ def test_cli_on_a_tiny_model_based_run(tmp_path):
     rows = json.loads(out.with_suffix(".json").read_text())
     assert [r["controller"] for r in rows] == ["learned", "pd_gravity"]
     assert all(r["eval_reward"] < 0 for r in rows)
+
+
+def test_start_seed_gives_runs_of_different_seeds_the_same_starts():
+    rows = {}
+    for seed in (0, 3):
+        cfg = compose(SHORT + ["env.max_steps=5", f"seed={seed}"])
+        pd = pd_gravity_policy(cfg)
+        rows[seed, "fixed"] = evaluate_plant_conditions(pd, cfg, DEFAULT_PLANT_CONDITIONS[:1], n_starts=3,
+                                                        baseline=False, start_seed=7)[0]
+        rows[seed, "run"] = evaluate_plant_conditions(pd, cfg, DEFAULT_PLANT_CONDITIONS[:1], n_starts=3, baseline=False)[0]
+    assert rows[0, "fixed"] == rows[3, "fixed"]
+    assert rows[0, "run"]["eval_reward"] != rows[3, "run"]["eval_reward"]  # each run's own evaluation starts

@@ -1,7 +1,7 @@
 """Closed-loop evaluation of a trained run:
 
     python -m snake_rl.evaluation RUN_DIR [--duration S] [--rows heldout|train|all|0,3] [--conditions all|nominal] [--out FILE]
-    python -m snake_rl.evaluation MODEL_BASED_RUN_DIR [--starts N] [--conditions all|nominal] [--out FILE]
+    python -m snake_rl.evaluation MODEL_BASED_RUN_DIR [--starts N] [--start-seed S] [--conditions all|nominal] [--out FILE]
 
 Loads the run's actor (``RUN_DIR/checkpoints/last.pt``). For a data-driven run it loads the
 database, rebuilds the arm and the data-generating controller from the database's build config
@@ -87,6 +87,8 @@ def main(argv=None) -> Path:
     p.add_argument("--conditions", default="all", help="all (nominal and +-20%% masses/lengths) | nominal")
     p.add_argument("--starts", type=int, default=None,
                    help="model-based runs: random starts per condition (default: the run's train.eval_envs)")
+    p.add_argument("--start-seed", type=int, default=None,
+                   help="model-based runs: seed of the random starts (default: the run's evaluation seed)")
     p.add_argument("--threads", type=int, default=1)
     p.add_argument("--out", type=Path, default=None, help="Markdown file (default RUN_DIR/closed_loop.md; JSON beside it)")
     args = p.parse_args(argv)
@@ -132,11 +134,11 @@ def _model_based(args, actor, cfg) -> Path:
     if args.starts is not None and args.starts < 1:
         raise SystemExit(f"--starts must be >= 1, got {args.starts}")
     conditions = default_conditions(cfg) if args.conditions == "all" else default_conditions(cfg)[:1]
-    rows = evaluate_plant_conditions(actor, cfg, conditions, n_starts=args.starts)
+    rows = evaluate_plant_conditions(actor, cfg, conditions, n_starts=args.starts, start_seed=args.start_seed)
     n = args.starts or int(cfg.train.eval_envs)
     text = (f"Closed loop, model-based run `{args.run_dir}` (env disturbance {cfg.env.disturbance}, starts in "
             f"{list(cfg.env.init_q_range)} rad in training): the greedy actor against PD + gravity compensation "
-            f"(nominal model), {n} random starts per condition, {int(cfg.env.max_steps)} steps of {cfg.env.dt} s\n\n"
+            f"(nominal model), {n} random starts per condition (seed {args.start_seed if args.start_seed is not None else 'of the run'}), {int(cfg.env.max_steps)} steps of {cfg.env.dt} s\n\n"
             + plant_conditions_table(rows) + "\n")
     return _write(args, text, rows)
 

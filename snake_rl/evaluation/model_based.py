@@ -113,13 +113,15 @@ def pd_gravity_policy(cfg, kp: float = PD_KP, kd: float = PD_KD) -> TensorDictMo
 
 def evaluate_plant_conditions(actor, cfg, conditions: Optional[Sequence[PlantCondition]] = None,
                               n_starts: Optional[int] = None, baseline: bool = True,
-                              device: torch.device | str = "cpu") -> list[dict]:
+                              device: torch.device | str = "cpu", start_seed: Optional[int] = None) -> list[dict]:
     """One row per (condition, controller): ``{"condition", "controller", **metrics}`` with the
     ``snake_arm`` evaluator's metrics; ``controller`` is ``"learned"`` (the greedy ``actor``) or
     ``"pd_gravity"`` (:func:`pd_gravity_policy`). ``conditions`` default: :func:`default_conditions`.
-    ``n_starts`` (default ``cfg.train.eval_envs``) random starts, the same for both controllers
-    (the evaluation seed of ``cfg``)."""
-    from snake_rl.training.evaluation import evaluate
+    ``n_starts`` (default ``cfg.train.eval_envs``) random starts, the same for both controllers:
+    the env's reset draws with generator seed ``start_seed`` (default: the run's evaluation seed,
+    :func:`snake_rl.training.evaluation.eval_seed`), so runs of different seeds can be compared on
+    the same starts."""
+    from snake_rl.training.evaluation import EVAL_SEED_OFFSET, evaluate
 
     if cfg.env.kind != "snake_arm":
         raise ValueError(f"evaluate_plant_conditions needs a snake_arm run, got env.kind={cfg.env.kind!r}")
@@ -130,6 +132,8 @@ def evaluate_plant_conditions(actor, cfg, conditions: Optional[Sequence[PlantCon
         c = cond.apply(cfg)
         if n_starts is not None:
             c.train.eval_envs = int(n_starts)
+        if start_seed is not None:  # eval_seed(c) = (c.seed + offset) mod 2**32 = start_seed
+            c.seed = (int(start_seed) - EVAL_SEED_OFFSET) % 2**32
         for name, policy in controllers:
             rows.append({"condition": cond.name, "controller": name, **evaluate(policy, c, device)})
     return rows
