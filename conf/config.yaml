@@ -2,7 +2,7 @@
 # (snake_rl.config.Config): unknown keys and wrong types are rejected at composition.
 # Without overrides: a short model-based DDPG run of the 2-link arm (200 episodes on 16 envs).
 # The README's main job (`make train`) is `python -m snake_rl.train preset=main_job`: a short
-# model-based TD3 run that learns (conf/preset/main_job.yaml).
+# model-based DDPG run that learns (conf/preset/main_job.yaml).
 defaults:
   - base_config
   - _self_

@@ -147,7 +147,12 @@ def test_snake_arm_schema_mirrors_the_env_options():
 
 def test_main_job_preset_composes():
     cfg = validate(compose(["preset=main_job"]))
-    assert (cfg.agent.name, cfg.agent.actor_lr, cfg.agent.critic_lr, cfg.agent.reward_scale) == ("td3", 1e-4, 1e-3, 1e-2)
-    assert (cfg.train.episodes, cfg.train.num_envs, cfg.train.updates_per_batch, cfg.run_name) == (96, 8, 1600, "main_job")
+    # the paper's DDPG and learning rates with the model_based experiment's agent settings
+    assert (cfg.agent.name, cfg.agent.actor_lr, cfg.agent.critic_lr) == ("ddpg", 1e-3, 5e-4)
+    mb = validate(compose(["+experiment=model_based"]))
+    for key in ("gamma", "reward_scale", "exploration", "gauss_sigma_init", "gauss_sigma_end", "gauss_annealing_steps"):
+        assert cfg.agent[key] == mb.agent[key], key
+    assert cfg.network.actor_out_init == mb.network.actor_out_init and cfg.env == mb.env
+    assert (cfg.train.episodes, cfg.train.num_envs, cfg.train.updates_per_batch, cfg.run_name) == (192, 8, 1600, "main_job")
     plain = validate(compose([]))  # without the preset: the groups' defaults (DDPG, the paper's rates)
     assert (plain.agent.name, plain.agent.actor_lr, plain.agent.reward_scale) == ("ddpg", 1e-3, 1.0)
