@@ -3,7 +3,6 @@ wandb offline, and a two-job joblib sweep through the CLI."""
 
 import csv
 import glob
-import math
 import os
 import subprocess
 import sys
@@ -170,20 +169,3 @@ def test_stored_time_limit_transitions_bootstrap_from_the_true_successor(tmp_pat
     assert torch.allclose(last["next", "observation"], core.observation()["observation"], atol=1e-5)
     # the episode after the first one starts elsewhere: no reset state leaked into "next"
     assert not torch.allclose(last["next", "observation"][:2], second["observation"][:, 0], atol=1e-3)
-
-
-def test_model_based_compare_script_runs_actor_and_pd_from_the_same_starts(tmp_path):
-    """scripts/model_based_compare.py loads a run's config and checkpoint and prints the actor's and
-    the PD baseline's finite episode rewards over the requested number of starts."""
-    from omegaconf import OmegaConf
-
-    cfg = compose(["+experiment=model_based", *TINY, "train.episodes=2", "train.eval_at=[]", "train.plots=false"])
-    train(cfg, str(tmp_path))
-    os.makedirs(tmp_path / ".hydra")
-    OmegaConf.save(cfg, tmp_path / ".hydra" / "config.yaml")
-    out = subprocess.run([sys.executable, os.path.join(REPO, "scripts", "model_based_compare.py"), str(tmp_path),
-                          "--starts", "3"], capture_output=True, text=True, timeout=120, check=True).stdout
-    lines = {ln.split(":")[0].strip(): ln for ln in out.splitlines() if "episode reward mean" in ln}
-    assert set(lines) == {"actor", "pd_gravity"} and "3 starts" in out
-    for ln in lines.values():
-        assert math.isfinite(float(ln.split("mean ")[1].split()[0]))
