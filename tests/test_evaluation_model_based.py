@@ -7,8 +7,9 @@ import pytest
 import torch
 
 from snake_rl.config import compose
-from snake_rl.evaluation.model_based import (DEFAULT_PLANT_CONDITIONS, PlantCondition, default_conditions,
-                                             evaluate_plant_conditions, pd_gravity_policy, plant_conditions_table)
+from snake_rl.evaluation.model_based import (CT_KP, DEFAULT_PLANT_CONDITIONS, PlantCondition, computed_torque_policy,
+                                             default_conditions, evaluate_plant_conditions, pd_gravity_policy,
+                                             plant_conditions_table)
 from snake_rl.training.evaluation import evaluate
 
 # the model-based experiment's physics, short episodes, few starts
@@ -62,14 +63,33 @@ def test_pd_baseline_regulates_nominal_and_suffers_from_mismatch():
     assert heavy["final_q"] == pytest.approx(float((0.2 * g0 / 8.0).norm()), rel=0.1)
 
 
+def test_computed_torque_commands_the_acceleration_on_the_exact_model():
+    """On the nominal plant computed torque makes qdd = v = -kp e - kd qd (the model's H, C, G and D
+    cancel): from rest at a small e0 one 0.05 s step (torque held) moves each coordinate by
+    -kp e0 dt^2 / 2 up to the velocity terms that build up within the step (measured ratios
+    0.90-0.98). PD + gravity, which ignores H, moves them by 0.66 ... 3.9 times that."""
+    from snake_rl.training.envs import make_base_env
+
+    cfg = compose(SHORT + ["env.init_q_range=[-0.05,0.05]"])
+    ratios = {}
+    for name, policy in (("ct", computed_torque_policy(cfg)), ("pd", pd_gravity_policy(cfg))):
+        env = make_base_env(cfg, 3, seed=1)
+        td = env.reset()
+        q0 = td["q"].clone()
+        q1 = env.step(policy(td))["next", "q"]
+        ratios[name] = (q1 - q0) / (-0.5 * CT_KP * q0 * 0.05**2)
+    assert float(ratios["ct"].min()) > 0.85 and float(ratios["ct"].max()) <= 1.0
+    assert float((ratios["pd"] - 1).abs().max()) > 0.5
+
+
 def test_evaluate_plant_conditions_rows_and_table():
     cfg = compose(SHORT + ["env.max_steps=10"])
     zero = pd_gravity_policy(cfg, kp=0.0, kd=0.0)  # any TorchRL policy stands in for the actor
     rows = evaluate_plant_conditions(zero, cfg, DEFAULT_PLANT_CONDITIONS[:2], n_starts=2)
     assert [(r["condition"], r["controller"]) for r in rows] == [
-        ("nominal", "learned"), ("nominal", "pd_gravity"), ("masses +20 %", "learned"), ("masses +20 %", "pd_gravity")]
+        (c, k) for c in ("nominal", "masses +20 %") for k in ("learned", "pd_gravity", "computed_torque")]
     table = plant_conditions_table(rows)
-    assert table.count("\n") == 3 and "| masses +20 % |" in table and "episode reward, pd_gravity" in table
+    assert table.count("\n") == 3 and "| masses +20 % |" in table and "episode reward, computed_torque" in table
     with pytest.raises(ValueError, match="snake_arm"):
         evaluate_plant_conditions(zero, compose(["+experiment=data_driven"]))
 
@@ -87,7 +107,7 @@ def test_cli_on_a_tiny_model_based_run(tmp_path):
     text = out.read_text()
     assert "| nominal |" in text and "3 random starts per condition" in text
     rows = json.loads(out.with_suffix(".json").read_text())
-    assert [r["controller"] for r in rows] == ["learned", "pd_gravity"]
+    assert [r["controller"] for r in rows] == ["learned", "pd_gravity", "computed_torque"]
     assert all(r["eval_reward"] < 0 for r in rows)
 
 

@@ -1,7 +1,7 @@
 """Closed-loop evaluation of a model-based run (the paper's Section 3 regulation task) beyond its
 training conditions: plant mismatch (link masses and lengths off by +-20 %), a torque disturbance
 the run did not train with, and starts outside the training range, each beside a PD + gravity
-compensation baseline that knows only the *nominal* model.
+compensation baseline and a computed-torque baseline, both knowing only the *nominal* model.
 
 :func:`evaluate_plant_conditions` runs, for every :class:`PlantCondition`, the greedy actor and the
 baseline on the same ``n_starts`` random starts of the run's env with that condition applied
@@ -26,6 +26,10 @@ from snake_rl.envs.core import wrap_angle
 #: The baseline's gains (N m / rad, N m s / rad): ``scripts/model_based_baseline.py``'s hand-tuned
 #: values for the geared-joint arm of ``conf/env/snake_arm.yaml`` (docs/results.md, "Model-based").
 PD_KP, PD_KD = 8.0, 1.5
+#: The computed-torque baseline's gains (1/s^2, 1/s): critically damped at 5 rad/s, the best
+#: episode reward of kp in {4, 9, 16, 25, 49, 100} x damping ratio {0.7, 1} on 64 nominal starts
+#: (-73.5; docs/evaluation.md).
+CT_KP, CT_KD = 25.0, 10.0
 
 
 @dataclass(frozen=True)
@@ -98,25 +102,46 @@ class PDGravity(nn.Module):
         return torch.maximum(torch.minimum(tau, self.tau_max), -self.tau_max)
 
 
-def pd_gravity_policy(cfg, kp: float = PD_KP, kd: float = PD_KD) -> TensorDictModule:
-    """The baseline as a TorchRL policy for the env of ``cfg`` (nominal model, fixed ``q_target``)."""
+class ComputedTorqueRegulator(PDGravity):
+    """``tau = clip(H(q) v + C(q, qd) qd + G(q) + D qd, +-tau_max)`` with ``v = -kp wrap(q - q_target)
+    - kd qd`` of the *nominal* model (its inverse dynamics at qdd = v): with the exact model and no
+    saturation the error obeys e'' + kd e' + kp e = 0. Gains in 1/s^2 and 1/s."""
+
+    def forward(self, q: torch.Tensor, qd: torch.Tensor) -> torch.Tensor:
+        v = -self.kp * wrap_angle(q - self.q_target) - self.kd * qd
+        tau = self.dynamics.inverse_dynamics(q, qd, v)
+        return torch.maximum(torch.minimum(tau, self.tau_max), -self.tau_max)
+
+
+def _baseline_policy(cls, cfg, kp: float, kd: float) -> TensorDictModule:
     from snake_rl.training.envs import make_base_env
 
     if cfg.env.get("q_target_range") is not None:
-        raise ValueError("pd_gravity_policy needs a fixed env.q_target (env.q_target_range must be null)")
+        raise ValueError(f"{cls.__name__} needs a fixed env.q_target (env.q_target_range must be null)")
     nominal = OmegaConf.create(OmegaConf.to_container(cfg, resolve=True))
     nominal.env.mass_scale_range, nominal.env.length_scale_range = [1.0, 1.0], [1.0, 1.0]
     env = make_base_env(nominal, 1, seed=0)
-    module = PDGravity(env.core.base_dynamics, cfg.env.q_target, env.action_spec_unbatched.high, kp, kd)
+    module = cls(env.core.base_dynamics, cfg.env.q_target, env.action_spec_unbatched.high, kp, kd)
     return TensorDictModule(module, in_keys=["q", "qd"], out_keys=["action"])
+
+
+def pd_gravity_policy(cfg, kp: float = PD_KP, kd: float = PD_KD) -> TensorDictModule:
+    """The PD + gravity baseline as a TorchRL policy for the env of ``cfg`` (nominal model, fixed ``q_target``)."""
+    return _baseline_policy(PDGravity, cfg, kp, kd)
+
+
+def computed_torque_policy(cfg, kp: float = CT_KP, kd: float = CT_KD) -> TensorDictModule:
+    """The computed-torque baseline (:class:`ComputedTorqueRegulator`) as a TorchRL policy."""
+    return _baseline_policy(ComputedTorqueRegulator, cfg, kp, kd)
 
 
 def evaluate_plant_conditions(actor, cfg, conditions: Optional[Sequence[PlantCondition]] = None,
                               n_starts: Optional[int] = None, baseline: bool = True,
                               device: torch.device | str = "cpu", start_seed: Optional[int] = None) -> list[dict]:
     """One row per (condition, controller): ``{"condition", "controller", **metrics}`` with the
-    ``snake_arm`` evaluator's metrics; ``controller`` is ``"learned"`` (the greedy ``actor``) or
-    ``"pd_gravity"`` (:func:`pd_gravity_policy`). ``conditions`` default: :func:`default_conditions`.
+    ``snake_arm`` evaluator's metrics; ``controller`` is ``"learned"`` (the greedy ``actor``),
+    ``"pd_gravity"`` (:func:`pd_gravity_policy`) or ``"computed_torque"`` (:func:`computed_torque_policy`;
+    both baselines know only the nominal model; ``baseline=False`` leaves them out). ``conditions`` default: :func:`default_conditions`.
     ``n_starts`` (default ``cfg.train.eval_envs``) random starts, the same for both controllers:
     the env's reset draws with generator seed ``start_seed`` (default: the run's evaluation seed,
     :func:`snake_rl.training.evaluation.eval_seed`), so runs of different seeds can be compared on
@@ -126,7 +151,9 @@ def evaluate_plant_conditions(actor, cfg, conditions: Optional[Sequence[PlantCon
     if cfg.env.kind != "snake_arm":
         raise ValueError(f"evaluate_plant_conditions needs a snake_arm run, got env.kind={cfg.env.kind!r}")
     conditions = default_conditions(cfg) if conditions is None else conditions
-    controllers = [("learned", actor)] + ([("pd_gravity", pd_gravity_policy(cfg))] if baseline else [])
+    controllers = [("learned", actor)]
+    if baseline:
+        controllers += [("pd_gravity", pd_gravity_policy(cfg)), ("computed_torque", computed_torque_policy(cfg))]
     rows = []
     for cond in conditions:
         c = cond.apply(cfg)
@@ -141,13 +168,13 @@ def evaluate_plant_conditions(actor, cfg, conditions: Optional[Sequence[PlantCon
 
 def plant_conditions_table(rows: Sequence[dict]) -> str:
     """A Markdown table of :func:`evaluate_plant_conditions`'s rows: one line per condition, the
-    learned controller beside the baseline."""
+    learned controller beside the baselines (episode reward, final |q| and |qd|; the rest in the JSON)."""
     by = {}
     for r in rows:
         by.setdefault(r["condition"], {})[r["controller"]] = r
-    ctrls = [c for c in ("learned", "pd_gravity") if any(c in v for v in by.values())]
+    ctrls = [c for c in ("learned", "pd_gravity", "computed_torque") if any(c in v for v in by.values())]
     cols = [("eval_reward", "episode reward", "{:.1f}"), ("final_q", "final abs(q) (rad)", "{:.3f}"),
-            ("final_qd", "final abs(qd) (rad/s)", "{:.3f}"), ("settled_frac", "settled", "{:.2f}")]
+            ("final_qd", "final abs(qd) (rad/s)", "{:.3f}")]
     head = ["condition"] + [f"{label}, {c}" for c in ctrls for _, label, _ in cols]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for cond, v in by.items():
