@@ -220,6 +220,10 @@ class TrainConfig:
     Updates start once the buffer holds ``warmup_frames`` transitions (at least a batch).
     ``eval_at`` lists episode counts at which the greedy actor is evaluated on ``eval_envs``
     random starts (0 = before training). ``checkpoint_every`` is in episodes (0 = only at the end).
+    ``keep_best``: after every evaluation whose score beats all earlier ones (the env kind's
+    score: ``eval_reward`` for ``snake_arm``, ``-mean_error`` for ``dataset_tracking``) the agent
+    is written atomically to ``checkpoints/best.pt`` (greedy policies fluctuate between evaluations,
+    so the last actor is not always the best one).
     ``offline=true`` (td3bc): no collector; an episode is ``updates_per_episode`` updates on the
     env kind's data set, followed by one greedy episode on ``num_envs`` envs for the reward.
     ``stop_after_episodes`` (tests): stop like a killed run after that many episodes, after the
@@ -234,6 +238,7 @@ class TrainConfig:
     eval_envs: int = 16
     eval_final: bool = True
     checkpoint_every: int = 100
+    keep_best: bool = True
     avg_window: int = 5
     stop_reward: Optional[float] = None
     offline: bool = False

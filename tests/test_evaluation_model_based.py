@@ -109,6 +109,12 @@ def test_cli_on_a_tiny_model_based_run(tmp_path):
     rows = json.loads(out.with_suffix(".json").read_text())
     assert [r["controller"] for r in rows] == ["learned", "pd_gravity", "computed_torque"]
     assert all(r["eval_reward"] < 0 for r in rows)
+    # the best evaluation's actor (train.keep_best): the run evaluated only its final actor, so
+    # best.pt and last.pt hold the same actor and give the same closed-loop row
+    best = main([str(run), "--conditions", "nominal", "--starts", "3", "--checkpoint", "best",
+                 "--out", str(tmp_path / "best.md")])
+    assert "(best checkpoint;" in best.read_text()
+    assert json.loads(best.with_suffix(".json").read_text())[0] == rows[0]
 
 
 def test_start_seed_gives_runs_of_different_seeds_the_same_starts():

@@ -51,6 +51,19 @@ def test_model_based_run_writes_all_outputs(tmp_path):
     assert ck["buffer"]["data"].shape[0] == summary["frames"]
     assert not glob.glob(str(tmp_path / "checkpoints" / "*.tmp*"))
     assert (tmp_path / "summary.json").exists() and summary["episodes"] == 6
+    # train.keep_best: best.pt holds the agent of the evaluation with the highest eval_reward
+    best = torch.load(tmp_path / "checkpoints" / "best.pt", weights_only=False)
+    top = max(ev, key=lambda r: r["eval_reward"])
+    assert best["episode"] == top["episode"] == summary["best_episode"]
+    assert best["metrics"]["eval_reward"] == pytest.approx(top["eval_reward"])
+    assert best["agent"]["n_updates"] <= ck["agent"]["n_updates"]
+
+
+def test_keep_best_false_writes_no_best_checkpoint(tmp_path):
+    cfg = compose(["+experiment=model_based", *TINY, "train.episodes=2", "train.eval_at=[0]",
+                   "train.keep_best=false", "train.plots=false"])
+    train(cfg, str(tmp_path))
+    assert (tmp_path / "checkpoints" / "last.pt").exists() and not (tmp_path / "checkpoints" / "best.pt").exists()
 
 
 def test_stop_reward_rule_stops_at_the_first_good_episode(tmp_path):
@@ -169,3 +182,12 @@ def test_stored_time_limit_transitions_bootstrap_from_the_true_successor(tmp_pat
     assert torch.allclose(last["next", "observation"], core.observation()["observation"], atol=1e-5)
     # the episode after the first one starts elsewhere: no reset state leaked into "next"
     assert not torch.allclose(last["next", "observation"][:2], second["observation"][:, 0], atol=1e-3)
+
+
+def test_eval_score_ranks_each_kind_by_its_metric():
+    from snake_rl.training.evaluation import eval_score
+
+    assert eval_score("snake_arm", {"eval_reward": -10.0}) > eval_score("snake_arm", {"eval_reward": -20.0})
+    assert eval_score("dataset_tracking", {"mean_error": 0.01}) > eval_score("dataset_tracking", {"mean_error": 0.02})
+    assert eval_score("snake_arm", {"eval_reward": float("nan")}) is None
+    assert eval_score("no_such_kind", {"eval_reward": 1.0}) is None

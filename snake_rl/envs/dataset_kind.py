@@ -218,7 +218,7 @@ def register() -> None:
     register_env_validator(KIND, validate_env_config)
     register_env(KIND, _factory, lambda env_cfg: int(env_cfg.samples_per_episode))
     register_offline_data(KIND, offline_transitions)
-    register_evaluator(KIND, dataset_evaluator)
+    register_evaluator(KIND, dataset_evaluator, score=("mean_error", False))
 
 
 register()

@@ -3,6 +3,8 @@
     python -m snake_rl.evaluation RUN_DIR [--duration S] [--rows heldout|train|all|0,3] [--conditions all|nominal] [--out FILE]
     python -m snake_rl.evaluation MODEL_BASED_RUN_DIR [--starts N] [--start-seed S] [--conditions all|nominal] [--out FILE]
 
+``--checkpoint best`` evaluates ``checkpoints/best.pt`` (``train.keep_best``) instead of ``last.pt``.
+
 Loads the run's actor (``RUN_DIR/checkpoints/last.pt``). For a data-driven run it loads the
 database, rebuilds the arm and the data-generating controller from the database's build config
 (:mod:`snake_rl.data.build`) and the desired paths (:func:`database_trajectories`), then runs
@@ -22,15 +24,22 @@ from pathlib import Path
 import torch
 
 
-def load_actor(run_dir: Path):
-    """``(actor, cfg, env)`` of a run: the trained actor and the env of its config (train split)."""
+def load_actor(run_dir: Path, which: str = "last"):
+    """``(actor, cfg, env)`` of a run: the trained actor (``which``: ``last`` = the run's last
+    checkpoint, ``best`` = ``train.keep_best``'s best evaluation) and the env of its config."""
     from omegaconf import OmegaConf
 
     from snake_rl.agents import Agent
     from snake_rl.envs.dataset_kind import make_dataset_env
     from snake_rl.training import checkpoint as ckpt
 
-    payload = ckpt.load(ckpt.checkpoint_path(str(run_dir)))
+    if which not in ("last", "best"):
+        raise ValueError(f"which must be 'last' or 'best', got {which!r}")
+    path = ckpt.checkpoint_path(str(run_dir)) if which == "last" else ckpt.best_checkpoint_path(str(run_dir))
+    if not Path(path).is_file():
+        raise SystemExit(f"no {which} checkpoint at {path}" + (" (train.keep_best was off, or the run had no "
+                                                                "scored evaluation)" if which == "best" else ""))
+    payload = ckpt.load(path)
     cfg = OmegaConf.create(payload["config"])
     if cfg.env.kind == "snake_arm":
         from snake_rl.training.envs import make_base_env
@@ -89,11 +98,13 @@ def main(argv=None) -> Path:
                    help="model-based runs: random starts per condition (default: the run's train.eval_envs)")
     p.add_argument("--start-seed", type=int, default=None,
                    help="model-based runs: seed of the random starts (default: the run's evaluation seed)")
+    p.add_argument("--checkpoint", default="last", choices=["last", "best"],
+                   help="the actor of checkpoints/last.pt (default) or of best.pt (train.keep_best)")
     p.add_argument("--threads", type=int, default=1)
     p.add_argument("--out", type=Path, default=None, help="Markdown file (default RUN_DIR/closed_loop.md; JSON beside it)")
     args = p.parse_args(argv)
     torch.set_num_threads(args.threads)
-    actor, cfg, env = load_actor(args.run_dir)
+    actor, cfg, env = load_actor(args.run_dir, args.checkpoint)
     if cfg.env.kind == "snake_arm":
         return _model_based(args, actor, cfg)
     db = cached_database(cfg.env)
@@ -114,7 +125,7 @@ def main(argv=None) -> Path:
         trajs, duration, build["control_dt"], build["sample_dt"], conditions=conditions,
         low=env.action_low, high=env.action_high)
     text = (f"Closed loop, {build['controller']} on rows {rows} ({', '.join(names[r] for r in rows)}; desired "
-            f"path: {', '.join(sources)}), {duration:g} s, corrector from `{args.run_dir}`\n\n"
+            f"path: {', '.join(sources)}), {duration:g} s, corrector from `{args.run_dir}` ({args.checkpoint} checkpoint)\n\n"
             + closed_loop_table(res) + "\n")
     return _write(args, text, res)
 
@@ -136,7 +147,7 @@ def _model_based(args, actor, cfg) -> Path:
     conditions = default_conditions(cfg) if args.conditions == "all" else default_conditions(cfg)[:1]
     rows = evaluate_plant_conditions(actor, cfg, conditions, n_starts=args.starts, start_seed=args.start_seed)
     n = args.starts or int(cfg.train.eval_envs)
-    text = (f"Closed loop, model-based run `{args.run_dir}` (env disturbance {cfg.env.disturbance}, starts in "
+    text = (f"Closed loop, model-based run `{args.run_dir}` ({args.checkpoint} checkpoint; env disturbance {cfg.env.disturbance}, starts in "
             f"{list(cfg.env.init_q_range)} rad in training): the greedy actor against PD + gravity compensation "
             f"(nominal model), {n} random starts per condition (seed {args.start_seed if args.start_seed is not None else 'of the run'}), {int(cfg.env.max_steps)} steps of {cfg.env.dt} s\n\n"
             + plant_conditions_table(rows) + "\n")

@@ -18,10 +18,16 @@ import torch
 
 CHECKPOINT_DIR = "checkpoints"
 CHECKPOINT_NAME = "last.pt"
+BEST_NAME = "best.pt"
 
 
 def checkpoint_path(run_dir: str) -> str:
     return os.path.join(run_dir, CHECKPOINT_DIR, CHECKPOINT_NAME)
+
+
+def best_checkpoint_path(run_dir: str) -> str:
+    """``RUN_DIR/checkpoints/best.pt`` (``train.keep_best``: the agent of the best evaluation)."""
+    return os.path.join(run_dir, CHECKPOINT_DIR, BEST_NAME)
 
 
 def save_atomic(obj, path: str) -> None:

@@ -17,6 +17,7 @@ a few diverging starts whose rewards are huge),
 from __future__ import annotations
 
 import inspect
+import math
 from typing import Callable, Dict, Optional
 
 import torch
@@ -30,11 +31,29 @@ _EVALUATORS: Dict[str, Evaluator] = {}
 EVAL_SEED_OFFSET = 1_000_003  # eval seed = cfg.seed + this: a stream apart from the training env's
 
 
-def register_evaluator(kind: str, fn: Evaluator) -> None:
+_SCORES: Dict[str, tuple[str, bool]] = {}
+
+
+def register_evaluator(kind: str, fn: Evaluator, score: Optional[tuple[str, bool]] = None) -> None:
     """Register the evaluator of env ``kind``: ``fn(actor, cfg, device, seed) -> dict``; an
     evaluator with ``episode`` / ``run_dir`` keywords also gets the training episode count and
-    the run directory (for its figures)."""
+    the run directory (for its figures). ``score`` = ``(metric key, higher_is_better)`` ranks
+    evaluations for ``train.keep_best`` (:func:`eval_score`)."""
     _EVALUATORS[kind] = fn
+    if score is not None:
+        _SCORES[kind] = (str(score[0]), bool(score[1]))
+
+
+def eval_score(kind: str, metrics: Dict[str, float]) -> Optional[float]:
+    """The evaluation's score (higher is better) for env ``kind``, or None (no score registered,
+    or the metric is missing or not finite)."""
+    if kind not in _SCORES:
+        return None
+    key, higher = _SCORES[kind]
+    v = metrics.get(key)
+    if v is None or not math.isfinite(float(v)):
+        return None
+    return float(v) if higher else -float(v)
 
 
 def eval_seed(cfg) -> int:
@@ -107,4 +126,4 @@ def _snake_arm_evaluator(actor, cfg, device: torch.device, seed: int) -> Dict[st
     }
 
 
-register_evaluator("snake_arm", _snake_arm_evaluator)
+register_evaluator("snake_arm", _snake_arm_evaluator, score=("eval_reward", True))

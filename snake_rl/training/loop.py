@@ -37,7 +37,7 @@ from snake_rl.agents import Agent
 from snake_rl.config import to_container, validate
 from snake_rl.training import checkpoint as ckpt
 from snake_rl.training.envs import episode_steps, generators, make_env, offline_data, sample_time
-from snake_rl.training.evaluation import evaluate, first_episode_mask
+from snake_rl.training.evaluation import eval_score, evaluate, first_episode_mask
 from snake_rl.training.logging import METRICS_COLUMNS, CsvTable, finish_logger, log_scalars, make_logger
 from snake_rl.training.plots import plot_training
 
@@ -75,6 +75,8 @@ class _State:
         self.wall_offset = 0.0
         self.stopped_by_reward = False
         self.wandb_id: Optional[str] = None
+        self.best_score: Optional[float] = None  # train.keep_best: the best evaluation so far
+        self.best_episode: Optional[int] = None
 
     def state_dict(self) -> dict:
         d = dict(vars(self))
@@ -196,6 +198,17 @@ class Trainer:
             st.evals_done.append(e)
         log_scalars(self.logger, metrics, step=st.episodes, prefix="eval/")
         self.last_eval = metrics
+        self._maybe_keep_best(metrics)
+
+    def _maybe_keep_best(self, metrics: dict) -> None:
+        """``train.keep_best``: the agent to ``checkpoints/best.pt`` when this evaluation is the best."""
+        st = self.state
+        score = eval_score(self.cfg.env.kind, metrics) if self.t.keep_best else None
+        if score is None or (st.best_score is not None and score <= st.best_score):
+            return
+        st.best_score, st.best_episode = score, st.episodes
+        ckpt.save_atomic({"agent": self.agent.state_dict(), "config": self.config_dict, "episode": st.episodes,
+                          "metrics": dict(metrics), "score": score}, ckpt.best_checkpoint_path(self.run_dir))
 
     def _due_checkpoint(self) -> bool:
         k = self.t.checkpoint_every
@@ -348,7 +361,7 @@ class Trainer:
             "updates": self.agent.n_updates, "stopped_by_reward": st.stopped_by_reward, "killed": killed,
             "resumed_from_episode": None if resumed is None else resumed["loop"]["episodes"],
             "final_average_reward": float(np.mean(st.rewards)) if st.rewards else NAN,
-            "last_eval": self.last_eval, "wall_time": self._wall(),
+            "last_eval": self.last_eval, "best_episode": st.best_episode, "wall_time": self._wall(),
         }
         if not killed:
             if t.plots:
