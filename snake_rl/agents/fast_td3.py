@@ -23,8 +23,7 @@ from __future__ import annotations
 import torch
 from torch.nn import functional as F
 
-from snake_rl.agents.fast_update import _LOSSES, FastDDPGUpdate, _linear_chain, _Nets, _relu_grad
-from snake_rl.agents.networks import PaperCritic
+from snake_rl.agents.fast_update import FastDDPGUpdate, _lin, _Nets, _relu_grad
 
 
 def _blinear(x: torch.Tensor, w: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
@@ -38,12 +37,9 @@ class _StackedCritics:
     """The K paper critics of a TD3 loss module: tensors with a leading critic dimension."""
 
     def __init__(self, params, obs_prefixes):
-        def lin(prefix):
-            return params.get(tuple(f"{prefix}.weight".split("."))), params.get(tuple(f"{prefix}.bias".split(".")))
-
-        self.obs = [lin(f"module.obs_path.{p}") for p in obs_prefixes]
-        self.action = lin("module.action_path")
-        self.head = lin("module.head.1")
+        self.obs = [_lin(params, f"module.obs_path.{p}") for p in obs_prefixes]
+        self.action = _lin(params, "module.action_path")
+        self.head = _lin(params, "module.head.1")
 
     def tensors(self) -> list[torch.Tensor]:
         return [t for wb in (*self.obs, self.action, self.head) for t in wb]
@@ -61,23 +57,11 @@ class FastTD3Update(FastDDPGUpdate):
     """The TD3 update of ``agent`` (``agent.name=td3``) in plain torch on its loss module's tensors.
     Call :meth:`rebind` after the loss module's tensors were replaced."""
 
-    def __init__(self, agent) -> None:  # noqa: D107 (FastDDPGUpdate's checks, TD3's fields)
-        cfg = agent.cfg
-        if cfg.name != "td3":
-            raise ValueError(f"FastTD3Update supports agent.name=td3 only, got {cfg.name!r}")
-        if cfg.loss_function not in _LOSSES:
-            raise ValueError(f"agent.loss_function must be one of {tuple(_LOSSES)}, got {cfg.loss_function!r}")
-        self.agent = agent
-        critic = agent.critic.module
-        if not isinstance(critic, PaperCritic):
-            raise ValueError(f"agent.fast_update needs the PaperCritic, got {type(critic).__name__}")
-        self._actor_prefixes = _linear_chain(agent.actor[0].module, "the actor MLP")
-        self._critic_prefixes = _linear_chain(critic.obs_path, "the critic observation path")
-        self.loss_kind = cfg.loss_function
-        self.loss_fn = _LOSSES[self.loss_kind]
-        self.gamma = float(cfg.gamma)
-        self.policy_noise, self.noise_clip = float(cfg.policy_noise), float(cfg.noise_clip)
-        self.rebind()
+    AGENT_NAME = "td3"
+
+    def __init__(self, agent) -> None:  # noqa: D107 (FastDDPGUpdate's checks, plus TD3's noise fields)
+        self.policy_noise, self.noise_clip = float(agent.cfg.policy_noise), float(agent.cfg.noise_clip)
+        super().__init__(agent)
 
     def rebind(self) -> None:
         loss = self.agent.loss

@@ -54,22 +54,26 @@ def _mlp(x: torch.Tensor, layers: list[tuple[torch.Tensor, torch.Tensor]]) -> to
     return F.linear(x, w, b)
 
 
+def _get(td, name: str) -> torch.Tensor:
+    """The tensor of dotted parameter ``name`` in a (TensorDictParams) parameter tree."""
+    return td.get(tuple(name.split(".")))
+
+
+def _lin(td, prefix: str) -> tuple[torch.Tensor, torch.Tensor]:
+    """(weight, bias) of the Linear layer at ``prefix``."""
+    return _get(td, prefix + ".weight"), _get(td, prefix + ".bias")
+
+
 class _Nets:
     """Parameter tensors of one (actor, critic) pair, taken from TensorDictParams by name."""
 
     def __init__(self, actor_params, critic_params, actor_prefixes, critic_obs_prefixes):
-        def get(td, name):
-            return td.get(tuple(name.split(".")))
-
-        def lin(td, prefix):
-            return get(td, prefix + ".weight"), get(td, prefix + ".bias")
-
-        self.actor = [lin(actor_params, f"module.0.module.{p}") for p in actor_prefixes]
-        self.low = get(actor_params, "module.1.action_low")
-        self.high = get(actor_params, "module.1.action_high")
-        self.critic_obs = [lin(critic_params, f"module.obs_path.{p}") for p in critic_obs_prefixes]
-        self.critic_action = lin(critic_params, "module.action_path")
-        self.critic_head = lin(critic_params, "module.head.1")
+        self.actor = [_lin(actor_params, f"module.0.module.{p}") for p in actor_prefixes]
+        self.low = _get(actor_params, "module.1.action_low")
+        self.high = _get(actor_params, "module.1.action_high")
+        self.critic_obs = [_lin(critic_params, f"module.obs_path.{p}") for p in critic_obs_prefixes]
+        self.critic_action = _lin(critic_params, "module.action_path")
+        self.critic_head = _lin(critic_params, "module.head.1")
 
     def act(self, obs: torch.Tensor) -> torch.Tensor:
         t = _mlp(obs, self.actor).tanh()
@@ -91,9 +95,11 @@ class FastDDPGUpdate:
     in plain torch on its loss module's tensors. Call :meth:`rebind` after the loss module's
     tensors were replaced (``Agent.load_state_dict`` does)."""
 
+    AGENT_NAME = "ddpg"  # the agent.name this update implements (FastTD3Update: "td3")
+
     def __init__(self, agent) -> None:
-        if not agent.is_ddpg:
-            raise ValueError(f"agent.fast_update supports agent.name=ddpg only, got {agent.cfg.name!r}")
+        if agent.cfg.name != self.AGENT_NAME:
+            raise ValueError(f"{type(self).__name__} supports agent.name={self.AGENT_NAME} only, got {agent.cfg.name!r}")
         if agent.cfg.loss_function not in _LOSSES:
             raise ValueError(f"agent.loss_function must be one of {tuple(_LOSSES)}, got {agent.cfg.loss_function!r}")
         self.agent = agent
