@@ -21,20 +21,20 @@ import torch
 
 from snake_rl.envs.config import SnakeArmConfig
 from snake_rl.envs.core import SnakeArmCore, wrap_angle
-
-KP = 8.0  # N m / rad, hand-tuned (see docs/results.md, "Model-based")
-KD = 1.5  # N m s / rad
+from snake_rl.evaluation.model_based import PD_KD as KD
+from snake_rl.evaluation.model_based import PD_KP as KP  # N m / rad, N m s / rad: docs/results.md, "Model-based"
+from snake_rl.evaluation.model_based import PDGravity
 
 
 def pd_gravity_episode(core: SnakeArmCore, kp: float, kd: float) -> dict[str, torch.Tensor]:
-    """Run one episode on every row of ``core`` (already reset); returns per-row reward sums,
-    diverged flags and final wrapped |q - q_target|."""
+    """Run one episode on every row of ``core`` (already reset) under
+    :class:`~snake_rl.evaluation.model_based.PDGravity` with the plant's own model; returns
+    per-row reward sums, diverged flags and final wrapped |q - q_target|."""
+    pd = PDGravity(core.dynamics, core.q_target, core.tau_max, kp, kd)
     total = torch.zeros(core.batch, dtype=core.dtype)
     diverged = torch.zeros(core.batch, dtype=torch.bool)
     for _ in range(core.config.max_steps):
-        err = wrap_angle(core.q - core.q_target)
-        tau = core.dynamics.gravity(core.q) - kp * err - kd * core.qd
-        out = core.step(tau)
+        out = core.step(pd(core.q, core.qd))
         alive = ~diverged
         total = total + torch.where(alive, out["reward"], torch.zeros_like(total))
         diverged = diverged | out["terminated"]

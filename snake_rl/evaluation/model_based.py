@@ -22,9 +22,10 @@ from tensordict.nn import TensorDictModule
 from torch import nn
 
 from snake_rl.envs.core import wrap_angle
+from snake_rl.evaluation.closed_loop import Condition
 
-#: The baseline's gains (N m / rad, N m s / rad): ``scripts/model_based_baseline.py``'s hand-tuned
-#: values for the geared-joint arm of ``conf/env/snake_arm.yaml`` (docs/results.md, "Model-based").
+#: The PD + gravity baseline's gains (N m / rad, N m s / rad), hand-tuned for the geared-joint arm
+#: of ``conf/env/snake_arm.yaml`` (docs/results.md, "Model-based"); ``scripts/model_based_baseline.py`` uses them too.
 PD_KP, PD_KD = 8.0, 1.5
 #: The computed-torque baseline's gains (1/s^2, 1/s): critically damped at 5 rad/s, the best
 #: episode reward of kp in {4, 9, 16, 25, 49, 100} x damping ratio {0.7, 1} on 64 nominal starts
@@ -33,23 +34,18 @@ CT_KP, CT_KD = 25.0, 10.0
 
 
 @dataclass(frozen=True)
-class PlantCondition:
-    """One evaluation condition: every env of the evaluation gets link masses times ``mass_scale``
-    and lengths times ``length_scale``; ``disturbance`` / ``disturbance_scale`` replace the run's
-    own (None: keep them); ``init_q`` (rad) replaces the start range by [-init_q, init_q]."""
+class PlantCondition(Condition):
+    """One evaluation condition: the data-driven closed loop's :class:`Condition` (every env of the
+    evaluation gets link masses times ``mass_scale`` and lengths times ``length_scale``, checked
+    > 0 there), plus ``disturbance`` / ``disturbance_scale`` replacing the run's own (None: keep
+    them) and ``init_q`` (rad) replacing the start range by [-init_q, init_q]."""
 
-    name: str
-    mass_scale: float = 1.0
-    length_scale: float = 1.0
     disturbance: Optional[str] = None
     disturbance_scale: Optional[float] = None
     init_q: Optional[float] = None
 
     def __post_init__(self) -> None:
-        for field in ("mass_scale", "length_scale"):
-            v = getattr(self, field)
-            if not (isinstance(v, (int, float)) and v > 0):
-                raise ValueError(f"PlantCondition.{field} must be a number > 0, got {v!r}")
+        super().__post_init__()
         if self.init_q is not None and not self.init_q > 0:
             raise ValueError(f"PlantCondition.init_q must be > 0 rad, got {self.init_q!r}")
 
@@ -92,10 +88,12 @@ class PDGravity(nn.Module):
     """``tau = clip(G_nominal(q) - kp wrap(q - q_target) - kd qd, +-tau_max)``: PD with the nominal
     model's gravity torque (``dynamics``), reading the env's ``q`` and ``qd`` entries."""
 
-    def __init__(self, dynamics, q_target: float, tau_max: torch.Tensor, kp: float = PD_KP, kd: float = PD_KD) -> None:
+    def __init__(self, dynamics, q_target, tau_max: torch.Tensor, kp: float = PD_KP, kd: float = PD_KD) -> None:
         super().__init__()
-        self.dynamics, self.q_target, self.kp, self.kd = dynamics, float(q_target), float(kp), float(kd)
+        self.dynamics, self.kp, self.kd = dynamics, float(kp), float(kd)
         self.register_buffer("tau_max", torch.as_tensor(tau_max).clone())
+        # a float, per-coordinate values or per-row targets (broadcast against q)
+        self.register_buffer("q_target", torch.as_tensor(q_target, dtype=self.tau_max.dtype).clone())
 
     def forward(self, q: torch.Tensor, qd: torch.Tensor) -> torch.Tensor:
         tau = self.dynamics.gravity(q) - self.kp * wrap_angle(q - self.q_target) - self.kd * qd
@@ -118,9 +116,7 @@ def _baseline_policy(cls, cfg, kp: float, kd: float) -> TensorDictModule:
 
     if cfg.env.get("q_target_range") is not None:
         raise ValueError(f"{cls.__name__} needs a fixed env.q_target (env.q_target_range must be null)")
-    nominal = OmegaConf.create(OmegaConf.to_container(cfg, resolve=True))
-    nominal.env.mass_scale_range, nominal.env.length_scale_range = [1.0, 1.0], [1.0, 1.0]
-    env = make_base_env(nominal, 1, seed=0)
+    env = make_base_env(PlantCondition("nominal").apply(cfg), 1, seed=0)
     module = cls(env.core.base_dynamics, cfg.env.q_target, env.action_spec_unbatched.high, kp, kd)
     return TensorDictModule(module, in_keys=["q", "qd"], out_keys=["action"])
 
