@@ -17,13 +17,7 @@ from snake_rl.training.envs import make_env
 TORQUE = Bounded(-5.0, 5.0, shape=(4,))
 
 
-@pytest.fixture(autouse=True)
-def _one_torch_thread():
-    """Small networks on a shared 2-core machine: one intra-op thread is faster and steadier."""
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")  # tests/conftest.py
 
 
 def test_actor_layers_match_paper():

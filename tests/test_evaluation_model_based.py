@@ -16,12 +16,7 @@ from snake_rl.training.evaluation import evaluate
 SHORT = ["+experiment=model_based", "env.max_steps=60", "train.eval_envs=4"]
 
 
-@pytest.fixture(autouse=True)
-def _one_torch_thread():
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")  # tests/conftest.py
 
 
 def test_condition_applies_to_the_env_config_and_checks_its_fields():

@@ -16,12 +16,7 @@ from snake_rl.config import compose, validate
 TORQUE = Bounded(-5.0, 5.0, shape=(4,))
 
 
-@pytest.fixture(autouse=True)
-def _one_torch_thread():
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")  # tests/conftest.py
 
 
 def _params(seed):

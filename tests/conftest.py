@@ -1,0 +1,14 @@
+"""Shared fixtures."""
+
+import pytest
+import torch
+
+
+@pytest.fixture
+def one_torch_thread():
+    """Small networks on a shared 2-core machine: one intra-op thread is faster and steadier.
+    Test modules opt in with ``pytestmark = pytest.mark.usefixtures("one_torch_thread")``."""
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(n)
