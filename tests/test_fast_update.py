@@ -209,3 +209,24 @@ def test_fast_td3_hand_written_critic_gradients_match_autograd(loss_function):
 
 def test_td3bc_keeps_the_torchrl_loss():
     assert Agent(validate(compose(["agent=td3bc"])), 8, TORQUE, dt=0.05).fast is None
+
+
+@pytest.mark.parametrize("adam_impl", ["foreach", "loop"])
+def test_fast_update_with_a_non_fused_adam_steps_through_grad(adam_impl):
+    """Without fused Adam the fast path hands its gradients to opt.step() through .grad (and
+    clip_grad_norm_): still the TorchRL-loss path's parameters after several updates."""
+    cfg = validate(compose(["agent.grad_clip=0.5", "agent.reward_scale=0.1"]))
+    agents = []
+    for fast in (False, True):
+        torch.manual_seed(4)
+        agents.append(Agent(cfg, 8, TORQUE, dt=0.05, fast_update=fast, adam_impl=adam_impl))
+    ref, fast = agents
+    assert fast.fast is not None and fast._direct is None
+    g = torch.Generator().manual_seed(7)
+    start = _flat(ref)
+    for _ in range(5):
+        batch = _batch(g)
+        ref.update(batch)
+        fast.update(batch)
+    assert not torch.allclose(start, _flat(ref))  # the updates moved the parameters
+    assert torch.allclose(_flat(ref), _flat(fast), rtol=0, atol=1e-6)

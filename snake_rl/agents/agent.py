@@ -167,15 +167,13 @@ class Agent:
     def update(self, batch: TensorDictBase) -> dict[str, float]:
         """One gradient update on ``batch``; returns the losses (actor loss of the last actor step)."""
         batch = batch.to(self.device)
-        if self._direct is not None:
+        if self.fast is not None:
             nxt = batch.get("next")
             return self.update_tensors(batch.get("observation"), batch.get("action"), nxt.get("reward"),
                                        nxt.get("observation"), nxt.get("terminated"))
         if self.cfg.reward_scale != 1.0:
             batch = batch.clone(False)
             batch.set(("next", "reward"), batch.get(("next", "reward")) * self.cfg.reward_scale)
-        if self.fast is not None:
-            return self._fast_update(batch)
         critic_loss = self._critic_loss(batch)
         self._step(self.critic_opt, critic_loss)
         self.last_losses["loss_critic"] = float(critic_loss.detach())
@@ -187,42 +185,35 @@ class Agent:
             self.last_losses["loss_actor"] = float(actor_loss.detach())
         return dict(self.last_losses)
 
-    def _fast_update(self, batch: TensorDictBase) -> dict[str, float]:
-        f, nxt = self.fast, batch.get("next")
-        obs = batch.get("observation")
-        self.critic_opt.zero_grad(set_to_none=True)
-        critic_loss = f.critic_grads(obs, batch.get("action"), nxt.get("reward"), nxt.get("observation"),
-                                     nxt.get("terminated"))
-        self._apply(self.critic_opt)
-        self.last_losses["loss_critic"] = float(critic_loss.detach())
-        self.n_updates += 1
-        if self.n_updates % self.cfg.policy_delay == 0:
-            self.actor_opt.zero_grad(set_to_none=True)
-            actor_loss = f.actor_grads(obs)
-            self._apply(self.actor_opt)
-            f.soft_update()
-            self.last_losses["loss_actor"] = float(actor_loss.detach())
-        return dict(self.last_losses)
+    def _apply_grads(self, which: int, grads: list[torch.Tensor]) -> None:
+        """Clip and apply the fast path's gradient list to the critic (``which`` 0) or the actor (1):
+        straight into fused Adam (:class:`DirectFusedAdam`), or through ``.grad`` and ``opt.step()``."""
+        if self._direct is not None:
+            self._clip(grads)
+            self._direct[which].step(grads)
+            return
+        params = self.fast.critic_params if which == 0 else self.fast.actor_params
+        for p, g in zip(params, grads):
+            p.grad = g
+        self._apply(self.critic_opt if which == 0 else self.actor_opt)
 
     def update_tensors(self, obs: torch.Tensor, action: torch.Tensor, reward: torch.Tensor,
                        next_obs: torch.Tensor, terminated: torch.Tensor) -> dict[str, float]:
         """:meth:`update` on a batch given as tensors (``reward`` unscaled, ``terminated`` bool,
-        shapes (n, obs), (n, action), (n, 1), (n, obs), (n, 1)). Fast DDPG / TD3 path with fused Adam only
+        shapes (n, obs), (n, action), (n, 1), (n, obs), (n, 1)). Fast DDPG / TD3 path only
         (``ValueError`` otherwise): the training loop feeds it slices of one large replay sample."""
-        if self._direct is None:
-            raise ValueError("Agent.update_tensors needs agent.name=ddpg or td3 with fast_update and adam_impl='fused'")
-        f, (critic_adam, actor_adam) = self.fast, self._direct
+        if self.fast is None:
+            raise ValueError("Agent.update_tensors needs agent.name=ddpg or td3 with fast_update")
+        f = self.fast
         if self.cfg.reward_scale != 1.0:
             reward = reward * self.cfg.reward_scale
         critic_loss, grads = f.critic_grad_list(obs, action, reward, next_obs, terminated)
-        self._clip(grads)
-        critic_adam.step(grads)
+        self._apply_grads(0, grads)
         self.last_losses["loss_critic"] = critic_loss.item()
         self.n_updates += 1
         if self.n_updates % self.cfg.policy_delay == 0:
             actor_loss, grads = f.actor_grad_list(obs)
-            self._clip(grads)
-            actor_adam.step(grads)
+            self._apply_grads(1, grads)
             f.soft_update()
             self.last_losses["loss_actor"] = actor_loss.item()
         return dict(self.last_losses)
@@ -251,7 +242,7 @@ class Agent:
             with warnings.catch_warnings():  # the buffer's own batch_size differs on purpose here
                 warnings.filterwarnings("ignore", message="Got conflicting batch_sizes")
                 big = rb.sample(k * bs).to(self.device)
-            if self._direct is not None:
+            if self.fast is not None:
                 nxt = big.get("next")
                 tensors = (big.get("observation"), big.get("action"), nxt.get("reward"), nxt.get("observation"),
                            nxt.get("terminated"))
