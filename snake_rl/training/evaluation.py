@@ -32,6 +32,7 @@ EVAL_SEED_OFFSET = 1_000_003  # eval seed = cfg.seed + this: a stream apart from
 
 
 _SCORES: Dict[str, tuple[str, bool]] = {}
+_KEYWORDS: Dict[str, set] = {}  # the optional keywords (episode, run_dir) each evaluator takes
 
 
 def register_evaluator(kind: str, fn: Evaluator, score: Optional[tuple[str, bool]] = None) -> None:
@@ -40,6 +41,7 @@ def register_evaluator(kind: str, fn: Evaluator, score: Optional[tuple[str, bool
     the run directory (for its figures). ``score`` = ``(metric key, higher_is_better)`` ranks
     evaluations for ``train.keep_best`` (:func:`eval_score`)."""
     _EVALUATORS[kind] = fn
+    _KEYWORDS[kind] = {k for k in ("episode", "run_dir") if k in inspect.signature(fn).parameters}
     if score is not None:
         _SCORES[kind] = (str(score[0]), bool(score[1]))
 
@@ -68,10 +70,8 @@ def evaluate(actor, cfg, device: torch.device | str = "cpu", episode: Optional[i
     kind = cfg.env.kind
     if kind not in _EVALUATORS:
         raise ValueError(f"no evaluator registered for env.kind {kind!r}; registered: {sorted(_EVALUATORS)}")
-    fn = _EVALUATORS[kind]
-    params = inspect.signature(fn).parameters
-    kwargs = {k: v for k, v in (("episode", episode), ("run_dir", run_dir)) if v is not None and k in params}
-    return fn(actor, cfg, torch.device(device), eval_seed(cfg), **kwargs)
+    kwargs = {k: v for k, v in (("episode", episode), ("run_dir", run_dir)) if v is not None and k in _KEYWORDS[kind]}
+    return _EVALUATORS[kind](actor, cfg, torch.device(device), eval_seed(cfg), **kwargs)
 
 
 @torch.no_grad()
