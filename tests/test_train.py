@@ -48,7 +48,7 @@ def test_model_based_run_writes_all_outputs(tmp_path):
         assert (tmp_path / name).stat().st_size > 1000
     ck = torch.load(tmp_path / "checkpoints" / "last.pt", weights_only=False)
     assert ck["loop"]["episodes"] == 6 and ck["agent"]["n_updates"] == summary["updates"] > 0
-    assert ck["buffer"]["data"].shape[0] == summary["frames"]
+    assert ck["buffer"]["size"] == ck["buffer"]["data"]["observation"].shape[0] == summary["frames"]
     assert not glob.glob(str(tmp_path / "checkpoints" / "*.tmp*"))
     assert (tmp_path / "summary.json").exists() and summary["episodes"] == 6
     # train.keep_best: best.pt holds the agent of the evaluation with the highest eval_reward

@@ -126,11 +126,8 @@ class Trainer:
         resumed = None
         if cfg.resume:
             if os.path.exists(self.ckpt_path):
-                resumed = ckpt.load(self.ckpt_path)
-                changed = _config_changes(resumed.get("config", {}), to_container(cfg))
-                if changed:
-                    warnings.warn(f"resume=true with a config that differs from the checkpoint's in {changed}: "
-                                  "the run will not match an uninterrupted one")
+                resumed = ckpt.load(self.ckpt_path, kind="last")
+                ckpt.check_resume(resumed, to_container(cfg), self.agent, self.ckpt_path)
                 self._restore(resumed)
             else:
                 warnings.warn(f"resume=true but no checkpoint at {self.ckpt_path}: starting from scratch")
@@ -168,14 +165,9 @@ class Trainer:
         self.state.last_ckpt_episode = self.state.episodes
         loop = self.state.state_dict()
         loop["wall_offset"] = self._wall()  # a resumed run's clock continues from here
-        payload = {
-            "agent": self.agent.state_dict(),
-            "buffer": None if self.t.offline else ckpt.buffer_state(self.rb),
-            "rng": ckpt.rng_state(generators(self.env)),
-            "loop": loop,
-            "config": self.config_dict,
-        }
-        ckpt.save_atomic(payload, self.ckpt_path)
+        ckpt.save(self.ckpt_path, "last", self.config_dict, self.agent,
+                  buffer=None if self.t.offline else ckpt.buffer_state(self.rb),
+                  rng=ckpt.rng_state(generators(self.env)), loop=loop)
 
     def _wall(self) -> float:
         return self.state.wall_offset + (time.time() - self.t0)
@@ -207,8 +199,8 @@ class Trainer:
         if score is None or (st.best_score is not None and score <= st.best_score):
             return
         st.best_score, st.best_episode = score, st.episodes
-        ckpt.save_atomic({"agent": self.agent.state_dict(), "config": self.config_dict, "episode": st.episodes,
-                          "metrics": dict(metrics), "score": score}, ckpt.best_checkpoint_path(self.run_dir))
+        ckpt.save(ckpt.best_checkpoint_path(self.run_dir), "best", self.config_dict, self.agent,
+                  episode=st.episodes, metrics=dict(metrics), score=score)
 
     def _due_checkpoint(self) -> bool:
         k = self.t.checkpoint_every
@@ -369,24 +361,6 @@ class Trainer:
             with open(os.path.join(self.run_dir, "summary.json"), "w") as fh:
                 json.dump(_jsonable(summary), fh, indent=2)
         return summary
-
-
-RESUME_FREE_KEYS = ("resume", "train.stop_after_episodes", "train.progress", "train.episodes")
-
-
-def _config_changes(old: dict, new: dict, prefix: str = "") -> list[str]:
-    """Keys whose values differ between two config dicts (ignoring RESUME_FREE_KEYS)."""
-    out = []
-    for key in sorted(set(old) | set(new)):
-        full = f"{prefix}{key}"
-        if full in RESUME_FREE_KEYS:
-            continue
-        a, b = old.get(key), new.get(key)
-        if isinstance(a, dict) and isinstance(b, dict):
-            out += _config_changes(a, b, f"{full}.")
-        elif a != b:
-            out.append(full)
-    return out
 
 
 def _jsonable(obj):
