@@ -39,7 +39,7 @@ KINDS = {"last": ("agent", "config", "arch", "buffer", "rng", "loop"),
 RESUME_FREE_KEYS = ("resume", "train.stop_after_episodes", "train.progress", "train.episodes")
 #: How many differing fields a mismatch message lists before "and N more".
 MAX_LISTED = 8
-_LEAVES = (str, int, float, bool, type(None), torch.Tensor, torch.Size, torch.dtype, torch.device)
+_LEAVES = (str, int, float, bool, type(None), torch.Size, torch.dtype, torch.device)
 
 
 class CheckpointError(ValueError):
@@ -64,10 +64,10 @@ def to_plain(obj: Any, where: str = "checkpoint") -> Any:
     """``obj`` with NumPy scalars and arrays turned into Python numbers and tensors; a TypeError
     naming the key path for anything else that is not a tensor, number, string, None, list,
     tuple or dict (what ``weights_only=True`` reads back)."""
-    if isinstance(obj, _LEAVES):
-        return obj
     if isinstance(obj, np.generic):
         return obj.item()
+    if type(obj) in _LEAVES or isinstance(obj, torch.Tensor):  # exact types: a subclass pickles as itself
+        return obj
     if isinstance(obj, np.ndarray):
         return torch.from_numpy(np.ascontiguousarray(obj))
     if isinstance(obj, dict):
@@ -163,7 +163,7 @@ def load(path: str, kind: Optional[str] = None) -> dict:
     try:
         payload = torch.load(path, map_location="cpu", weights_only=True)
     except pickle.UnpicklingError as exc:
-        reason = next((ln.strip() for ln in str(exc).splitlines() if "WeightsUnpickler error" in ln), "")
+        reason = next((ln.strip().rstrip(".") for ln in str(exc).splitlines() if "GLOBAL" in ln or "Unpickler error" in ln), "")
         raise CheckpointError(
             path, "contains objects other than tensors and plain data and was refused" + (f" ({reason})" if reason else ""),
             "It was not written by this snake_rl (checkpoint format 2) or was tampered with; loading it with "
