@@ -12,16 +12,24 @@ seconds it
 3. turns ``x_set``, ``xd_set`` into joint references with a
    :class:`~snake_rl.kinematics.ReferenceTracker` (warm-started DLS IK with a null-space pull
    towards the start posture), so the joint references follow the set-point;
-4. calls ``controller(state, reference)`` and integrates ``dyn.step`` (the plant's integrator,
-   RK4 by default) over ``control_dt`` with the torque held, plus ``tau_dist``.
+4. calls ``controller(state, reference)`` and steps the plant over ``control_dt`` with the torque
+   held, plus ``tau_dist``.
+
+The plant: without ``plant``, ``dyn`` is both the controller's world and the robot (the ideal
+plant: the controller reads the true joint state, ``dyn.step`` integrates). With a
+:class:`~snake_rl.controllers.plant.Plant`, ``dyn`` is the NOMINAL model (the IK, the reach check
+and the start posture use it) and the robot is the plant: the controller's ``state`` holds only
+its joint readings (motor-side encoders with zero offsets, quantised, delayed, finite-difference
+velocity) and ``x_meas`` is its tracker's tip.
 
 It records at every ``sample_dt`` (t_k = k sample_dt, k = 0 .. duration / sample_dt, so
 ``T = duration / sample_dt + 1`` samples including both ends): ``t``, ``x_des``, ``x_set``,
-``x_tip`` (true tip), ``x_meas`` (tip plus Gaussian sensor noise of std ``sensor_noise`` metres;
-the controller itself reads the true joint state), ``q``, ``qd``, ``q_ref``, ``torque`` (the
-saturated controller output applied from t_k on, without the disturbance). The start state is
-at rest on the IK solution of each row's first point (so the tip error starts near zero)
-unless ``q0`` is given.
+``x_tip`` (true tip), ``x_meas`` (the plant's tracker reading, plus Gaussian noise of std
+``sensor_noise`` metres), ``q``, ``qd`` (the plant's newest joint reading and velocity: the true
+state on the ideal plant), ``q_link`` (the true link angles), ``q_ref``, ``torque`` (the
+controller's saturated output applied from t_k on, without the disturbance). The start state is
+at rest where the joint readings equal the IK solution of each row's first point (so the tip
+error starts near zero on the ideal plant) unless ``q0`` is given.
 """
 
 from __future__ import annotations
@@ -32,6 +40,7 @@ from typing import Callable, Optional, Sequence, Union
 import torch
 from tensordict import TensorDict
 
+from snake_rl.controllers.plant import Plant
 from snake_rl.kinematics import ReferenceTracker, solve_ik
 from snake_rl.trajectories import DEFAULT_REACH_MARGIN, Trajectory
 
@@ -82,11 +91,12 @@ def closed_loop(
     setpoint_hold: str = "offset",
     tracker_kw: Optional[dict] = None,
     reach_margin: Optional[float] = DEFAULT_REACH_MARGIN,
+    plant: Optional[Plant] = None,
 ) -> TensorDict:
     """Simulate B closed loops (module docstring); returns a TensorDict of batch shape (B, T).
 
     Args:
-        dyn: plant ``SnakeDynamics`` (may be ``scaled`` per row).
+        dyn: the ``SnakeDynamics`` of the IK (may be ``scaled`` per row); also the robot without ``plant``.
         controller: a :class:`~snake_rl.controllers.base.Controller` with ``dt == control_dt``.
         trajectories: a Trajectory (a single one is repeated ``batch_size`` times, default 1)
             or a sequence of B of them.
@@ -99,6 +109,7 @@ def closed_loop(
         setpoint_hold: ``"offset"`` or ``"value"`` (module docstring).
         tracker_kw: keyword arguments of :class:`~snake_rl.kinematics.ReferenceTracker`.
         reach_margin: check every Trajectory against ``reach_margin * reach`` first (None: skip).
+        plant: the robot (:class:`~snake_rl.controllers.plant.Plant`, built on ``dyn.params``); None: ``dyn``.
     """
     if getattr(controller, "dt", None) is None or abs(controller.dt - control_dt) > 1e-12:
         raise ValueError(f"controller.dt ({getattr(controller, 'dt', None)}) must equal control_dt ({control_dt})")
@@ -118,13 +129,17 @@ def closed_loop(
     X, XD = X.to(**kw), XD.to(**kw)
     B, nd = X.shape[0], dyn.n_dof
 
+    if plant is None:
+        plant = Plant.around(dyn)
+    elif plant.n_dof != nd:
+        raise ValueError(f"plant has {plant.n_dof} coordinates, the model {nd}")
     if q0 is None:
-        q = solve_ik(dyn, X[:, 0]).q
+        q_read = solve_ik(dyn, X[:, 0]).q
     else:
-        q = torch.as_tensor(q0, **kw).expand(B, nd).clone()
-    qd = torch.zeros_like(q)
+        q_read = torch.as_tensor(q0, **kw).expand(B, nd).clone()
+    plant.reset(q_read, control_dt)
     tracker = ReferenceTracker(dyn, control_dt, **(tracker_kw or {}))
-    tracker.reset(q)
+    tracker.reset(q_read)
     controller.reset(B)
     if callable(tau_dist):
         dist_fn = tau_dist
@@ -134,7 +149,7 @@ def closed_loop(
         dist_fn = lambda t, q_, qd_: d  # noqa: E731
 
     names3 = ("x_des", "x_set", "x_tip", "x_meas")
-    namesq = ("q", "qd", "q_ref", "torque")
+    namesq = ("q", "qd", "q_link", "q_ref", "torque")
     rec = {k: [] for k in names3 + namesq}
     held = torch.zeros(B, 3, **kw)  # offset (or value) of the set-point
     steps = range(n_ctrl + 1)
@@ -147,10 +162,10 @@ def closed_loop(
         x_des, xd_des = X[:, k], XD[:, k]
         sample = k % every == 0
         if sample:
-            x_tip = dyn.tip_position(q)
-            x_meas = x_tip
+            x_tip = plant.tip_position()
+            x_meas = plant.measure_tip(generator)
             if sensor_noise:
-                x_meas = x_tip + sensor_noise * torch.randn(x_tip.shape, generator=generator, **kw)
+                x_meas = x_meas + sensor_noise * torch.randn(x_tip.shape, generator=generator, **kw)
             if setpoint_fn is not None:
                 x_new = torch.as_tensor(setpoint_fn(t, x_meas, x_des), **kw)
                 if x_new.shape != (B, 3):
@@ -163,15 +178,17 @@ def closed_loop(
         else:
             x_set, xd_set = held, torch.zeros_like(xd_des)
         q_ref, qd_ref, qdd_ref = tracker.update(x_set, xd_set)
-        state = {"q": q, "qd": qd, "t": torch.full((B,), t, **kw)}
+        q_c, qd_c = plant.controller_state()
+        state = {"q": q_c, "qd": qd_c, "t": torch.full((B,), t, **kw)}
         reference = {"q_ref": q_ref, "qd_ref": qd_ref, "qdd_ref": qdd_ref, "x_ref": x_set, "xd_ref": xd_set}
         tau = controller(state, reference)
         if sample:
-            for name, val in zip(names3 + namesq, (x_des, x_set, x_tip, x_meas, q, qd, q_ref, tau)):
+            q_r, qd_r = plant.reading()
+            for name, val in zip(names3 + namesq, (x_des, x_set, x_tip, x_meas, q_r, qd_r, plant.q_link, q_ref, tau)):
                 rec[name].append(val)
         if k < n_ctrl:
-            q, qd = dyn.step(q, qd, tau + dist_fn(t, q, qd), control_dt)
-            bad = ~(torch.isfinite(q).all(-1) & torch.isfinite(qd).all(-1))
+            plant.step(tau, dist_fn(t, plant.q, plant.qd))
+            bad = ~(torch.isfinite(plant.q).all(-1) & torch.isfinite(plant.qd).all(-1))
             if bool(bad.any()):
                 raise FloatingPointError(f"closed loop diverged at t = {t:.3f} s: non-finite joint state in batch rows "
                                          f"{bad.nonzero().flatten().tolist()}")
