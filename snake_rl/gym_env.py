@@ -17,7 +17,14 @@ Spaces (float32 ``Box``): observation = concat(q, qd, extras) (8 values for 2 li
 joint torques in [-tau_max, tau_max] (clipped again inside). ``info`` holds ``reward_q``,
 ``reward_qd``, ``reward_tau``, ``disturbance`` and ``diverged``. ``reset(options={"q": ...,
 "qd": ..., "q_target": ...})`` starts from a given state. The transition, reward and
-disturbance are those of :class:`~snake_rl.envs.core.SnakeArmCore` (batch 1), as in ``SnakeEnv``.
+disturbance are those of :class:`~snake_rl.envs.core.SnakeArmCore`, as in ``SnakeEnv``.
+
+Backends (``backend=``): ``"numpy"``: the 2-link arm in Python floats with the closed-form float64
+dynamics (:class:`~snake_rl.envs.gym_numpy.NumpyArmTask`, random draws from ``np_random``);
+``"torch"``: ``SnakeArmCore`` with batch 1 (any ``n_links``, ``dtype`` float32 or float64, the
+torch generator seeded from ``np_random``); ``"auto"`` (default): numpy for 2 links, else torch.
+``gym.make_vec(ENV_ID, num_envs=N, vectorization_mode="vector_entry_point")`` gives the batched
+torch env :class:`~snake_rl.envs.gym_vector.SnakeArmVectorEnv`.
 """
 
 from __future__ import annotations
@@ -30,8 +37,11 @@ import torch
 
 from snake_rl.envs.config import SnakeArmConfig
 from snake_rl.envs.core import SnakeArmCore
+from snake_rl.envs.gym_numpy import NumpyArmTask
+from snake_rl.dynamics.numpy_arm import N_LINKS as NUMPY_N_LINKS
 
 ENV_ID = "snake_rl/SnakeArm-v0"  # registered in snake_rl/__init__.py with max_episode_steps=200
+BACKENDS = ("auto", "numpy", "torch")
 
 
 class SnakeArmEnv(gym.Env):
@@ -39,26 +49,43 @@ class SnakeArmEnv(gym.Env):
 
     Args:
         render_mode: only ``None`` (no rendering).
-        dtype: ``"float32"`` (default) or ``"float64"``: the precision of the simulation;
-            observations are float32 either way.
+        backend: ``"auto"`` (default: ``"numpy"`` for 2 links without ``compile_dynamics``, else
+            ``"torch"``), ``"numpy"`` or ``"torch"`` (module docstring).
+        dtype: precision of the simulation: ``"float64"`` only for numpy (the default there),
+            ``"float32"`` (the default) or ``"float64"`` for torch; observations are float32 either way.
         **options: :class:`SnakeArmConfig` options (``max_steps`` excluded).
     """
 
     metadata = {"render_modes": []}
 
-    def __init__(self, render_mode: Optional[str] = None, dtype: str = "float32", **options: Any) -> None:
+    def __init__(self, render_mode: Optional[str] = None, backend: str = "auto", dtype: Optional[str] = None,
+                 **options: Any) -> None:
         if render_mode is not None:
             raise ValueError(f"render_mode must be None (SnakeArm-v0 does not render), got {render_mode!r}")
         if "max_steps" in options:
             raise ValueError(
                 "max_steps is not an option of SnakeArm-v0: use gym.make(..., max_episode_steps=N)"
             )
-        dtypes = {"float32": torch.float32, "float64": torch.float64}
-        if dtype not in dtypes:
-            raise ValueError(f"dtype must be one of {tuple(dtypes)}, got {dtype!r}")
+        if backend not in BACKENDS:
+            raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
         self.config = SnakeArmConfig(max_steps=None, **options)
+        if backend == "auto":
+            numpy_ok = self.config.n_links == NUMPY_N_LINKS and not self.config.compile_dynamics
+            backend = "numpy" if numpy_ok else "torch"
+        self.backend = backend
         self.render_mode = None
-        self.core = SnakeArmCore(self.config, 1, device="cpu", dtype=dtypes[dtype], seed=0)
+        if backend == "numpy":
+            if dtype not in (None, "float64"):
+                raise ValueError(f"dtype must be 'float64' (or None) with backend='numpy', got {dtype!r}")
+            self.task = NumpyArmTask(self.config)
+            self.core = None
+        else:
+            dtypes = {"float32": torch.float32, "float64": torch.float64}
+            dtype = "float32" if dtype is None else dtype
+            if dtype not in dtypes:
+                raise ValueError(f"dtype must be one of {tuple(dtypes)}, got {dtype!r}")
+            self.core = SnakeArmCore(self.config, 1, device="cpu", dtype=dtypes[dtype], seed=0)
+            self.task = None
         self._core_seeded = False
         obs_dim = sum(self.config.obs_sizes().values())
         tau = np.asarray(self.config.tau_max, dtype=np.float32)
@@ -66,9 +93,15 @@ class SnakeArmEnv(gym.Env):
         self.action_space = gym.spaces.Box(-tau, tau, dtype=np.float32)
 
     def _obs(self) -> np.ndarray:
+        if self.task is not None:
+            return self.task.observation()
         return self.core.observation()["observation"][0].to(torch.float32).numpy().copy()
 
     def _info(self) -> dict[str, Any]:
+        if self.task is not None:
+            info = dict(self.task.info)
+            info["disturbance"] = np.array(self.task.disturbance, dtype=np.float32)
+            return info
         info = {k: float(self.core.info[k][0]) for k in ("reward_q", "reward_qd", "reward_tau")}
         info["disturbance"] = self.core.disturbance[0].to(torch.float32).numpy().copy()
         info["diverged"] = bool(self.core.info["diverged"][0])
@@ -76,19 +109,27 @@ class SnakeArmEnv(gym.Env):
 
     def reset(self, *, seed: Optional[int] = None, options: Optional[dict] = None):
         super().reset(seed=seed)
+        for key in options or {}:
+            if key not in ("q", "qd", "q_target"):
+                raise ValueError(f"reset options must be among ('q', 'qd', 'q_target'), got {key!r}")
+        if self.task is not None:
+            self.task.reset(self.np_random, **(options or {}))
+            return self._obs(), self._info()
         if seed is not None or not self._core_seeded:
             # the torch generator of the core follows Gymnasium's np_random
             self.core.seed(int(self.np_random.integers(0, 2**62)))
             self._core_seeded = True
-        state = {}
-        for key, value in (options or {}).items():
-            if key not in ("q", "qd", "q_target"):
-                raise ValueError(f"reset options must be among ('q', 'qd', 'q_target'), got {key!r}")
-            state[key] = torch.as_tensor(np.asarray(value, dtype=np.float64))
+        state = {k: torch.as_tensor(np.asarray(v, dtype=np.float64)) for k, v in (options or {}).items()}
         self.core.reset(None, **state)
         return self._obs(), self._info()
 
     def step(self, action):
+        if self.task is not None:
+            a = action.tolist() if isinstance(action, np.ndarray) else np.asarray(action, dtype=np.float64).tolist()
+            if len(a) != self.config.n_dof or not isinstance(a[0], float):
+                raise ValueError(f"action must have shape ({self.config.n_dof},), got {np.shape(action)}")
+            reward, terminated = self.task.step(a, self.np_random)
+            return self.task.observation(), reward, terminated, False, self._info()
         a = torch.as_tensor(np.asarray(action, dtype=np.float64)).reshape(1, -1)
         res = self.core.step(a)
         return self._obs(), float(res["reward"][0]), bool(res["terminated"][0]), False, self._info()

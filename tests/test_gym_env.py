@@ -10,7 +10,7 @@ from gymnasium.utils.env_checker import check_env
 from tensordict import TensorDict
 
 import snake_rl  # noqa: F401  (registers snake_rl/SnakeArm-v0)
-from snake_rl.dynamics import SnakeDynamics, SnakeParams
+from snake_rl.dynamics import SnakeDynamics, wrap_angle
 from snake_rl.envs import SnakeEnv
 
 torch.set_num_threads(1)
@@ -57,12 +57,15 @@ def test_options_and_same_numbers_as_snake_env():
         assert rew == pytest.approx(td["reward"].item(), rel=1e-6)
         assert term == td["terminated"].item()
         np.testing.assert_array_equal(info["disturbance"], np.full(6, 0.5, np.float32))
-    # and both agree with the dynamics run directly (float32, 10 substeps)
-    dyn = SnakeDynamics(SnakeParams(n_links=3), dtype=torch.float32, substeps=10)
+    # and both agree with the dynamics run directly (float32, the env's physics and substeps)
+    cfg = genv.unwrapped.config
+    dyn = SnakeDynamics(cfg.params(), dtype=torch.float32, substeps=cfg.substeps)
     genv.reset(options={"q": q0, "qd": np.zeros(6)})
     a = np.full(6, 1.0, np.float32)
     obs = genv.step(a)[0]
     q1, qd1 = dyn.step(torch.tensor(q0[None], dtype=torch.float32), torch.zeros(1, 6), torch.tensor(a[None]) + 0.5, 0.05)
+    if cfg.wrap_angles:
+        q1 = wrap_angle(q1)
     np.testing.assert_allclose(obs[:12], torch.cat([q1, qd1], -1)[0].numpy(), rtol=1e-5, atol=1e-6)
     np.testing.assert_allclose(obs[12:], dyn.tip_position(q1)[0].numpy(), rtol=1e-5, atol=1e-6)
 
