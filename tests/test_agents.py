@@ -11,6 +11,8 @@ from torchrl.data import Bounded
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from snake_rl.agents import Agent, linear_widths, make_actor, make_critic
+from snake_rl.agents.fast_update import FastDDPGUpdate
+from snake_rl.agents.updates import LossUpdate
 from snake_rl.config import compose, validate
 from snake_rl.training.envs import make_env
 
@@ -193,21 +195,24 @@ def _all_tensors(agent):
     return torch.cat([t.detach().flatten() for td in tds for t in td.values(True, True)])
 
 
+@pytest.mark.parametrize("backward", ["manual", "autograd"])
 @pytest.mark.parametrize("overrides", [
     [],
     ["agent.reward_scale=0.1", "agent.policy_delay=2", "network.actor_extra_hidden=[16]", "agent.tau=0.3"],
     ["agent.loss_function=smooth_l1", "agent.grad_clip=0.5"],
 ])
-def test_fast_ddpg_update_matches_the_torchrl_loss_path(overrides):
-    """The plain-torch DDPG update (agent.fast_update) gives the TorchRL DDPGLoss + SoftUpdate path's
-    parameters, targets and losses after several updates from the same seed and batches."""
+def test_fast_ddpg_update_matches_the_torchrl_loss_path(overrides, backward):
+    """The plain-torch DDPG update (agent.fast_update), with the hand-written backward or autograd,
+    gives the TorchRL DDPGLoss + SoftUpdate path's parameters, targets and losses after several
+    updates from the same seed and batches."""
     cfg = validate(compose(overrides))
     agents = []
     for fast in (False, True):
         torch.manual_seed(4)
-        agents.append(Agent(cfg, 8, TORQUE, dt=0.05, fast_update=fast))
+        agents.append(Agent(cfg, 8, TORQUE, dt=0.05, fast_update=fast, fast_backward=backward))
     ref, fast = agents
-    assert ref.fast is None and fast.fast is not None
+    assert isinstance(ref.impl, LossUpdate) and isinstance(fast.impl, FastDDPGUpdate)
+    assert fast.impl.backward == backward and fast.impl.critic_opt.direct  # fused Adam from gradient lists
     assert torch.equal(_all_tensors(ref), _all_tensors(fast))
     g = torch.Generator().manual_seed(7)
     start = _all_tensors(ref)
@@ -246,21 +251,20 @@ def test_adam_impl_is_checked():
 
 @pytest.mark.parametrize("loss_function", ["l2", "l1", "smooth_l1"])
 def test_fast_update_hand_written_gradients_match_autograd(loss_function):
-    """FastDDPGUpdate's hand-written critic and actor gradients equal autograd's on its own
-    autograd-form losses (critic_loss / actor_loss), including the actor's tanh-scale."""
+    """FastDDPGUpdate's hand-written critic and actor gradients equal autograd's on the same
+    tensors (its backward="autograd" form), including the actor's tanh-scale onto asymmetric bounds."""
     torch.manual_seed(6)
     cfg = validate(compose([f"agent.loss_function={loss_function}", "network.actor_extra_hidden=[16]"]))
     agent = Agent(cfg, 8, Bounded(torch.tensor([-1.0, 0.0, -3.0, -5.0]), torch.tensor([1.0, 2.0, 3.0, 5.0]),
                                   shape=(4,)), dt=0.05)
-    f, b = agent.fast, _batch()
-    b[("next", "reward")] = b[("next", "reward")] * 5  # |TD error| on both sides of smooth_l1's beta
-    args = (b["observation"], b["action"], b[("next", "reward")], b[("next", "observation")], b[("next", "terminated")])
-    for tensors, loss_auto, grads_fn in ((f._online_critic, f.critic_loss(*args), lambda: f.critic_grads(*args)),
-                                         (f._online_actor, f.actor_loss(args[0]), lambda: f.actor_grads(args[0]))):
-        expected = torch.autograd.grad(loss_auto, tensors)
-        loss = grads_fn()
-        assert torch.allclose(loss, loss_auto.detach(), rtol=1e-6, atol=1e-7)
-        for t, g in zip(tensors, expected):
-            assert t.grad is not None and t.grad.shape == t.shape
-            assert torch.allclose(t.grad, g, rtol=1e-5, atol=1e-7)
-            t.grad = None
+    f = agent.impl
+    b = f.prepare(_batch())
+    args = (*b[:2], b[2] * 5, *b[3:])  # |TD error| on both sides of smooth_l1's beta
+    for params, manual, auto in ((f.critic_params, f.manual_critic_grads(*args), f.autograd_critic_grads(*args)),
+                                 (f.actor_params, f.manual_actor_grads(args[0]), f.autograd_actor_grads(args[0]))):
+        (loss, grads), (loss_auto, expected) = manual, auto
+        assert torch.allclose(loss, loss_auto, rtol=1e-6, atol=1e-7)
+        assert len(grads) == len(expected) == len(params)
+        for p, g, want in zip(params, grads, expected):
+            assert g.shape == p.shape and want.abs().max() > 0
+            assert torch.allclose(g, want, rtol=1e-5, atol=1e-7)

@@ -1,7 +1,9 @@
-"""The update hot path: DirectFusedAdam against torch's own Adam step, and Agent.update_from's
-chunked replay sampling against one replay sample per update."""
+"""The update hot path: DirectFusedAdam against torch's own Adam step and its fallback when the
+private op is missing or changed, Agent.update_from's chunked replay sampling against one replay
+sample per update, and the fast TD3 update against the TD3Loss path."""
 
 import copy
+import warnings
 
 import pytest
 import torch
@@ -9,8 +11,11 @@ from tensordict import TensorDict
 from torchrl.data import Bounded, LazyTensorStorage, TensorDictReplayBuffer
 from torchrl.data.replay_buffers.samplers import SamplerWithoutReplacement
 
-from snake_rl.agents import Agent
-from snake_rl.agents.fused_adam import DirectFusedAdam
+from snake_rl.agents import Agent, fused_adam, optim
+from snake_rl.agents.fast_td3 import FastTD3Update
+from snake_rl.agents.fast_update import FastDDPGUpdate
+from snake_rl.agents.fused_adam import DirectFusedAdam, direct_fused_adam_available
+from snake_rl.agents.updates import LossUpdate
 from snake_rl.config import compose, validate
 
 TORQUE = Bounded(-5.0, 5.0, shape=(4,))
@@ -132,20 +137,22 @@ def test_update_from_calls_other_samplers_once_per_update():
     assert agent.n_updates == 5 and calls == [(16,)] * 5
 
 
-def test_update_tensors_needs_the_fast_fused_path():
+def test_update_from_checks_its_arguments():
     agent = Agent(validate(compose(["agent=td3bc"])), 8, TORQUE, dt=0.05)
-    with pytest.raises(ValueError, match="update_tensors"):
-        agent.update_tensors(*(torch.zeros(2, d) for d in (8, 4, 1, 8)), torch.zeros(2, 1, dtype=torch.bool))
     with pytest.raises(ValueError, match="chunk >= 1"):
         agent.update_from(_buffer(), 3, chunk=0)
+    with pytest.raises(ValueError, match="n_updates >= 0"):
+        agent.update_from(_buffer(), -1)
+    with pytest.raises(ValueError, match="backward must be one of"):
+        Agent(validate(compose([])), 8, TORQUE, dt=0.05, fast_backward="numeric")
 
 
-def _td3_pair(overrides):
+def _td3_pair(overrides, backward="manual"):
     cfg = validate(compose(["agent=td3", *overrides]))
     agents = []
     for fast in (False, True):
         torch.manual_seed(4)
-        agents.append(Agent(cfg, 8, TORQUE, dt=0.05, fast_update=fast))
+        agents.append(Agent(cfg, 8, TORQUE, dt=0.05, fast_update=fast, fast_backward=backward))
     return agents
 
 
@@ -163,11 +170,13 @@ def _batch(g, n=32):
     ["agent.loss_function=smooth_l1", "agent.grad_clip=0.5", "agent.noise_clip=0.05"],
     ["agent.loss_function=l1"],
 ])
-def test_fast_td3_update_matches_the_torchrl_loss_path(overrides):
-    """FastTD3Update gives TD3Loss + SoftUpdate's parameters, targets and losses after several
-    updates from the same seed and batches (the smoothing noise drawn at the same point)."""
-    ref, fast = _td3_pair(overrides)
-    assert ref.fast is None and type(fast.fast).__name__ == "FastTD3Update"
+@pytest.mark.parametrize("backward", ["manual", "autograd"])
+def test_fast_td3_update_matches_the_torchrl_loss_path(overrides, backward):
+    """FastTD3Update (hand-written backward or autograd) gives TD3Loss + SoftUpdate's parameters,
+    targets and losses after several updates from the same seed and batches (the smoothing noise
+    drawn at the same point)."""
+    ref, fast = _td3_pair(overrides, backward)
+    assert isinstance(ref.impl, LossUpdate) and isinstance(fast.impl, FastTD3Update)
     assert torch.equal(_flat(ref), _flat(fast))
     g = torch.Generator().manual_seed(7)
     start = _flat(ref)
@@ -192,14 +201,13 @@ def test_fast_td3_hand_written_critic_gradients_match_autograd(loss_function):
     cfg = validate(compose(["agent=td3", f"agent.loss_function={loss_function}", "network.critic_obs_layers=[16,24,20]",
                             "network.critic_action_layer=20"]))
     agent = Agent(cfg, 8, TORQUE, dt=0.05)
-    f, g = agent.fast, torch.Generator().manual_seed(2)
+    f, g = agent.impl, torch.Generator().manual_seed(2)
     b = _batch(g)
     args = (b["observation"], b["action"], b[("next", "reward")] * 5, b[("next", "observation")], b[("next", "terminated")])
     torch.manual_seed(3)
-    loss_auto = f.critic_loss(*args)
-    expected = torch.autograd.grad(loss_auto, f.critic_params)
+    loss_auto, expected = f.autograd_critic_grads(*args)
     torch.manual_seed(3)
-    loss, grads = f.critic_grad_list(*args)
+    loss, grads = f.manual_critic_grads(*args)
     assert torch.allclose(loss, loss_auto.detach(), rtol=1e-6, atol=1e-7)
     assert len(grads) == len(expected) == len(f.critic_params)
     for p, got, want in zip(f.critic_params, grads, expected):
@@ -208,7 +216,7 @@ def test_fast_td3_hand_written_critic_gradients_match_autograd(loss_function):
 
 
 def test_td3bc_keeps_the_torchrl_loss():
-    assert Agent(validate(compose(["agent=td3bc"])), 8, TORQUE, dt=0.05).fast is None
+    assert isinstance(Agent(validate(compose(["agent=td3bc"])), 8, TORQUE, dt=0.05).impl, LossUpdate)
 
 
 @pytest.mark.parametrize("adam_impl", ["foreach", "loop"])
@@ -221,7 +229,7 @@ def test_fast_update_with_a_non_fused_adam_steps_through_grad(adam_impl):
         torch.manual_seed(4)
         agents.append(Agent(cfg, 8, TORQUE, dt=0.05, fast_update=fast, adam_impl=adam_impl))
     ref, fast = agents
-    assert fast.fast is not None and fast._direct is None
+    assert isinstance(fast.impl, FastDDPGUpdate) and not fast.impl.critic_opt.direct
     g = torch.Generator().manual_seed(7)
     start = _flat(ref)
     for _ in range(5):
@@ -230,3 +238,73 @@ def test_fast_update_with_a_non_fused_adam_steps_through_grad(adam_impl):
         fast.update(batch)
     assert not torch.allclose(start, _flat(ref))  # the updates moved the parameters
     assert torch.allclose(_flat(ref), _flat(fast), rtol=0, atol=1e-6)
+
+
+@pytest.fixture
+def fresh_probes():
+    """Forget the cached availability check and warnings, before and after the test."""
+    direct_fused_adam_available.cache_clear()
+    optim._warn_once.cache_clear()
+    yield
+    direct_fused_adam_available.cache_clear()
+    optim._warn_once.cache_clear()
+
+
+def _fallback_warnings(record):
+    return [w for w in record if "_fused_adam_" in str(w.message)]
+
+
+@pytest.mark.parametrize("breakage", ["missing", "signature", "wrong_result"])
+def test_direct_fused_adam_falls_back_to_fused_opt_step(breakage, monkeypatch, fresh_probes):
+    """Without a working torch._fused_adam_ (removed, a changed signature, or a kernel that does
+    not step like Adam) the fast path steps fused Adam through opt.step(), with one warning, and
+    still gives the TorchRL-loss path's parameters."""
+    cfg = validate(compose(["agent.grad_clip=0.5"]))
+    torch.manual_seed(4)
+    ref = Agent(cfg, 8, TORQUE, dt=0.05, fast_update=False)
+    op = {"missing": None, "signature": lambda params, grads, exp_avgs, exp_avg_sqs, steps, lr: None,
+          "wrong_result": lambda *args, **kwargs: None}[breakage]  # the last one steps nothing
+    monkeypatch.setattr(fused_adam, "_FUSED_ADAM_OP", op)  # torch's own Adam keeps its op
+    with warnings.catch_warnings(record=True) as record:
+        warnings.simplefilter("always")
+        agents = []
+        for _ in range(2):
+            torch.manual_seed(4)
+            agents.append(Agent(cfg, 8, TORQUE, dt=0.05, fast_update=True))
+    assert len(_fallback_warnings(record)) == 1  # one check, one warning, for both agents' four optimisers
+    fast = agents[0]
+    assert isinstance(fast.impl, FastDDPGUpdate) and not fast.impl.critic_opt.direct and not fast.impl.actor_opt.direct
+    g = torch.Generator().manual_seed(7)
+    start = _flat(ref)
+    for _ in range(4):
+        batch = _batch(g)
+        ref.update(batch)
+        fast.update(batch)
+    assert not torch.allclose(start, _flat(ref))
+    assert torch.allclose(_flat(ref), _flat(fast), rtol=0, atol=1e-6)
+
+
+def test_direct_fused_adam_is_used_where_the_op_works(fresh_probes):
+    with warnings.catch_warnings(record=True) as record:
+        warnings.simplefilter("always")
+        agent = Agent(validate(compose([])), 8, TORQUE, dt=0.05)
+    assert agent.impl.critic_opt.direct and agent.impl.actor_opt.direct and not _fallback_warnings(record)
+
+
+def test_make_adam_falls_back_to_foreach_without_a_fused_kernel(monkeypatch, fresh_probes):
+    """A device or dtype torch has no fused Adam kernel for (torch raises at construction) gets
+    foreach Adam, with one warning for all optimisers."""
+    real_adam = torch.optim.Adam
+
+    def adam(params, lr, fused=None, foreach=None):
+        if fused:
+            raise RuntimeError("`fused=True` requires all the params to be floating point Tensors of supported devices")
+        return real_adam(params, lr=lr, foreach=foreach)
+
+    monkeypatch.setattr(torch.optim, "Adam", adam)
+    with warnings.catch_warnings(record=True) as record:
+        warnings.simplefilter("always")
+        opts = [optim.make_adam(_params(0), 1e-3, "fused") for _ in range(2)]
+    assert [str(w.message).count("using foreach Adam") for w in record] == [1]
+    assert all(o.defaults["foreach"] is True and not o.defaults["fused"] for o in opts)
+

@@ -11,19 +11,18 @@ It computes what :meth:`torchrl.objectives.TD3Loss.value_loss` / ``actor_loss`` 
 - actor step (every ``policy_delay``-th update): ``-mean Q_0(s, mu(s))`` with the critics fixed;
 - soft update of the target actor and critics (one ``torch._foreach_lerp_``).
 
-The K critics are the loss module's stacked tensors (leading dimension K), run as batched
-matrix products; the actor step reuses :class:`FastDDPGUpdate`'s hand-written actor backward
-(and its autograd-form ``actor_loss``) on views of critic 0. ``tests/test_fast_update.py`` checks the parameters, targets and losses
-after several updates against the TorchRL-loss path from the same seed and batches, and the
-hand-written critic gradients against autograd.
+The K critics are the loss module's stacked tensors (leading dimension K, its public
+``qvalue_network_params``), run as batched matrix products; the actor step is
+:class:`FastDDPGUpdate`'s on views of critic 0. ``tests/test_fast_update.py`` checks the
+parameters, targets and losses after several updates against the TorchRL-loss path from the same
+seed and batches, and the hand-written critic gradients against autograd.
 """
 
 from __future__ import annotations
 
 import torch
-from torch.nn import functional as F
 
-from snake_rl.agents.fast_update import FastDDPGUpdate, _lin, _Nets, _relu_grad
+from snake_rl.agents.fast_update import FastDDPGUpdate, _Layout, _Nets, _relu_grad
 
 
 def _blinear(x: torch.Tensor, w: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
@@ -36,10 +35,10 @@ def _blinear(x: torch.Tensor, w: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
 class _StackedCritics:
     """The K paper critics of a TD3 loss module: tensors with a leading critic dimension."""
 
-    def __init__(self, params, obs_prefixes):
-        self.obs = [_lin(params, f"module.obs_path.{p}") for p in obs_prefixes]
-        self.action = _lin(params, "module.action_path")
-        self.head = _lin(params, "module.head.1")
+    def __init__(self, params, layout: _Layout):
+        self.obs = [layout.lin(params, e) for e in layout.critic_obs]
+        self.action = layout.lin(params, layout.critic_action)
+        self.head = layout.lin(params, layout.critic_head)
 
     def tensors(self) -> list[torch.Tensor]:
         return [t for wb in (*self.obs, self.action, self.head) for t in wb]
@@ -54,29 +53,24 @@ class _StackedCritics:
 
 
 class FastTD3Update(FastDDPGUpdate):
-    """The TD3 update of ``agent`` (``agent.name=td3``) in plain torch on its loss module's tensors.
-    Call :meth:`rebind` after the loss module's tensors were replaced."""
+    """The TD3 update of ``agent`` (``agent.name=td3``) in plain torch on its loss module's tensors."""
 
     AGENT_NAME = "td3"
 
-    def __init__(self, agent) -> None:  # noqa: D107 (FastDDPGUpdate's checks, plus TD3's noise fields)
+    def __init__(self, agent, backward: str = "manual") -> None:  # noqa: D107 (FastDDPGUpdate's, plus TD3's noise)
         self.policy_noise, self.noise_clip = float(agent.cfg.policy_noise), float(agent.cfg.noise_clip)
-        super().__init__(agent)
+        super().__init__(agent, backward)
 
-    def rebind(self) -> None:
+    def _bind_nets(self) -> None:
         loss = self.agent.loss
         q, tq = loss.qvalue_network_params, loss.target_qvalue_network_params
         # actor + views of critic 0: the actor step of FastDDPGUpdate runs on these unchanged
-        self.online = _Nets(loss.actor_network_params, q[0], self._actor_prefixes, self._critic_prefixes)
-        self.target = _Nets(loss.target_actor_network_params, tq[0], self._actor_prefixes, self._critic_prefixes)
-        self.critics = _StackedCritics(q, self._critic_prefixes)
-        self.target_critics = _StackedCritics(tq, self._critic_prefixes)
-        self.min_action, self.max_action = loss.min_action, loss.max_action
-        self._online_actor = self.online.actor_tensors()
+        self.online = _Nets(loss.actor_network_params, q[0], self.layout, self.low, self.high)
+        self.target = _Nets(loss.target_actor_network_params, tq[0], self.layout, self.low, self.high)
+        self.critics = _StackedCritics(q, self.layout)
+        self.target_critics = _StackedCritics(tq, self.layout)
         self._online_critic = self.critics.tensors()
-        self._sources = [t.data for t in self._online_actor + self._online_critic]
-        self._targets = [t.data for t in self.target.actor_tensors() + self.target_critics.tensors()]
-        self._lerp_weight = 1 - self.agent.target_updater.eps
+        self._target_critic = self.target_critics.tensors()
 
     # ---------------------------------------------------------------- critic
     def _noise(self, action: torch.Tensor) -> torch.Tensor:
@@ -88,32 +82,23 @@ class FastTD3Update(FastDDPGUpdate):
         smoothed target action a' (``noise``: the smoothing noise; None draws it)."""
         if noise is None:
             noise = self._noise(self.target.act(next_obs))
-        next_action = (self.target.act(next_obs) + noise).clamp(self.min_action, self.max_action)
+        next_action = (self.target.act(next_obs) + noise).clamp(self.low, self.high)
         next_q = self.target_critics.forward(next_obs, next_action)[2].min(0).values  # (B, 1)
         return (reward + self.gamma * (~terminated).int() * next_q).squeeze(-1)
 
     def critic_loss(self, obs, action, reward, next_obs, terminated) -> torch.Tensor:
-        """The critic loss as an autograd graph (draws the smoothing noise; for the tests)."""
+        """The critic loss as an autograd graph (draws the smoothing noise first, like TD3Loss)."""
         y = self.target_value(reward, next_obs, terminated, self._noise(action))
         pred = self.critics.forward(obs, action)[2].squeeze(-1)  # (K, B)
         return self.loss_fn(pred, y.expand_as(pred), reduction="none").sum(0).mean()
 
     @torch.no_grad()
-    def critic_grad_list(self, obs, action, reward, next_obs, terminated) -> tuple[torch.Tensor, list[torch.Tensor]]:
+    def manual_critic_grads(self, obs, action, reward, next_obs, terminated) -> tuple[torch.Tensor, list[torch.Tensor]]:
         """The critic loss and its gradients, one per tensor of :attr:`critic_params` (stacked)."""
         y = self.target_value(reward, next_obs, terminated, self._noise(action))
         c = self.critics
         xs, h, q = c.forward(obs, action)
-        d = q.squeeze(-1) - y  # (K, B)
-        n = d.shape[1]
-        if self.loss_kind == "l2":
-            loss, dd = d.square().sum(0).mean(), d * (2.0 / n)
-        elif self.loss_kind == "l1":
-            loss, dd = d.abs().sum(0).mean(), d.sign() / n
-        else:  # smooth_l1, beta 1
-            a = d.abs()
-            loss = torch.where(a < 1, 0.5 * d * d, a - 0.5).sum(0).mean()
-            dd = d.clamp(-1.0, 1.0) / n
+        loss, dd = self._loss_and_grad(q.squeeze(-1) - y, 0)  # d: (K, B)
         dq = dd.unsqueeze(-1)  # (K, B, 1)
         wh = c.head[0]
         gz = _relu_grad(torch.bmm(dq, wh), h)  # (K, B, width)

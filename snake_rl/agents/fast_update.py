@@ -1,45 +1,66 @@
 """A plain-torch DDPG update on the TorchRL loss module's own parameters (``agent.fast_update``).
 
-:class:`FastDDPGUpdate` computes exactly what :class:`torchrl.objectives.DDPGLoss` (TD(0) value
-estimator, ``l2`` or ``l1``/``smooth_l1`` loss, mean reduction) and :class:`torchrl.objectives.SoftUpdate`
-compute, in the same order as :meth:`snake_rl.agents.Agent.update` calls them, but without the
-per-call functional parameter swapping (``TensorDictParams.to_module``), ``TensorDict`` copies and
-value-estimator dispatch that dominate the cost for the paper's small networks:
+:class:`FastDDPGUpdate` is an :class:`snake_rl.agents.updates.UpdateImpl`: it computes exactly what
+:class:`torchrl.objectives.DDPGLoss` (TD(0) value estimator, ``l2`` or ``l1``/``smooth_l1`` loss,
+mean reduction) and :class:`torchrl.objectives.SoftUpdate` compute, in the order
+:meth:`snake_rl.agents.Agent.update` calls them, but without the per-call functional parameter
+swapping (``TensorDictParams.to_module``), ``TensorDict`` copies and value-estimator dispatch that
+dominate the cost for the paper's small networks:
 
 - critic step: ``y = r + gamma * (1 - terminated) * Q'(s', mu'(s'))`` under ``torch.no_grad()``
   with the target networks, loss ``mse(Q(s, a), y)``;
-- actor step (every ``policy_delay``-th call): loss ``-mean Q(s, mu(s))`` with the critic's
-  weights held fixed (gradients flow to the actor only, like TorchRL's detached value params);
-- soft update: ``target.lerp_(online, 1 - eps)`` (SoftUpdate's formula, ``eps = 1 - tau``) as one
-  ``torch._foreach_lerp_`` over all target tensors.
+- actor step: loss ``-mean Q(s, mu(s))`` with the critic's weights held fixed (gradients flow to
+  the actor only, like TorchRL's detached value params);
+- target step: ``target.lerp_(online, 1 - eps)`` (SoftUpdate's formula, its public ``eps``) as
+  one ``torch._foreach_lerp_`` over all target tensors.
 
-The online and target tensors ARE the loss module's (``loss.actor_network_params``,
-``loss.target_value_network_params``, ...): the same optimisers step them, checkpoints and
-``q_value`` see them, and the TorchRL path can be switched back at any time. The networks must be
-the ones of :mod:`snake_rl.agents.networks` (Linear/ReLU MLP actor + TanhModule, :class:`PaperCritic`);
-anything else raises ``ValueError`` at construction. ``tests/test_agents.py`` checks that N updates
-give the same parameters as the TorchRL-loss path from the same seed and batches.
+The gradients come from a hand-written backward (``backward="manual"``, the default) or from
+autograd on the same tensors (``backward="autograd"``); the hand-written one is kept because it is
+faster (``docs/benchmarks.md``, "Hand-written backward against autograd").
+
+The online and target tensors ARE the loss module's (its public ``actor_network_params``,
+``target_value_network_params``, ...), looked up under the names the actor and critic modules give
+their layers (``named_modules``, the nesting ``TensorDict.from_module`` builds those parameter sets
+with): the same optimisers step them, checkpoints and ``q_value`` see them, and the TorchRL path
+can be switched back at any time. The networks must be the ones of :mod:`snake_rl.agents.networks`
+(Linear/ReLU MLP actor + TanhModule, :class:`PaperCritic`); anything else raises ``ValueError``
+at construction. ``tests/test_agents.py`` checks that N updates give the same parameters as the
+TorchRL-loss path from the same seed and batches.
 """
 
 from __future__ import annotations
 
+from typing import Iterator, Sequence
+
 import torch
 import torch.nn.functional as F
+from tensordict import TensorDictBase
 from torch import nn
 
 from snake_rl.agents.networks import PaperCritic
+from snake_rl.agents.optim import GradientStep
 
 _LOSSES = {"l2": F.mse_loss, "l1": F.l1_loss, "smooth_l1": F.smooth_l1_loss}
+BACKWARDS = ("manual", "autograd")
+
+Batch = tuple  # (obs, action, reward * reward_scale, next_obs, terminated): FastDDPGUpdate.prepare's form
 
 
-def _linear_chain(seq: nn.Sequential, name: str) -> list[str]:
-    """Parameter-name prefixes of the Linear layers of a Linear(-ReLU-Linear)* chain."""
+def _linear_chain(seq: nn.Sequential, name: str) -> list[nn.Linear]:
+    """The Linear layers of a Linear(-ReLU-Linear)* chain."""
     mods = list(seq)
     ok = len(mods) % 2 == 1 and all(isinstance(m, nn.Linear) for m in mods[0::2]) \
         and all(isinstance(m, nn.ReLU) for m in mods[1::2])
     if not ok:
         raise ValueError(f"agent.fast_update needs {name} to be Linear(-ReLU-Linear)*, got {seq}")
-    return [str(i) for i in range(0, len(mods), 2)]
+    return mods[0::2]
+
+
+def _keys(root: nn.Module, layers: Sequence[nn.Module]) -> list[tuple[str, ...]]:
+    """The parameter-TensorDict key of each of ``layers`` inside ``root``: its ``named_modules``
+    name split at the dots (``TensorDict.from_module`` nests by these names)."""
+    names = {id(m): name for name, m in root.named_modules()}
+    return [tuple(names[id(m)].split(".")) for m in layers]
 
 
 def _relu_grad(grad: torch.Tensor, out: torch.Tensor) -> torch.Tensor:
@@ -54,34 +75,58 @@ def _mlp(x: torch.Tensor, layers: list[tuple[torch.Tensor, torch.Tensor]]) -> to
     return F.linear(x, w, b)
 
 
-def _get(td, name: str) -> torch.Tensor:
-    """The tensor of dotted parameter ``name`` in a (TensorDictParams) parameter tree."""
-    return td.get(tuple(name.split(".")))
+class _Layout:
+    """Where the Linear layers of the paper's actor and critic sit in their parameter TensorDicts."""
 
+    def __init__(self, actor, critic) -> None:
+        net = critic.module
+        if not isinstance(net, PaperCritic):
+            raise ValueError(f"agent.fast_update needs the PaperCritic, got {type(net).__name__}")
+        actor_mlp = _linear_chain(actor[0].module, "the actor MLP")  # make_actor: (TensorDictModule(mlp), TanhModule)
+        self.actor = list(zip(_keys(actor, actor_mlp), actor_mlp))
+        obs = _linear_chain(net.obs_path, "the critic observation path")
+        head = [m for m in net.head if isinstance(m, nn.Linear)]
+        self.critic_obs = list(zip(_keys(critic, obs), obs))
+        self.critic_action = (_keys(critic, [net.action_path])[0], net.action_path)
+        self.critic_head = (_keys(critic, head)[0], head[0])
 
-def _lin(td, prefix: str) -> tuple[torch.Tensor, torch.Tensor]:
-    """(weight, bias) of the Linear layer at ``prefix``."""
-    return _get(td, prefix + ".weight"), _get(td, prefix + ".bias")
+    @staticmethod
+    def lin(params: TensorDictBase, entry) -> tuple[torch.Tensor, torch.Tensor]:
+        """(weight, bias) of one Linear layer in ``params`` (trailing shapes checked against the module)."""
+        key, module = entry
+        w, b = params.get((*key, "weight")), params.get((*key, "bias"))
+        if w.shape[-2:] != module.weight.shape or b.shape[-1:] != module.bias.shape:
+            raise ValueError(f"agent.fast_update: parameter {'.'.join(key)} has shape {tuple(w.shape)}, "
+                             f"its module {tuple(module.weight.shape)}")
+        return w, b
 
 
 class _Nets:
     """Parameter tensors of one (actor, critic) pair, taken from TensorDictParams by name."""
 
-    def __init__(self, actor_params, critic_params, actor_prefixes, critic_obs_prefixes):
-        self.actor = [_lin(actor_params, f"module.0.module.{p}") for p in actor_prefixes]
-        self.low = _get(actor_params, "module.1.action_low")
-        self.high = _get(actor_params, "module.1.action_high")
-        self.critic_obs = [_lin(critic_params, f"module.obs_path.{p}") for p in critic_obs_prefixes]
-        self.critic_action = _lin(critic_params, "module.action_path")
-        self.critic_head = _lin(critic_params, "module.head.1")
+    def __init__(self, actor_params, critic_params, layout: _Layout, low: torch.Tensor, high: torch.Tensor):
+        self.actor = [layout.lin(actor_params, e) for e in layout.actor]
+        self.low, self.high = low, high
+        self.critic_obs = [layout.lin(critic_params, e) for e in layout.critic_obs]
+        self.critic_action = layout.lin(critic_params, layout.critic_action)
+        self.critic_head = layout.lin(critic_params, layout.critic_head)
 
     def act(self, obs: torch.Tensor) -> torch.Tensor:
         t = _mlp(obs, self.actor).tanh()
         return self.low + (self.high - self.low) * (t + 1) / 2  # TanhModule's map
 
     def q(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
-        h = _mlp(obs, self.critic_obs) + F.linear(action, *self.critic_action)
-        return F.linear(torch.relu(h), *self.critic_head)
+        return self.q_with(obs, action, self.critic_obs, self.critic_action, self.critic_head)
+
+    @staticmethod
+    def q_with(obs, action, critic_obs, critic_action, critic_head) -> torch.Tensor:
+        h = _mlp(obs, critic_obs) + F.linear(action, *critic_action)
+        return F.linear(torch.relu(h), *critic_head)
+
+    def q_fixed(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        """Q(s, a) with the critic's tensors detached (the actor step's critic)."""
+        d = lambda wb: (wb[0].detach(), wb[1].detach())  # noqa: E731
+        return self.q_with(obs, action, [d(wb) for wb in self.critic_obs], d(self.critic_action), d(self.critic_head))
 
     def actor_tensors(self) -> list[torch.Tensor]:
         return [t for wb in self.actor for t in wb]
@@ -92,50 +137,103 @@ class _Nets:
 
 class FastDDPGUpdate:
     """The DDPG update of ``agent`` (an :class:`snake_rl.agents.Agent` with ``agent.name=ddpg``)
-    in plain torch on its loss module's tensors. Call :meth:`rebind` after the loss module's
-    tensors were replaced (``Agent.load_state_dict`` does)."""
+    in plain torch on its loss module's tensors; ``backward``: ``manual`` or ``autograd``.
+    :meth:`rebind` re-reads the tensors after the loss module's were replaced
+    (``Agent.load_state_dict`` calls it)."""
 
     AGENT_NAME = "ddpg"  # the agent.name this update implements (FastTD3Update: "td3")
 
-    def __init__(self, agent) -> None:
+    def __init__(self, agent, backward: str = "manual") -> None:
         if agent.cfg.name != self.AGENT_NAME:
             raise ValueError(f"{type(self).__name__} supports agent.name={self.AGENT_NAME} only, got {agent.cfg.name!r}")
         if agent.cfg.loss_function not in _LOSSES:
             raise ValueError(f"agent.loss_function must be one of {tuple(_LOSSES)}, got {agent.cfg.loss_function!r}")
+        if backward not in BACKWARDS:
+            raise ValueError(f"backward must be one of {BACKWARDS}, got {backward!r}")
         self.agent = agent
-        critic = agent.critic.module
-        if not isinstance(critic, PaperCritic):
-            raise ValueError(f"agent.fast_update needs the PaperCritic, got {type(critic).__name__}")
-        self._actor_prefixes = _linear_chain(agent.actor[0].module, "the actor MLP")
-        self._critic_prefixes = _linear_chain(critic.obs_path, "the critic observation path")
+        self.layout = _Layout(agent.actor, agent.critic)
+        self.low, self.high = agent.action_spec.space.low, agent.action_spec.space.high
         self.loss_kind = agent.cfg.loss_function
         self.loss_fn = _LOSSES[self.loss_kind]
         self.gamma = float(agent.cfg.gamma)
+        self.reward_scale = float(agent.cfg.reward_scale)
+        self.backward = backward
         self.rebind()
 
-    def rebind(self) -> None:
+    def _bind_nets(self) -> None:
         loss = self.agent.loss
-        self.online = _Nets(loss.actor_network_params, loss.value_network_params, self._actor_prefixes,
-                            self._critic_prefixes)
-        self.target = _Nets(loss.target_actor_network_params, loss.target_value_network_params,
-                            self._actor_prefixes, self._critic_prefixes)
-        self._online_actor = self.online.actor_tensors()
+        self.online = _Nets(loss.actor_network_params, loss.value_network_params, self.layout, self.low, self.high)
+        self.target = _Nets(loss.target_actor_network_params, loss.target_value_network_params, self.layout,
+                            self.low, self.high)
         self._online_critic = self.online.critic_tensors()
-        self._targets = self.target.actor_tensors() + self.target.critic_tensors()
-        self._sources = [t.data for t in self._online_actor + self.online.critic_tensors()]
-        self._targets = [t.data for t in self._targets]
-        self._lerp_weight = 1 - self.agent.target_updater.eps  # SoftUpdate: lerp_(source, 1 - eps)
+        self._target_critic = self.target.critic_tensors()
 
-    # ---------------------------------------------------------------- reference (autograd) form
+    def rebind(self) -> None:
+        self._bind_nets()
+        self._online_actor = self.online.actor_tensors()
+        self._sources = [t.data for t in self._online_actor + self._online_critic]
+        self._targets = [t.data for t in self.target.actor_tensors() + self._target_critic]
+        self._lerp_weight = 1 - self.agent.target_updater.eps  # SoftUpdate: lerp_(source, 1 - eps)
+        clip = self.agent.cfg.grad_clip
+        self.critic_opt = GradientStep(self.agent.critic_opt, self._online_critic, clip)
+        self.actor_opt = GradientStep(self.agent.actor_opt, self._online_actor, clip)
+
+    # ---------------------------------------------------------------- UpdateImpl
+    def prepare(self, td: TensorDictBase) -> Batch:
+        nxt = td.get("next")
+        reward = nxt.get("reward")
+        if self.reward_scale != 1.0:
+            reward = reward * self.reward_scale
+        return td.get("observation"), td.get("action"), reward, nxt.get("observation"), nxt.get("terminated")
+
+    def minibatches(self, prepared: Batch, batch_size: int) -> Iterator[Batch]:
+        n = prepared[0].shape[0]
+        return (tuple(t[i:i + batch_size] for t in prepared) for i in range(0, n, batch_size))
+
+    def critic_step(self, batch: Batch) -> torch.Tensor:
+        grads = self.manual_critic_grads if self.backward == "manual" else self.autograd_critic_grads
+        loss, g = grads(*batch)
+        self.critic_opt.from_grads(g)
+        return loss
+
+    def actor_step(self, batch: Batch) -> torch.Tensor:
+        grads = self.manual_actor_grads if self.backward == "manual" else self.autograd_actor_grads
+        loss, g = grads(batch[0])
+        self.actor_opt.from_grads(g)
+        return loss
+
+    @torch.no_grad()
+    def target_step(self) -> None:
+        torch._foreach_lerp_(self._targets, self._sources, self._lerp_weight)
+
+    @property
+    def critic_params(self) -> list[torch.Tensor]:
+        """The online critic tensors, in the order of the critic gradients."""
+        return list(self._online_critic)
+
+    @property
+    def actor_params(self) -> list[torch.Tensor]:
+        """The online actor tensors (weights and biases), in the order of the actor gradients."""
+        return list(self._online_actor)
+
+    # ---------------------------------------------------------------- autograd form
     def critic_loss(self, obs, action, reward, next_obs, terminated) -> torch.Tensor:
-        """The critic loss as an autograd graph (used by the tests to check :meth:`critic_grads`)."""
+        """The critic loss as an autograd graph."""
         y = self.target_value(reward, next_obs, terminated)
         pred = self.online.q(obs, action).squeeze(-1)
         return self.loss_fn(pred, y, reduction="none").mean()  # torchrl: distance_loss, then mean
 
     def actor_loss(self, obs) -> torch.Tensor:
-        """The actor loss as an autograd graph (used by the tests to check :meth:`actor_grads`)."""
-        return -self.online.q(obs, self.online.act(obs)).squeeze(-1).mean()
+        """The actor loss -mean Q(s, mu(s)) as an autograd graph through the actor only."""
+        return -self.online.q_fixed(obs, self.online.act(obs)).squeeze(-1).mean()
+
+    def autograd_critic_grads(self, *batch) -> tuple[torch.Tensor, list[torch.Tensor]]:
+        loss = self.critic_loss(*batch)
+        return loss.detach(), list(torch.autograd.grad(loss, self._online_critic))
+
+    def autograd_actor_grads(self, obs) -> tuple[torch.Tensor, list[torch.Tensor]]:
+        loss = self.actor_loss(obs)
+        return loss.detach(), list(torch.autograd.grad(loss, self._online_actor))
 
     @torch.no_grad()
     def target_value(self, reward, next_obs, terminated) -> torch.Tensor:
@@ -160,53 +258,37 @@ class FastDDPGUpdate:
         gz = _relu_grad(dq @ wh, h)
         return gz, dq.t() @ h, dq.sum(0)
 
-    @torch.no_grad()
-    def critic_grads(self, obs, action, reward, next_obs, terminated) -> torch.Tensor:
-        """Sets ``.grad`` of the online critic tensors to d(critic loss); returns the loss."""
-        loss, grads = self.critic_grad_list(obs, action, reward, next_obs, terminated)
-        for t, g in zip(self._online_critic, grads):
-            t.grad = g
-        return loss
+    def _loss_and_grad(self, d: torch.Tensor, reduce_dim: int | None):
+        """The loss of TD errors ``d`` (mean over the batch, summed over ``reduce_dim`` first when
+        given) and its derivative with respect to ``d``."""
+        n = d.shape[-1]
+        if self.loss_kind == "l2":
+            per, dd = d.square(), d * (2.0 / n)
+        elif self.loss_kind == "l1":
+            per, dd = d.abs(), d.sign() / n
+        else:  # smooth_l1, beta 1
+            a = d.abs()
+            per, dd = torch.where(a < 1, 0.5 * d * d, a - 0.5), d.clamp(-1.0, 1.0) / n
+        return (per if reduce_dim is None else per.sum(reduce_dim)).mean(), dd
 
     @torch.no_grad()
-    def critic_grad_list(self, obs, action, reward, next_obs, terminated) -> tuple[torch.Tensor, list[torch.Tensor]]:
+    def manual_critic_grads(self, obs, action, reward, next_obs, terminated) -> tuple[torch.Tensor, list[torch.Tensor]]:
         """The critic loss and its gradients, one per tensor of :attr:`critic_params` (same order)."""
         y = self.target_value(reward, next_obs, terminated)
         xs, h, q = self._critic_forward(obs, action)
-        d = q.squeeze(-1) - y
-        n = d.shape[0]
-        kind = self.loss_kind
-        if kind == "l2":
-            loss, dd = d.square().mean(), d * (2.0 / n)
-        elif kind == "l1":
-            loss, dd = d.abs().mean(), d.sign() / n
-        else:  # smooth_l1, beta 1
-            a = d.abs()
-            loss = torch.where(a < 1, 0.5 * d * d, a - 0.5).mean()
-            dd = d.clamp(-1.0, 1.0) / n
+        loss, dd = self._loss_and_grad(q.squeeze(-1) - y, None)
         gz, gwh, gbh = self._critic_backward_to_h(dd.unsqueeze(-1), h)
-        net = self.online
-        wa, ba = net.critic_action
-        grads = {id(wa): gz.t() @ action, id(ba): gz.sum(0), id(net.critic_head[0]): gwh, id(net.critic_head[1]): gbh}
+        grads = [gz.t() @ action, gz.sum(0), gwh, gbh]  # action path, head
         g = gz
-        for i in range(len(net.critic_obs) - 1, -1, -1):
-            w, b = net.critic_obs[i]
-            grads[id(w)], grads[id(b)] = g.t() @ xs[i], g.sum(0)
+        for i in range(len(self.online.critic_obs) - 1, -1, -1):
+            w, _ = self.online.critic_obs[i]
+            grads[:0] = [g.t() @ xs[i], g.sum(0)]
             if i > 0:
                 g = _relu_grad(g @ w, xs[i])
-        return loss, [grads[id(t)] for t in self._online_critic]
+        return loss, grads
 
     @torch.no_grad()
-    def actor_grads(self, obs) -> torch.Tensor:
-        """Sets ``.grad`` of the online actor tensors to d(-mean Q(s, mu(s))) (critic fixed);
-        returns the loss."""
-        loss, grads = self.actor_grad_list(obs)
-        for t, g in zip(self._online_actor, grads):
-            t.grad = g
-        return loss
-
-    @torch.no_grad()
-    def actor_grad_list(self, obs) -> tuple[torch.Tensor, list[torch.Tensor]]:
+    def manual_actor_grads(self, obs) -> tuple[torch.Tensor, list[torch.Tensor]]:
         """The actor loss -mean Q(s, mu(s)) (critic fixed) and its gradients, one per tensor of
         :attr:`actor_params` (same order)."""
         net = self.online
@@ -228,17 +310,3 @@ class FastDDPGUpdate:
             if i > 0:
                 g = _relu_grad(g @ w, xs[i])
         return -q.mean(), grads
-
-    @property
-    def critic_params(self) -> list[torch.Tensor]:
-        """The online critic tensors, in the order of :meth:`critic_grad_list`'s gradients."""
-        return list(self._online_critic)
-
-    @property
-    def actor_params(self) -> list[torch.Tensor]:
-        """The online actor tensors (weights and biases), in the order of :meth:`actor_grad_list`'s gradients."""
-        return list(self._online_actor)
-
-    @torch.no_grad()
-    def soft_update(self) -> None:
-        torch._foreach_lerp_(self._targets, self._sources, self._lerp_weight)
