@@ -4,11 +4,12 @@ __version__ = "0.1.0"
 
 
 def _register_gym_envs() -> None:
-    """Register the Gymnasium id ``snake_rl/SnakeArm-v0`` (entry point loaded by gym.make only)."""
+    """Register the Gymnasium id ``snake_rl/SnakeArm-v0`` (entry points loaded by gym.make / gym.make_vec only)."""
     from gymnasium.envs.registration import register, registry
 
     if "snake_rl/SnakeArm-v0" not in registry:
-        register(id="snake_rl/SnakeArm-v0", entry_point="snake_rl.gym_env:SnakeArmEnv", max_episode_steps=200)
+        register(id="snake_rl/SnakeArm-v0", entry_point="snake_rl.gym_env:SnakeArmEnv", max_episode_steps=200,
+                 vector_entry_point="snake_rl.envs.gym_vector:SnakeArmVectorEnv")
 
 
 _register_gym_envs()

@@ -182,3 +182,82 @@ def test_model_randomization_draws_scales_per_episode():
         np.testing.assert_allclose(obs[12:15], dyn.tip_position(torch.tensor(task.q)).numpy(), rtol=1e-6, atol=1e-7)
         scales.append(ms)
     assert len({tuple(s) for s in scales}) == 5
+
+
+# ---------------------------------------------------------------------- gym.make_vec: the batched torch env
+def test_make_vec_matches_single_envs_and_next_step_autoreset():
+    from gymnasium.vector import AutoresetMode
+
+    from snake_rl.envs.gym_vector import SnakeArmVectorEnv
+
+    n, T = 3, 4
+    venv = gym.make_vec(ENV_ID, num_envs=n, vectorization_mode="vector_entry_point", max_episode_steps=T)
+    assert isinstance(venv, SnakeArmVectorEnv) and venv.metadata["autoreset_mode"] == AutoresetMode.NEXT_STEP
+    assert isinstance(gym.make_vec(ENV_ID, num_envs=2), SnakeArmVectorEnv)  # the registered default
+    assert venv.single_observation_space.shape == (8,) and venv.action_space.shape == (n, 4)
+    rng = np.random.default_rng(0)
+    q0, qd0 = rng.uniform(-1, 1, (n, 4)), rng.uniform(-1, 1, (n, 4))
+    obs, info = venv.reset(seed=0, options={"q": q0, "qd": qd0})
+    assert obs.dtype == np.float32 and obs in venv.observation_space and info["_reward_q"].all()
+    singles = [gym.make(ENV_ID, backend="torch", max_episode_steps=T) for _ in range(n)]
+    for i, env in enumerate(singles):
+        env.reset(seed=i, options={"q": q0[i], "qd": qd0[i]})
+    for t in range(T):
+        a = rng.uniform(-5, 5, (n, 4)).astype(np.float32)
+        obs, rew, term, trunc, info = venv.step(a)
+        for i, env in enumerate(singles):
+            o, r, te, tr, inf = env.step(a[i])
+            np.testing.assert_allclose(obs[i], o, rtol=1e-5, atol=1e-6)
+            assert rew[i] == pytest.approx(r, rel=1e-5) and term[i] == te and trunc[i] == tr
+            assert info["reward_q"][i] == pytest.approx(inf["reward_q"], rel=1e-5)
+    assert trunc.all() and not term.any()
+    # the next step only resets: reward 0, flags False, a fresh start inside init_q_range
+    obs, rew, term, trunc, info = venv.step(np.full((n, 4), 5.0, np.float32))
+    assert (rew == 0).all() and not term.any() and not trunc.any()
+    assert np.all(np.abs(obs[:, :4]) <= 1.0) and np.all(obs[:, 4:] == 0.0)
+    obs, rew, term, trunc, _ = venv.step(np.zeros((n, 4), np.float32))
+    assert (rew < 0).all() and not trunc.any()
+
+
+def test_make_vec_divergence_same_step_disabled_and_seeding():
+    kw = dict(num_envs=2, vectorization_mode="vector_entry_point", qd_max=50.0)
+    qd = np.array([[0.0, 0.0, 80.0, 0.0], [0.0] * 4])
+    venv = gym.make_vec(ENV_ID, autoreset_mode="SameStep", **kw)
+    venv.reset(seed=0, options={"q": np.zeros((2, 4)), "qd": qd})
+    obs, rew, term, trunc, info = venv.step(np.zeros((2, 4), np.float32))
+    assert term.tolist() == [True, False] and info["_final_obs"].tolist() == [True, False]
+    assert info["final_obs"][0][6] > 50.0 and abs(obs[0, 6]) == 0.0  # reset at once (init qd = 0)
+    assert info["final_info"]["diverged"][0] and not info["diverged"][0]
+    venv = gym.make_vec(ENV_ID, autoreset_mode="Disabled", **kw)
+    venv.reset(seed=0, options={"q": np.zeros((2, 4)), "qd": qd})
+    venv.step(np.zeros((2, 4), np.float32))
+    _, _, term, _, info = venv.step(np.zeros((2, 4), np.float32))
+    assert term[0] and info["diverged"][0]  # stays ended until reset by hand
+    obs, info = venv.reset(options={"reset_mask": np.array([True, False])})
+    assert not info["diverged"][0] and obs[0, 6] == 0.0
+    with pytest.raises(ValueError, match="reset_mask"):
+        venv.reset(options={"reset_mask": np.array([1, 0])})
+    with pytest.raises(ValueError, match="actions"):
+        venv.step(np.zeros((3, 4), np.float32))
+    with pytest.raises(ValueError, match="autoreset_mode"):
+        gym.make_vec(ENV_ID, autoreset_mode="Later", **kw)
+
+    def rollout(seed):
+        v = gym.make_vec(ENV_ID, num_envs=4, disturbance="gaussian")
+        out = [v.reset(seed=seed)[0]]
+        out += [v.step(np.zeros((4, 4), np.float32))[0] for _ in range(5)]
+        return np.array(out)
+
+    np.testing.assert_array_equal(rollout(1), rollout(1))
+    assert not np.array_equal(rollout(1), rollout(2))
+
+
+def test_make_vec_with_gymnasium_vector_wrappers():
+    from gymnasium.wrappers.vector import RecordEpisodeStatistics
+
+    venv = RecordEpisodeStatistics(gym.make_vec(ENV_ID, num_envs=3, max_episode_steps=5))
+    venv.reset(seed=0)
+    for t in range(5):
+        _, _, _, trunc, info = venv.step(venv.action_space.sample())
+    assert trunc.all() and info["_episode"].all() and (info["episode"]["l"] == 5).all()
+    assert np.all(info["episode"]["r"] < 0)
