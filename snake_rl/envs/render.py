@@ -88,13 +88,13 @@ class ArmRenderer:
         ax.tick_params(labelsize=7)
         ax.view_init(elev=c.elev, azim=c.azim)
         if title:
-            ax.set_title(title, fontsize=9)
+            self.fig.suptitle(title, fontsize=9)
         self._arm = ax.plot([], [], [], "o-", color="tab:blue", lw=3, ms=4, label="arm")[0]
         self._target = ax.plot([], [], [], "--", color="tab:green", lw=1.5, alpha=0.7, label="target posture")[0]
         self._target_tip = ax.plot([], [], [], "*", color="tab:green", ms=12, label="target tip")[0]
         self._desired = ax.plot([], [], [], "--", color="tab:orange", lw=1.2, label="desired path")[0]
         self._measured = ax.plot([], [], [], "-", color="tab:red", lw=1.2, label="measured tip path")[0]
-        self._text = self.fig.text(0.02, 0.96, "", fontsize=9, family="monospace", va="top")
+        self._text = self.fig.text(0.02, 0.02, "", fontsize=8, family="monospace", va="bottom")
 
     @classmethod
     def for_dynamics(cls, dynamics, config: RenderConfig = RenderConfig(), title: str = "") -> "ArmRenderer":
