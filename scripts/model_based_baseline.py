@@ -19,16 +19,17 @@ import argparse
 
 import torch
 
-from snake_rl.envs.config import SnakeArmConfig
-from snake_rl.envs.core import SnakeArmCore, wrap_angle
-from snake_rl.evaluation.model_based import PD_KD as KD
-from snake_rl.evaluation.model_based import PD_KP as KP  # N m / rad, N m s / rad: docs/results.md, "Model-based"
-from snake_rl.evaluation.model_based import PDGravity
+from snake_rl.controllers.regulators import PD_KD as KD
+from snake_rl.controllers.regulators import PD_KP as KP
+from snake_rl.controllers.regulators import PDGravity
+from snake_rl.dynamics import wrap_angle
+from snake_rl.envs.config import GEARED_JOINTS, SnakeArmConfig
+from snake_rl.envs.core import SnakeArmCore
 
 
 def pd_gravity_episode(core: SnakeArmCore, kp: float, kd: float) -> dict[str, torch.Tensor]:
     """Run one episode on every row of ``core`` (already reset) under
-    :class:`~snake_rl.evaluation.model_based.PDGravity` with the plant's own model; returns
+    :class:`~snake_rl.controllers.regulators.PDGravity` with the plant's own model; returns
     per-row reward sums, diverged flags and final wrapped |q - q_target|."""
     pd = PDGravity(core.dynamics, core.q_target, core.tau_max, kp, kd)
     total = torch.zeros(core.batch, dtype=core.dtype)
@@ -46,8 +47,8 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--kp", type=float, default=KP)
     p.add_argument("--kd", type=float, default=KD)
-    p.add_argument("--armature", type=float, default=0.1, help="kg m^2 (model_based.yaml: 0.1)")
-    p.add_argument("--damping", type=float, default=0.5, help="N m s/rad (model_based.yaml: 0.5)")
+    p.add_argument("--armature", type=float, default=GEARED_JOINTS["armature"], help="kg m^2 (the geared joints')")
+    p.add_argument("--damping", type=float, default=GEARED_JOINTS["damping"], help="N m s/rad (the geared joints')")
     p.add_argument("--init-q", type=float, default=1.0, help="initial q uniform in [-x, x] rad")
     p.add_argument("--disturbance", default="none", choices=["none", "constant"])
     p.add_argument("--episodes", type=int, default=64)
@@ -55,7 +56,7 @@ def main() -> None:
     p.add_argument("--zero", action="store_true", help="also print the zero-torque episode reward")
     a = p.parse_args()
     torch.set_num_threads(1)
-    cfg = SnakeArmConfig(armature=a.armature, damping=a.damping, wrap_angles=True, disturbance=a.disturbance,
+    cfg = SnakeArmConfig(armature=a.armature, damping=a.damping, substeps=10, wrap_angles=True, disturbance=a.disturbance,
                          init_q_range=(-a.init_q, a.init_q))
     runs = [("pd_gravity", a.kp, a.kd)] + ([("zero_torque", None, None)] if a.zero else [])
     for name, kp, kd in runs:

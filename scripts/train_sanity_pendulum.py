@@ -14,31 +14,41 @@ from __future__ import annotations
 import argparse
 import statistics
 
-import torch
 from omegaconf import OmegaConf
 from torchrl.envs import GymEnv, SerialEnv
 
 from snake_rl.config import compose, to_container
-from snake_rl.training import Trainer, register_env, register_evaluator
-from snake_rl.training.evaluation import first_episode_mask, greedy_rollout
+from snake_rl.evaluation.rollouts import first_episode_rewards, greedy_rollout
+from snake_rl.tasks import TASKS, Task
+from snake_rl.training import Trainer
 from snake_rl.training.logging import read_csv
 
 KIND = "gym_pendulum"
 
 
-def _factory(env_cfg, batch_size, device, seed):
-    env = SerialEnv(batch_size, lambda: GymEnv("Pendulum-v1", device=device))
-    if seed is not None:
-        env.set_seed(seed)
-    return env
+class PendulumTask(Task):
+    """Gymnasium's Pendulum-v1 as a task (an untyped env config: ``kind``, ``max_steps``, ``dt``)."""
 
+    name, schema = KIND, dict
+    score_key, higher_is_better, baseline_name = "eval_reward", True, "none"
 
-def _evaluator(actor, cfg, device, seed):
-    td = greedy_rollout(actor, cfg, cfg.train.eval_envs, device, seed)
-    mask = first_episode_mask(td.get(("next", "done")))
-    r = td.get(("next", "reward")).squeeze(-1)
-    ep = torch.where(mask, r, torch.zeros_like(r)).sum(1)
-    return {"eval_reward": float(ep.mean()), "eval_reward_median": float(ep.median())}
+    def make_env(self, env_cfg, batch_size, device="cpu", seed=None):
+        env = SerialEnv(batch_size, lambda: GymEnv("Pendulum-v1", device=device))
+        if seed is not None:
+            env.set_seed(seed)
+        return env
+
+    def episode_steps(self, env_cfg):
+        return int(env_cfg.max_steps)
+
+    def sample_time(self, env_cfg):
+        return float(env_cfg.dt)
+
+    def evaluate(self, actor, cfg, device, seed, episode=None, run_dir=None):
+        env = self.make_env(cfg.env, cfg.train.eval_envs, device, seed)
+        ep, _ = first_episode_rewards(greedy_rollout(env, actor, self.episode_steps(cfg.env)))
+        env.close()
+        return {"eval_reward": float(ep.mean()), "eval_reward_median": float(ep.median())}
 
 
 def main() -> None:
@@ -49,8 +59,7 @@ def main() -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", default="/tmp/pendulum_sanity")
     a = p.parse_args()
-    register_env(KIND, _factory, lambda env_cfg: int(env_cfg.max_steps))
-    register_evaluator(KIND, _evaluator)
+    TASKS[KIND] = PendulumTask()  # a task outside the package, for this script only
     base = compose([f"seed={a.seed}", f"train.num_envs={a.num_envs}", f"train.episodes={a.iterations * a.num_envs}",
                     f"train.updates_per_batch={a.updates}", "train.warmup_frames=1000", "train.eval_at=[0]",
                     "train.eval_envs=8", "train.checkpoint_every=0", "train.progress=false", "run_name=pendulum"])

@@ -132,17 +132,25 @@ def test_launchers_compose(launcher, target):
     assert cfg.hydra.sweep.dir.startswith("multirun/")
 
 
-def test_snake_arm_schema_mirrors_the_env_options():
+def test_snake_arm_schema_is_the_env_options():
     import dataclasses
 
-    from snake_rl.config import SnakeArmEnvConfig, snake_arm_options
     from snake_rl.envs.config import SnakeArmConfig
+    from snake_rl.tasks.snake_arm import SnakeArmEnvSchema, env_options
 
-    names = {f.name for f in dataclasses.fields(SnakeArmEnvConfig)} - {"kind", "dtype", "extra"}
-    assert names <= set(SnakeArmConfig.option_names())
-    options = snake_arm_options(validate(compose(["+env.extra.damping=0.1"])).env)
-    assert options["damping"] == 0.1  # extra options reach the env
-    SnakeArmConfig(**options)  # and the env accepts every option
+    names = {f.name for f in dataclasses.fields(SnakeArmEnvSchema)} - {"kind", "dtype"}
+    assert names == set(SnakeArmConfig.option_names())  # every option, each written once
+    for f in dataclasses.fields(SnakeArmConfig):  # with the env's own defaults
+        default = validate(compose([])).env[f.name]
+        assert (list(f.default) if isinstance(f.default, tuple) else f.default) == default, f.name
+    options = env_options(validate(compose(["env.damping=0.1", "env.tau_max=[5,5,2,2]", "env.joints=light"])).env)
+    assert options["damping"] == 0.1 and options["tau_max"] == [5, 5, 2, 2]
+    env = SnakeArmConfig(**options)  # the env accepts every option
+    assert env.armature == 1e-3 and env.substeps == 10 and env.damping == 0.1  # the light preset, one override
+    with pytest.raises(ConfigError, match="env.joints"):
+        validate(compose(["env.joints=heavy"]))
+    with pytest.raises(ConfigError, match="env.n_links"):
+        validate(compose(["env.n_links=0"]))
 
 
 def test_main_job_preset_composes():

@@ -5,7 +5,7 @@ import torch
 from tensordict import TensorDict
 from torchrl.envs.utils import check_env_specs
 
-from snake_rl.envs.dataset_tracking import DatasetTrackingEnv, split_trajectories, workspace_box
+from snake_rl.envs.dataset_tracking import DatasetTrackingEnv, split_rows, workspace_box
 
 N_TRAJ, T = 4, 30
 
@@ -81,7 +81,7 @@ def test_actions_are_clipped_to_the_workspace_box():
 
 
 def test_split_rows_and_aligned_starts():
-    train, held = split_trajectories(N_TRAJ, heldout=[-1, 1])
+    train, held = split_rows(N_TRAJ, heldout=[-1, 1])
     assert train == [0, 2] and held == [1, 3]
     env = DatasetTrackingEnv(coded_database(), trajectories=train, samples_per_episode=10, start="aligned", num_envs=64, seed=0)
     td = env.reset()
@@ -142,4 +142,4 @@ def test_bad_database_raises():
     with pytest.raises(ValueError, match="batch dims"):
         DatasetTrackingEnv(db[0])
     with pytest.raises(ValueError, match="held"):
-        split_trajectories(2, heldout=[0, 1])
+        split_rows(2, heldout=[0, 1])

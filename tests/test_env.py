@@ -141,7 +141,7 @@ def test_actions_are_clipped_to_tau_max():
     _set(env, q0, qd0)
     out = _step(env, torch.tensor([[100.0, -100.0, float("nan"), 2.0]], dtype=torch.float64))
     applied = torch.tensor([[5.0, -5.0, 0.0, 2.0]], dtype=torch.float64)
-    ref = SnakeDynamics(SnakeParams(n_links=2), dtype=torch.float64, substeps=env.config.substeps)
+    ref = SnakeDynamics(env.config.params(), dtype=torch.float64, substeps=env.config.substeps)
     q1, qd1 = ref.step(q0, qd0, applied, 0.05)
     torch.testing.assert_close(out["q"], q1)
     torch.testing.assert_close(out["qd"], qd1)
@@ -156,7 +156,7 @@ def test_constant_disturbance_shifts_the_equilibrium():
     q0 = torch.tensor([[0.2, 0.3, -0.4, 0.5]], dtype=torch.float64)
     qd0 = torch.zeros_like(q0)
     plain, disturbed = SnakeEnv(**kw), SnakeEnv(disturbance="constant", disturbance_scale=1.0, **kw)
-    ref = SnakeDynamics(SnakeParams(n_links=2), dtype=torch.float64, substeps=plain.config.substeps)
+    ref = SnakeDynamics(plain.config.params(), dtype=torch.float64, substeps=plain.config.substeps)
     G = ref.gravity(q0)
     assert G.abs().max() < 5.0 - 1.0  # the hold torque stays inside the bound
     for env in (plain, disturbed):
@@ -286,7 +286,8 @@ def test_divergence_flag_and_no_nan():
 
 def test_blow_up_with_paper_kinematics_is_contained():
     """The paper model's Cholesky solve raises on a non-finite stage; the env isolates that row."""
-    env = SnakeEnv(batch_size=[3], seed=0, kinematics="paper", qd_max=1e38, max_steps=None)
+    env = SnakeEnv(batch_size=[3], seed=0, kinematics="paper", qd_max=1e38, max_steps=None, joints="light",
+                   wrap_angles=False)
     q = torch.full((3, 4), 0.2)
     qd = torch.tensor([[0.0, 0, 0, 0], [1e30, 1e30, -1e30, 1e30], [0.5, 0, 0, 0]])
     _set(env, q, qd)
@@ -316,7 +317,8 @@ def test_model_scaling_changes_dynamics_per_env():
     action = torch.tensor([[1.0, 2.0, -1.0, 0.5]] * 3, dtype=torch.float64)
     out = _step(env, action)
     for b in range(3):
-        params = SnakeParams(n_links=2, link_length=(0.3 * ls[b]).tolist(), link_mass=(0.5 * ms[b]).tolist())
+        params = SnakeParams(n_links=2, link_length=(0.3 * ls[b]).tolist(), link_mass=(0.5 * ms[b]).tolist(),
+                             armature=env.config.armature, damping=env.config.damping)
         ref = SnakeDynamics(params, dtype=torch.float64, substeps=env.config.substeps)
         q1, qd1 = ref.step(q0[b:b + 1], qd0[b:b + 1], action[b:b + 1], 0.05)
         torch.testing.assert_close(out["q"][b:b + 1], q1)
@@ -328,7 +330,7 @@ def test_model_scaling_changes_dynamics_per_env():
 @pytest.mark.parametrize("gravity, tol", [(0.0, 1e-6), (9.81, 1e-3)])  # measured: 1e-9, 1.6e-4
 def test_energy_conserved_without_torque_and_damping(gravity, tol):
     env = SnakeEnv(batch_size=[4], seed=3, gravity=gravity, init_qd_range=(-2.0, 2.0), max_steps=None,
-                   dtype=torch.float64)
+                   dtype=torch.float64, joints="light", wrap_angles=False)
     td = env.reset()
     e0 = env.dynamics.energy(td["q"], td["qd"])
     scale = e0.abs() + env.dynamics.energy(td["q"], torch.zeros_like(td["qd"])).abs() + 1e-3
@@ -338,7 +340,7 @@ def test_energy_conserved_without_torque_and_damping(gravity, tol):
     assert (out["qd"] - td["qd"]).abs().max() > 0.1
     assert ((e1 - e0).abs() / scale).max() < tol
     env = SnakeEnv(batch_size=[4], seed=3, gravity=gravity, init_qd_range=(-2.0, 2.0), damping=0.05,
-                   max_steps=None, dtype=torch.float64)
+                   max_steps=None, dtype=torch.float64, joints="light", wrap_angles=False)
     td = env.reset()
     for _ in range(5):
         out = _step(env, torch.zeros(4, 4, dtype=torch.float64))
@@ -403,7 +405,7 @@ def test_wrap_angles_same_motion_modulo_two_pi_and_wrapped_reward():
     q0 = torch.tensor([[2.9, -1.0, 3.1, 0.4], [2.9 + 2 * math.pi, -1.0 - 2 * math.pi, 3.1, 0.4 + 4 * math.pi]],
                       dtype=torch.float64)
     qd0 = torch.tensor([[4.0, 1.0, 6.0, -2.0]] * 2, dtype=torch.float64)
-    plain = SnakeEnv(seed=0, **kw)
+    plain = SnakeEnv(seed=0, wrap_angles=False, **kw)
     wrapped = SnakeEnv(seed=0, wrap_angles=True, q_target=[0.2, 0.0, -3.0, 0.0], **kw)
     state = TensorDict({"q": q0, "qd": qd0}, batch_size=[2])
     plain.reset(state.clone(), set_state=True)
@@ -421,3 +423,13 @@ def test_wrap_angles_same_motion_modulo_two_pi_and_wrapped_reward():
         assert torch.allclose(w["reward"].squeeze(-1), expected, rtol=1e-9)
         assert torch.allclose(w["reward"][0], w["reward"][1])
     assert p["q"].abs().max() > math.pi  # the plain env's q wound past pi: the test saw a wrap
+
+
+def test_random_rollout_of_the_defaults_does_not_diverge():
+    """The README's snippet: the default (geared) arm survives 200 steps of random torques; the
+    paper's light joints do not (the reason the defaults are the geared ones)."""
+    torch.manual_seed(0)
+    td = SnakeEnv(n_links=2, batch_size=[64], seed=0).rollout(200)
+    assert td.shape == torch.Size([64, 200]) and not td["next", "diverged"].any()
+    light = SnakeEnv(n_links=2, batch_size=[64], seed=0, joints="light").rollout(200, break_when_any_done=False)
+    assert light["next", "diverged"].float().mean() > 0.05

@@ -31,7 +31,7 @@ def trained_run(tmp_path_factory):
 
 
 def test_closed_loop_cli(trained_run):
-    from snake_rl.evaluation.__main__ import main
+    from snake_rl.cli.evaluate import main
 
     out = main([str(trained_run), "--duration", "2", "--rows", "heldout", "--conditions", "nominal"])
     text = out.read_text()

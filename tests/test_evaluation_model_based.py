@@ -7,10 +7,23 @@ import pytest
 import torch
 
 from snake_rl.config import compose
-from snake_rl.evaluation.model_based import (CT_KP, DEFAULT_PLANT_CONDITIONS, PlantCondition, computed_torque_policy,
-                                             default_conditions, evaluate_plant_conditions, pd_gravity_policy,
-                                             plant_conditions_table)
-from snake_rl.training.evaluation import evaluate
+from snake_rl.controllers.regulators import CT_KP
+from snake_rl.evaluation.regulation import PLANT_CONDITIONS, PlantCondition, plant_conditions, plant_conditions_table
+from snake_rl.tasks import TASKS, eval_seed
+from snake_rl.tasks.snake_arm import computed_torque_policy, pd_gravity_policy
+from snake_rl.training.envs import make_base_env
+
+TASK = TASKS["snake_arm"]
+evaluate_plant_conditions = TASK.evaluate_plant_conditions
+
+
+def evaluate(policy, cfg):
+    return TASK.evaluate(policy, cfg, torch.device("cpu"), eval_seed(cfg))
+
+
+def default_conditions(cfg):
+    return plant_conditions(cfg.env.disturbance)
+
 
 # the model-based experiment's physics, short episodes, few starts
 SHORT = ["+experiment=model_based", "env.max_steps=60", "train.eval_envs=4"]
@@ -38,7 +51,7 @@ def test_default_conditions_swap_the_disturbance_for_a_disturbed_run():
     disturbed = [c.name for c in default_conditions(compose(["+experiment=model_based_disturbed"]))]
     assert "constant disturbance 1 N m" in plain and "no disturbance" not in plain
     assert "no disturbance" in disturbed and "constant disturbance 1 N m" not in disturbed
-    assert len(plain) == len(disturbed) == len(DEFAULT_PLANT_CONDITIONS)
+    assert len(plain) == len(disturbed) == len(PLANT_CONDITIONS)
     none = [c for c in default_conditions(compose(["+experiment=model_based_disturbed"])) if c.name == "no disturbance"]
     assert none[0].apply(compose(["+experiment=model_based_disturbed"])).env.disturbance == "none"
 
@@ -63,8 +76,6 @@ def test_computed_torque_commands_the_acceleration_on_the_exact_model():
     cancel): from rest at a small e0 one 0.05 s step (torque held) moves each coordinate by
     -kp e0 dt^2 / 2 up to the velocity terms that build up within the step (measured ratios
     0.90-0.98). PD + gravity, which ignores H, moves them by 0.66 ... 3.9 times that."""
-    from snake_rl.training.envs import make_base_env
-
     cfg = compose(SHORT + ["env.init_q_range=[-0.05,0.05]"])
     ratios = {}
     for name, policy in (("ct", computed_torque_policy(cfg)), ("pd", pd_gravity_policy(cfg))):
@@ -80,17 +91,15 @@ def test_computed_torque_commands_the_acceleration_on_the_exact_model():
 def test_evaluate_plant_conditions_rows_and_table():
     cfg = compose(SHORT + ["env.max_steps=10"])
     zero = pd_gravity_policy(cfg, kp=0.0, kd=0.0)  # any TorchRL policy stands in for the actor
-    rows = evaluate_plant_conditions(zero, cfg, DEFAULT_PLANT_CONDITIONS[:2], n_starts=2)
+    rows = evaluate_plant_conditions(zero, cfg, PLANT_CONDITIONS[:2], n_starts=2)
     assert [(r["condition"], r["controller"]) for r in rows] == [
         (c, k) for c in ("nominal", "masses +20 %") for k in ("learned", "pd_gravity", "computed_torque")]
     table = plant_conditions_table(rows)
     assert table.count("\n") == 3 and "| masses +20 % |" in table and "episode reward, computed_torque" in table
-    with pytest.raises(ValueError, match="snake_arm"):
-        evaluate_plant_conditions(zero, compose(["+experiment=data_driven"]))
 
 
 def test_cli_on_a_tiny_model_based_run(tmp_path):
-    from snake_rl.evaluation.__main__ import main
+    from snake_rl.cli.evaluate import main
     from snake_rl.training import train
 
     run = tmp_path / "run"
@@ -117,8 +126,8 @@ def test_start_seed_gives_runs_of_different_seeds_the_same_starts():
     for seed in (0, 3):
         cfg = compose(SHORT + ["env.max_steps=5", f"seed={seed}"])
         pd = pd_gravity_policy(cfg)
-        rows[seed, "fixed"] = evaluate_plant_conditions(pd, cfg, DEFAULT_PLANT_CONDITIONS[:1], n_starts=3,
+        rows[seed, "fixed"] = evaluate_plant_conditions(pd, cfg, PLANT_CONDITIONS[:1], n_starts=3,
                                                         baseline=False, start_seed=7)[0]
-        rows[seed, "run"] = evaluate_plant_conditions(pd, cfg, DEFAULT_PLANT_CONDITIONS[:1], n_starts=3, baseline=False)[0]
+        rows[seed, "run"] = evaluate_plant_conditions(pd, cfg, PLANT_CONDITIONS[:1], n_starts=3, baseline=False)[0]
     assert rows[0, "fixed"] == rows[3, "fixed"]
     assert rows[0, "run"]["eval_reward"] != rows[3, "run"]["eval_reward"]  # each run's own evaluation starts

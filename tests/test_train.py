@@ -12,7 +12,8 @@ import torch
 
 from snake_rl.config import CONF_DIR, compose
 from snake_rl.training import train
-from snake_rl.training.envs import make_env, register_offline_data
+from snake_rl.tasks import TASKS
+from snake_rl.training.envs import make_env
 from snake_rl.training.logging import METRICS_COLUMNS, read_csv
 
 REPO = os.path.dirname(CONF_DIR)
@@ -81,8 +82,8 @@ def _random_transitions(cfg, device):
     return td.reshape(-1)
 
 
-def test_offline_td3bc_learns_from_a_registered_data_set(tmp_path):
-    register_offline_data("snake_arm", _random_transitions)
+def test_offline_td3bc_learns_from_a_task_data_set(tmp_path, monkeypatch):
+    monkeypatch.setattr(TASKS["snake_arm"], "offline_data", _random_transitions)
     cfg = compose([*TINY, "agent=td3bc", "train.offline=true", "train.episodes=2", "train.updates_per_episode=4",
                    "train.eval_at=[]", "train.plots=false", "agent.batch_size=16"])
     summary = train(cfg, str(tmp_path))
@@ -184,10 +185,9 @@ def test_stored_time_limit_transitions_bootstrap_from_the_true_successor(tmp_pat
     assert not torch.allclose(last["next", "observation"][:2], second["observation"][:, 0], atol=1e-3)
 
 
-def test_eval_score_ranks_each_kind_by_its_metric():
-    from snake_rl.training.evaluation import eval_score
-
-    assert eval_score("snake_arm", {"eval_reward": -10.0}) > eval_score("snake_arm", {"eval_reward": -20.0})
-    assert eval_score("dataset_tracking", {"mean_error": 0.01}) > eval_score("dataset_tracking", {"mean_error": 0.02})
-    assert eval_score("snake_arm", {"eval_reward": float("nan")}) is None
-    assert eval_score("no_such_kind", {"eval_reward": 1.0}) is None
+def test_each_task_scores_evaluations_by_its_metric():
+    arm, data = TASKS["snake_arm"], TASKS["dataset_tracking"]
+    assert arm.score({"eval_reward": -10.0}) > arm.score({"eval_reward": -20.0})
+    assert data.score({"mean_error": 0.01}) > data.score({"mean_error": 0.02})
+    assert arm.score({"eval_reward": float("nan")}) is None
+    assert data.score({"eval_reward": 1.0}) is None

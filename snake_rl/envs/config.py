@@ -27,6 +27,13 @@ from snake_rl.dynamics import INTEGRATORS, KINEMATICS, SnakeParams
 DISTURBANCES = ("none", "constant", "gaussian", "steps")
 EXTRA_OBS = ("q_target", "tip", "tip_target", "mass_scale", "length_scale")
 
+#: Joint models (armature kg m^2, damping N m s/rad, RK4 substeps per control step): ``geared``,
+#: the default (reflected rotor inertia and gear friction of a geared servo joint), and ``light``,
+#: the paper's bare point-mass arm (SnakeParams' own armature and damping).
+GEARED_JOINTS = {"armature": 0.1, "damping": 0.5, "substeps": 4}
+LIGHT_JOINTS = {"armature": SnakeParams.armature, "damping": SnakeParams.damping, "substeps": 10}
+JOINT_PRESETS = {"geared": GEARED_JOINTS, "light": LIGHT_JOINTS}
+
 FloatOrSeq = Union[float, Sequence[float]]
 Range = Sequence[Any]  # (lo, hi); lo and hi each a float or one value per entry
 
@@ -122,11 +129,19 @@ class SnakeArmConfig:
             ``q_target`` (2N), ``tip`` (3: tip position), ``tip_target`` (3: tip position at
             q_target), ``mass_scale`` (N), ``length_scale`` (N).
     Physics (passed to :class:`~snake_rl.dynamics.SnakeParams` / ``SnakeDynamics``):
-        link_length (0.3 m), link_mass (0.5 kg), gravity (9.81), armature (1e-3 kg m^2),
-        damping (0 N m s/rad), kinematics (``"rigid"`` | ``"paper"``), integrator
-        (``"rk4"`` | ``"semi_implicit_euler"``), substeps (10: integrator steps per control step;
-        the accuracy of 5, 10, 20 is measured in ``docs/environment.md``), compile_dynamics (False:
+        link_length (0.3 m), link_mass (0.5 kg), gravity (9.81), kinematics (``"rigid"`` |
+        ``"paper"``), integrator (``"rk4"`` | ``"semi_implicit_euler"``), compile_dynamics (False:
         ``SnakeDynamics(compile=...)``, torch.compile of the rigid model's forward dynamics).
+    Joints:
+        joints: ``"geared"`` (default) | ``"light"``, a preset (:data:`JOINT_PRESETS`) of the three
+            options below, each of which, when given, replaces the preset's value. ``"geared"``
+            (armature 0.1, damping 0.5, 4 substeps) is what training uses: the arm's terminal speed
+            is tau_max / damping and a random-torque rollout does not diverge. ``"light"``
+            (armature 1e-3, damping 0, 10 substeps) is the paper's bare point-mass arm, which spins
+            up to ``qd_max`` within a few steps of random torques.
+        armature: kg m^2 (> 0), the reflected rotor inertia per coordinate (float or 2N values).
+        damping: N m s/rad (>= 0), gear friction (float or 2N values).
+        substeps: integrator steps per control step (>= 1; accuracy in ``docs/environment.md``).
     Disturbance (an additive joint torque, written to the key ``disturbance``):
         disturbance: ``"none"``; ``"constant"`` (``disturbance_scale`` on every coordinate, the
             paper's disturbed run is ``"constant"`` with scale 1); ``"gaussian"`` (a fresh
@@ -137,11 +152,11 @@ class SnakeArmConfig:
     Model uncertainty (per env and per link, resampled at reset; default (1, 1): none):
         mass_scale_range, length_scale_range: ``(lo, hi)`` with 0 < lo <= hi, floats or N values.
     Angles:
-        wrap_angles: ``False`` (default, the angles wind up freely). ``True``: after every step
-            and reset the joint angles are wrapped to (-pi, pi], and the reward's angle error is
-            ``wrap(q - q_target)``: the arm's pose (and its dynamics, which see q only through
-            sines and cosines) is 2 pi periodic in every joint, so a joint that turned once is
-            back at the target instead of 2 pi away from it.
+        wrap_angles: ``True`` (default): after every step and reset the joint angles are wrapped
+            to (-pi, pi], and the reward's angle error is ``wrap(q - q_target)``: the arm's pose
+            (and its dynamics, which see q only through sines and cosines) is 2 pi periodic in
+            every joint, so a joint that turned once is back at the target instead of 2 pi away
+            from it. ``False``: the angles wind up freely.
     """
 
     n_links: int = 2
@@ -162,18 +177,19 @@ class SnakeArmConfig:
     link_length: FloatOrSeq = SnakeParams.link_length
     link_mass: FloatOrSeq = SnakeParams.link_mass
     gravity: float = SnakeParams.gravity
-    armature: FloatOrSeq = SnakeParams.armature
-    damping: FloatOrSeq = SnakeParams.damping
+    joints: str = "geared"
+    armature: Optional[FloatOrSeq] = None  # None: the joints preset's value (as damping, substeps)
+    damping: Optional[FloatOrSeq] = None
     kinematics: str = SnakeParams.kinematics
     integrator: str = "rk4"
-    substeps: int = 10
+    substeps: Optional[int] = None
     compile_dynamics: bool = False
     disturbance: str = "none"
     disturbance_scale: FloatOrSeq = 1.0
     disturbance_hold: int = 20
     mass_scale_range: Range = (1.0, 1.0)
     length_scale_range: Range = (1.0, 1.0)
-    wrap_angles: bool = False
+    wrap_angles: bool = True
 
     def __post_init__(self) -> None:
         set_ = object.__setattr__
@@ -202,6 +218,11 @@ class SnakeArmConfig:
             raise ValueError(f"integrator must be one of {INTEGRATORS}, got {self.integrator!r}")
         if self.kinematics not in KINEMATICS:
             raise ValueError(f"kinematics must be one of {KINEMATICS}, got {self.kinematics!r}")
+        if self.joints not in JOINT_PRESETS:
+            raise ValueError(f"joints must be one of {tuple(JOINT_PRESETS)}, got {self.joints!r}")
+        for key, value in JOINT_PRESETS[self.joints].items():
+            if getattr(self, key) is None:
+                set_(self, key, value)
         set_(self, "substeps", _check_int("substeps", self.substeps, low=1))
         if not isinstance(self.wrap_angles, bool):
             raise ValueError(f"wrap_angles must be a bool, got {self.wrap_angles!r}")
@@ -222,8 +243,6 @@ class SnakeArmConfig:
 
     def params(self):
         """The :class:`~snake_rl.dynamics.SnakeParams` of these options."""
-        from snake_rl.dynamics import SnakeParams
-
         return SnakeParams(
             n_links=self.n_links,
             link_length=self.link_length,

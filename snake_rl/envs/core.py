@@ -12,7 +12,7 @@ from typing import Optional
 
 import torch
 
-from snake_rl.dynamics import SnakeDynamics
+from snake_rl.dynamics import SnakeDynamics, wrap_angle
 from snake_rl.envs.config import SnakeArmConfig
 
 
@@ -35,11 +35,6 @@ def snake_reward(
     r_qd = -w_qd * qd.square().sum(-1)
     r_tau = -w_tau * tau.square().sum(-1)
     return {"reward": r_q + r_qd + r_tau, "reward_q": r_q, "reward_qd": r_qd, "reward_tau": r_tau}
-
-
-def wrap_angle(x: torch.Tensor) -> torch.Tensor:
-    """``x`` wrapped to (-pi, pi] (elementwise)."""
-    return torch.pi - torch.remainder(torch.pi - x, 2 * torch.pi)
 
 
 def _uniform(lo: torch.Tensor, hi: torch.Tensor, batch: int, gen: torch.Generator) -> torch.Tensor:

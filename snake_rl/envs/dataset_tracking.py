@@ -17,7 +17,7 @@ The env is batched (``batch_size=[num_envs]``), batch-locked, supports partial r
 
 The database is a :class:`tensordict.TensorDict` with batch dims ``(n_trajectories, T)`` and
 at least the keys ``x_des`` and ``x_meas`` (``(..., 3)`` each); ``trajectories`` selects the rows
-the env samples from (a train/held-out split, see :func:`split_trajectories`).
+the env samples from (a train/held-out split, see :func:`split_rows`).
 """
 
 from __future__ import annotations
@@ -64,23 +64,36 @@ def workspace_box(
     return pts.min(0).values - margin, pts.max(0).values + margin
 
 
-def split_trajectories(n_trajectories: int, heldout: Sequence[int] = ()) -> tuple[list[int], list[int]]:
-    """Split the row indices ``0..n_trajectories-1`` into ``(train, heldout)``.
+def _row_index(i, n: int, name: str) -> int:
+    i = int(i)
+    if not -n <= i < n:
+        raise ValueError(f"{name}: index {i} out of range [-{n}, {n - 1}] ({n} trajectories)")
+    return i % n
 
-    Args:
-        n_trajectories: number of database rows (>= 2 when anything is held out).
-        heldout: row indices kept out of training (negative indices count from the end).
+
+def split_rows(n_trajectories: int, train: Optional[Sequence[int]] = None,
+               heldout: Optional[Sequence[int]] = ()) -> tuple[list[int], list[int]]:
+    """Split the row indices ``0..n_trajectories-1`` into sorted ``(train, heldout)`` lists.
+
+    ``train`` / ``heldout``: row indices (negative ones count from the end); ``None`` means every row
+    not in the other list (both ``None``: train on all, hold out none). Raises ``ValueError`` on an
+    index out of range, overlapping lists or an empty training set.
     """
-    held = set()
-    for i in heldout:
-        i = int(i)
-        if not -n_trajectories <= i < n_trajectories:
-            raise ValueError(f"heldout_trajectories: index {i} out of range [-{n_trajectories}, {n_trajectories - 1}]")
-        held.add(i % n_trajectories)
-    train = [i for i in range(n_trajectories) if i not in held]
-    if not train:
-        raise ValueError(f"heldout_trajectories={list(heldout)} leaves no training trajectory (of {n_trajectories})")
-    return train, sorted(held)
+    n = int(n_trajectories)
+    held = None if heldout is None else sorted({_row_index(i, n, "heldout_trajectories") for i in heldout})
+    if train is None:
+        rows = [i for i in range(n) if i not in set(held or ())]
+    else:
+        rows = sorted({_row_index(i, n, "train_trajectories") for i in train})
+        if held is None:
+            held = [i for i in range(n) if i not in rows]
+        elif set(rows) & set(held):
+            raise ValueError(f"train_trajectories {rows} and heldout_trajectories {held} overlap")
+    held = held or []
+    if not rows:
+        raise ValueError(f"train_trajectories={None if train is None else list(train)} and "
+                         f"heldout_trajectories={list(heldout or [])} leave no training trajectory (of {n})")
+    return rows, held
 
 
 class DatasetTrackingEnv(EnvBase):

@@ -39,21 +39,12 @@ class SnakeEnv(EnvBase):
     """Torque control of an N-link snake arm (``batch_size=[B]`` independent arms).
 
     ``SnakeEnv(n_links=2, batch_size=[64])`` is the paper's 2-link task (dt = 0.05 s, 200 steps,
-    target q = 0, |tau| <= 5 N m, reward weights 7 / 1 / 0).
+    target q = 0, |tau| <= 5 N m, reward weights 7 / 1 / 0) with geared joints, the settings of
+    training (``SnakeArmConfig``'s defaults).
 
-    Signature::
-
-        SnakeEnv(*, batch_size=1, device="cpu", dtype=torch.float32, seed=None,
-                 n_links=2, dt=0.05, max_steps=200, tau_max=5.0,
-                 q_target=0.0, q_target_range=None, w_q=7.0, w_qd=1.0, w_tau=0.0,
-                 init_q_range=(-1.0, 1.0), init_qd_range=(0.0, 0.0),
-                 qd_max=100.0, divergence_penalty=0.0, extra_obs=(),
-                 link_length=0.3, link_mass=0.5, gravity=9.81, armature=1e-3, damping=0.0,
-                 kinematics="rigid", integrator="rk4", substeps=10, compile_dynamics=False,
-                 disturbance="none", disturbance_scale=1.0, disturbance_hold=20,
-                 mass_scale_range=(1.0, 1.0), length_scale_range=(1.0, 1.0), wrap_angles=False)
-
-    Every option after ``seed`` is a field of :class:`~snake_rl.envs.config.SnakeArmConfig`,
+    Signature: ``SnakeEnv(*, batch_size=1, device="cpu", dtype=torch.float32, seed=None, config=None,
+    **options)``.
+    Every option is a field of :class:`~snake_rl.envs.config.SnakeArmConfig`,
     which documents it; a bad value raises ``ValueError`` naming the option. ``config=`` takes a
     ready ``SnakeArmConfig`` instead of the separate options.
 
@@ -187,3 +178,16 @@ class SnakeEnv(EnvBase):
     def _set_seed(self, seed: Optional[int]) -> None:
         if seed is not None:
             self.core.seed(seed)
+
+    def render_rows(self, rows: Sequence[int] = (0,), config=None) -> "np.ndarray":
+        """Frames ``(len(rows), H, W, 3)`` uint8 of the arms in ``rows``: each at its current
+        ``q`` with its target posture, time stamp = step count x dt (:mod:`snake_rl.envs.render`)."""
+        import numpy as np
+
+        from snake_rl.envs.render import ArmRenderer, RenderConfig, render_frame  # matplotlib only when drawing
+
+        renderer = ArmRenderer.for_dynamics(self.core.dynamics, config or RenderConfig())
+        try:
+            return np.stack([render_frame(self.core, int(r), renderer=renderer) for r in rows])
+        finally:
+            renderer.close()

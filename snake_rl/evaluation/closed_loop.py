@@ -20,8 +20,10 @@ from typing import Callable, Optional, Sequence
 
 import torch
 
+from snake_rl.controllers import closed_loop
 from snake_rl.evaluation.dataset import Actor, apply_actor
 from snake_rl.evaluation.metrics import error_stats, tip_errors
+from snake_rl.trajectories import DEFAULT_REACH_MARGIN
 
 
 @dataclass(frozen=True)
@@ -39,13 +41,14 @@ class Condition:
                 raise ValueError(f"Condition {self.name!r}: {key} must be a float > 0, got {v!r}")
 
 
-#: Nominal plant and masses / lengths off by +-20 %.
-DEFAULT_CONDITIONS = (
+#: Nominal plant and masses / lengths off by +-20 % (the model-based evaluation adds more:
+#: :data:`snake_rl.evaluation.regulation.PLANT_CONDITIONS`).
+MISMATCH_CONDITIONS = (
     Condition("nominal"),
-    Condition("mass +20%", mass_scale=1.2),
-    Condition("mass -20%", mass_scale=0.8),
-    Condition("length +20%", length_scale=1.2),
-    Condition("length -20%", length_scale=0.8),
+    Condition("masses +20 %", mass_scale=1.2),
+    Condition("masses -20 %", mass_scale=0.8),
+    Condition("lengths +20 %", length_scale=1.2),
+    Condition("lengths -20 %", length_scale=0.8),
 )
 
 
@@ -67,7 +70,7 @@ def compare_closed_loop(
     duration: float,
     control_dt: float,
     sample_dt: float,
-    conditions: Sequence[Condition] = DEFAULT_CONDITIONS,
+    conditions: Sequence[Condition] = MISMATCH_CONDITIONS,
     low: Optional[torch.Tensor] = None,
     high: Optional[torch.Tensor] = None,
     actor_dtype: torch.dtype = torch.float32,
@@ -93,10 +96,6 @@ def compare_closed_loop(
         :func:`~snake_rl.evaluation.metrics.error_stats` of the uncorrected run (``pid_*``) and of
         the corrected run (``corrected_*``), pooled over trajectories and samples.
     """
-    from snake_rl.controllers import closed_loop
-
-    from snake_rl.trajectories import DEFAULT_REACH_MARGIN
-
     trajectories = list(trajectories)
     if not trajectories or not conditions:
         raise ValueError("compare_closed_loop needs at least one trajectory and one condition")

@@ -12,6 +12,7 @@ from pathlib import Path
 from typing import Callable, Optional, Sequence, Union
 
 import torch
+from matplotlib.figure import Figure
 from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 from torchrl.envs.utils import ExplorationType, set_exploration_type
@@ -107,17 +108,13 @@ def plot_dataset_eval(result: DatasetEval, path: Union[str, Path], row: int = 0,
 
     ``row`` indexes ``result.rows``. Returns the PNG path.
     """
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     if not 0 <= row < len(result.rows):
         raise ValueError(f"row must be in [0, {len(result.rows) - 1}], got {row}")
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     t = result.t[row].cpu().numpy()
-    fig, (ax_e, ax_o) = plt.subplots(1, 2, figsize=(11, 3.8))
+    fig = Figure(figsize=(11, 3.8))
+    ax_e, ax_o = fig.subplots(1, 2)
     ax_e.plot(t, result.error[row].cpu().numpy(), label="DDPG corrector |a - x_des|")
     ax_e.plot(t, result.pid_error[row].cpu().numpy(), label="PID |x_meas - x_des|", alpha=0.7)
     ax_e.set_xlabel("t (s)")
@@ -135,53 +132,4 @@ def plot_dataset_eval(result: DatasetEval, path: Union[str, Path], row: int = 0,
         fig.suptitle(title)
     fig.tight_layout()
     fig.savefig(path, dpi=100)
-    plt.close(fig)
     return path
-
-
-#: Directory (below the run directory) of the Figure-12 plots written by :func:`dataset_evaluator`.
-FIGURE_DIR = "figures"
-
-
-def _run_dir() -> Optional[Path]:
-    try:
-        from hydra.core.hydra_config import HydraConfig
-
-        return Path(HydraConfig.get().runtime.output_dir)
-    except Exception:  # not inside a Hydra run (tests compose configs): no figures
-        return None
-
-
-def dataset_evaluator(actor, cfg, device, seed, run_dir: Optional[str] = None, episode: Optional[int] = None) -> dict:
-    """The training loop's evaluator of the ``dataset_tracking`` env kind.
-
-    Metrics (eval.csv columns): the greedy actor's ``mean_error``, ``error_var`` (the paper's MSE),
-    ``mse``, ``rmse``, ``max_error``, ``n_samples`` on the train trajectories, the PID's ``pid_*``
-    on the same samples, and the same with a ``heldout_`` prefix on the held-out trajectories (NaN
-    when there are none). ``env.eval_rows_plot`` train rows get a Figure-12 plot in
-    ``RUN_DIR/figures/fig12_ep<episode>_row<r>.png`` when the run directory is known (``run_dir``,
-    else Hydra's output directory); without ``episode`` the plots are numbered by call.
-    """
-    del seed  # deterministic: every sample of the rows is evaluated
-    from snake_rl.envs.dataset_kind import cached_database, split_rows
-    from snake_rl.envs.dataset_tracking import workspace_box
-
-    db = cached_database(cfg.env)
-    train, held = split_rows(cfg.env, db.n_trajectories)
-    low, high = workspace_box(db.samples, cfg.env.workspace, float(cfg.env.workspace_margin), db.meta.get("reach"))
-    res = evaluate_dataset(actor, db.samples, train, low, high)
-    out = res.metrics()
-    if held:
-        out.update(evaluate_dataset(actor, db.samples, held, low, high).metrics(prefix="heldout_"))
-    else:
-        out.update({f"heldout_{k}": float("nan") for k in res.metrics()})
-    root = Path(run_dir) if run_dir is not None else _run_dir()
-    if root is not None and int(cfg.env.eval_rows_plot) > 0:
-        fig_dir = root / FIGURE_DIR
-        tag = f"ep{episode}" if episode is not None else f"eval{len(list(fig_dir.glob('fig12_*_row0.png'))) if fig_dir.is_dir() else 0:03d}"
-        names = db.trajectory_names
-        for k in range(min(int(cfg.env.eval_rows_plot), len(train))):
-            r = train[k]
-            plot_dataset_eval(res, fig_dir / f"fig12_{tag}_row{r}.png", row=k,
-                              title=f"{names[r] if r < len(names) else r}: {tag}, mean error {out['mean_error']:.4g} m")
-    return out

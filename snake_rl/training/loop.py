@@ -21,6 +21,7 @@ import json
 import math
 import os
 import random
+import re
 import time
 import warnings
 from collections import deque
@@ -32,18 +33,21 @@ from omegaconf import DictConfig
 from torchrl.collectors import Collector
 from torchrl.data import LazyMemmapStorage, LazyTensorStorage, TensorDictReplayBuffer
 from torchrl.envs.utils import ExplorationType
+from tqdm.auto import tqdm
 
 from snake_rl.agents import Agent
 from snake_rl.config import to_container, validate
 from snake_rl.training import checkpoint as ckpt
-from snake_rl.training.envs import episode_steps, generators, make_env, offline_data, sample_time
-from snake_rl.training.evaluation import eval_score, evaluate, first_episode_mask
-from snake_rl.training.logging import METRICS_COLUMNS, CsvTable, finish_logger, log_scalars, make_logger
+from snake_rl.evaluation.rollouts import first_episode_rewards, greedy_rollout
+from snake_rl.tasks import eval_seed, get_task
+from snake_rl.training.envs import generators, make_env
+from snake_rl.training.logging import METRICS_COLUMNS, CsvTable, RunLogger, baseline_score, format_summary
 from snake_rl.training.plots import plot_training
 
 TRANSITION_KEYS = ("observation", "action", ("next", "observation"), ("next", "reward"),
                    ("next", "done"), ("next", "terminated"), ("next", "truncated"))
 NAN = float("nan")
+LOGGER_DIRS = ("wandb", "tensorboard", "logs", "checkpoints")  # not searched for an evaluator's figures
 
 
 def seed_everything(seed: int) -> None:
@@ -108,12 +112,14 @@ class Trainer:
         self._threads_before = torch.get_num_threads()
         self._apply_threads()
         seed_everything(cfg.seed)
-        self.T = episode_steps(cfg)
+        self.task = get_task(cfg.env.kind)
+        self.T = self.task.episode_steps(cfg.env)
         self.env = make_env(cfg, t.num_envs, self.device, cfg.seed)
         obs_dim = int(self.env.observation_spec["observation"].shape[-1])
-        self.agent = Agent(cfg, obs_dim, self.env.action_spec_unbatched, self.device, dt=sample_time(cfg.env))
+        self.agent = Agent(cfg, obs_dim, self.env.action_spec_unbatched, self.device,
+                           dt=self.task.sample_time(cfg.env))
         if t.offline:
-            data = offline_data(cfg, self.device).select(*TRANSITION_KEYS, strict=False)
+            data = self.task.offline_data(cfg, self.device).select(*TRANSITION_KEYS, strict=False)
             self.rb = make_buffer(cfg, self.device, capacity=data.shape[0])
             self.rb.extend(data)
             self.collector = None
@@ -140,9 +146,8 @@ class Trainer:
         self.metrics.open(append=resumed is not None)
         self._eval_path, self._eval_append = eval_path, resumed is not None
         self.config_dict = to_container(cfg)
-        self.logger = make_logger(cfg, self.run_dir, self.config_dict, wandb_id=self.state.wandb_id)
-        exp = getattr(self.logger, "experiment", None)
-        self.state.wandb_id = getattr(exp, "id", None) if cfg.logger.backend == "wandb" else None
+        self.logger = RunLogger(cfg, self.run_dir, self.config_dict, wandb_id=self.state.wandb_id)
+        self.state.wandb_id = self.logger.wandb_id
         return resumed
 
     def _apply_threads(self) -> None:
@@ -180,7 +185,9 @@ class Trainer:
             due = [st.episodes]
         if not due:
             return
-        metrics = evaluate(self.agent.actor, self.cfg, self.device, episode=st.episodes, run_dir=self.run_dir)
+        tic = time.time()
+        metrics = self.task.evaluate(self.agent.actor, self.cfg, self.device, eval_seed(self.cfg),
+                                     episode=st.episodes, run_dir=self.run_dir)
         self._apply_threads()
         if self.eval_table is None:
             self.eval_table = CsvTable(self._eval_path, ["episode", "requested", *metrics])
@@ -188,14 +195,29 @@ class Trainer:
         for e in due:
             self.eval_table.write({"episode": st.episodes, "requested": e, **metrics})
             st.evals_done.append(e)
-        log_scalars(self.logger, metrics, step=st.episodes, prefix="eval/")
+        self.logger.log_eval(metrics, st.episodes, self._eval_figures(tic) if self.logger.images else None)
         self.last_eval = metrics
         self._maybe_keep_best(metrics)
+
+    def _eval_figures(self, since: float) -> dict:
+        """``{name: png}`` to log at an evaluation: the training figures (redrawn now) and the PNGs
+        the evaluator wrote below the run directory since ``since`` (e.g. Figure 12)."""
+        if not self.t.plots:
+            return {}
+        out = {os.path.splitext(os.path.basename(p))[0]: p for p in plot_training(self.run_dir, title=self.cfg.run_name)}
+        for root, dirs, files in os.walk(self.run_dir):
+            dirs[:] = [d for d in dirs if d not in LOGGER_DIRS]
+            for f in sorted(files):
+                p = os.path.join(root, f)
+                if f.endswith(".png") and p not in out.values() and os.path.getmtime(p) >= since - 1e-3:
+                    # one key per figure across evaluations: the episode tag dropped (fig12_ep12_row0 -> fig12_row0)
+                    out[re.sub(r"_(ep|eval)\d+", "", os.path.splitext(f)[0])] = p
+        return out
 
     def _maybe_keep_best(self, metrics: dict) -> None:
         """``train.keep_best``: the agent to ``checkpoints/best.pt`` when this evaluation is the best."""
         st = self.state
-        score = eval_score(self.cfg.env.kind, metrics) if self.t.keep_best else None
+        score = self.task.score(metrics) if self.t.keep_best else None
         if score is None or (st.best_score is not None and score <= st.best_score):
             return
         st.best_score, st.best_episode = score, st.episodes
@@ -236,7 +258,7 @@ class Trainer:
                 frames=st.frames, updates=self.agent.n_updates, steps_per_second=sps, wall_time=self._wall(),
             )
             self.metrics.write(row)
-            log_scalars(self.logger, row, step=st.episodes, skip=("episode", "iteration", "env_index"))
+            self.logger.log_episode(row)
             if self.t.stop_reward is not None and row["episode_reward"] >= self.t.stop_reward:
                 st.stopped_by_reward = True
 
@@ -286,20 +308,11 @@ class Trainer:
         self._write_rows(rows, sps)
         return sps, batch
 
-    @torch.no_grad()
-    def _greedy_episode(self):
-        from torchrl.envs.utils import set_exploration_type
-
-        with set_exploration_type(ExplorationType.DETERMINISTIC):
-            return self.env.rollout(self.T, self.agent.actor, break_when_any_done=False, auto_reset=True)
-
     def _offline_iteration(self) -> tuple[float, object]:
         tic = time.time()
         self.agent.update_from(self.rb, self.t.updates_per_episode)
-        td = self._greedy_episode()
-        mask = first_episode_mask(td.get(("next", "done")))
-        reward = td.get(("next", "reward")).squeeze(-1)
-        reward = torch.where(mask, reward, torch.zeros_like(reward)).sum(1)
+        td = greedy_rollout(self.env, self.agent.actor, self.T)
+        reward, mask = first_episode_rewards(td)
         q0 = self.agent.q_value(td[:, 0])
         frames = int(mask.sum())
         self.state.frames += frames
@@ -311,8 +324,6 @@ class Trainer:
     def run(self) -> dict:
         resumed = self.setup()
         st, t = self.state, self.t
-        from tqdm.auto import tqdm
-
         bar = tqdm(total=t.episodes, initial=min(st.episodes, t.episodes), disable=not t.progress,
                    desc=self.cfg.run_name, unit="ep", dynamic_ncols=True)
         self.last_eval = None
@@ -339,6 +350,10 @@ class Trainer:
             if not killed:
                 self._maybe_evaluate(final=True)
                 self._checkpoint()
+            bar.close()
+            summary = self._summary(resumed, killed)
+            if not killed:
+                self._write_outputs(summary)
         finally:
             bar.close()
             self.metrics.close()
@@ -346,21 +361,36 @@ class Trainer:
                 self.eval_table.close()
             if self.collector is not None:
                 self.collector.shutdown()
-            finish_logger(self.logger)
+            self.logger.finish()
             torch.set_num_threads(self._threads_before)
-        summary = {
+        return summary
+
+    def _summary(self, resumed: Optional[dict], killed: bool) -> dict:
+        st = self.state
+        return {
             "run_dir": self.run_dir, "episodes": st.episodes, "iterations": st.iteration, "frames": st.frames,
             "updates": self.agent.n_updates, "stopped_by_reward": st.stopped_by_reward, "killed": killed,
             "resumed_from_episode": None if resumed is None else resumed["loop"]["episodes"],
             "final_average_reward": float(np.mean(st.rewards)) if st.rewards else NAN,
             "last_eval": self.last_eval, "best_episode": st.best_episode, "wall_time": self._wall(),
+            "logger": self.logger.info(),
         }
-        if not killed:
-            if t.plots:
-                summary["figures"] = plot_training(self.run_dir, title=self.cfg.run_name)
-            with open(os.path.join(self.run_dir, "summary.json"), "w") as fh:
-                json.dump(_jsonable(summary), fh, indent=2)
-        return summary
+
+    def _write_outputs(self, summary: dict) -> None:
+        """The end of a finished run: figures, the baseline, summary.json, the wandb artifact, the console summary."""
+        if self.t.plots:
+            summary["figures"] = plot_training(self.run_dir, title=self.cfg.run_name)
+        if self.cfg.logger.summary:
+            summary["baseline"] = baseline_score(self.task, self.cfg, self.device, eval_seed(self.cfg), self.last_eval)
+            self._apply_threads()
+        path = os.path.join(self.run_dir, "summary.json")
+        with open(path + ".tmp", "w") as fh:
+            json.dump(_jsonable(summary), fh, indent=2)
+        os.replace(path + ".tmp", path)
+        outputs = [self.ckpt_path, ckpt.best_checkpoint_path(self.run_dir), path]
+        self.logger.log_outputs(outputs, metadata=_jsonable({"episodes": summary["episodes"], "last_eval": self.last_eval}))
+        if self.cfg.logger.summary:
+            print(format_summary(summary, self.cfg.run_name), flush=True)
 
 
 def _jsonable(obj):

@@ -1,0 +1,51 @@
+"""Closed-loop evaluation of a trained run: ``python -m snake_rl.evaluation RUN_DIR [options]``.
+
+Loads the run's actor (``checkpoints/last.pt``, or ``best.pt`` with ``--checkpoint best``) and runs
+its task's closed-loop evaluation (:meth:`snake_rl.tasks.base.Task.evaluate_closed_loop`): for a
+model-based run the torque controller under plant mismatch, an untrained disturbance and wider
+starts beside PD + gravity and computed torque; for a data-driven run the corrector as the
+controller's set-point on held-out trajectories under model mismatch. Writes ``RUN_DIR/closed_loop.md``
+(a Markdown table) and ``closed_loop.json`` (or ``--out FILE`` and the JSON beside it).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+from typing import Optional, Sequence
+
+import torch
+
+from snake_rl.cli.runs import CHECKPOINTS, load_actor, load_run
+from snake_rl.tasks import TASKS
+
+__all__ = ["main", "load_actor"]
+
+
+def parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="python -m snake_rl.evaluation", description=__doc__.split("\n\n")[0])
+    p.add_argument("run_dir", type=Path)
+    p.add_argument("--conditions", default="all", choices=["all", "nominal"],
+                   help="all plant conditions, or only the nominal plant")
+    p.add_argument("--checkpoint", default="last", choices=list(CHECKPOINTS),
+                   help="the actor of checkpoints/last.pt (default) or of best.pt (train.keep_best)")
+    p.add_argument("--threads", type=int, default=1)
+    p.add_argument("--out", type=Path, default=None,
+                   help="Markdown file (default RUN_DIR/closed_loop.md; the JSON beside it)")
+    for task in TASKS.values():
+        task.add_evaluation_arguments(p.add_argument_group(f"{task.name} runs"))
+    return p
+
+
+def main(argv: Optional[Sequence[str]] = None) -> Path:
+    args = parser().parse_args(argv)
+    torch.set_num_threads(args.threads)
+    run = load_run(args.run_dir, args.checkpoint)
+    text, rows = run.task.evaluate_closed_loop(run.actor, run.cfg, run.env, args)
+    out = args.out or args.run_dir / "closed_loop.md"
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(text)
+    out.with_suffix(".json").write_text(json.dumps(rows, indent=2))
+    print(text)
+    return out

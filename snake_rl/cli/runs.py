@@ -1,0 +1,59 @@
+"""A trained run as the tools see it: its config, task, env and the actor of a checkpoint."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+from omegaconf import DictConfig, OmegaConf
+from torchrl.envs import EnvBase
+
+from snake_rl.agents import Agent
+from snake_rl.errors import UserError
+from snake_rl.tasks import Task, get_task
+from snake_rl.training import checkpoint as ckpt
+
+CHECKPOINTS = ("last", "best")
+
+
+@dataclass
+class Run:
+    """``actor`` (the trained greedy policy), ``cfg`` (the run's config), ``task``, ``env`` (a
+    one-row base env of the run's config) and ``checkpoint`` (the file the actor came from)."""
+
+    actor: object
+    cfg: DictConfig
+    task: Task
+    env: EnvBase
+    checkpoint: Path
+
+
+def checkpoint_file(run_dir: Path, which: str = "last") -> Path:
+    """``RUN_DIR/checkpoints/last.pt`` or ``best.pt`` (``train.keep_best``), which must exist."""
+    if which not in CHECKPOINTS:
+        raise UserError(f"--checkpoint must be one of {CHECKPOINTS}, got {which!r}")
+    if not Path(run_dir).is_dir():
+        raise UserError(f"{run_dir}: no such run directory")
+    path = Path(ckpt.checkpoint_path(str(run_dir)) if which == "last" else ckpt.best_checkpoint_path(str(run_dir)))
+    if not path.is_file():
+        hint = " (train.keep_best was off, or the run had no scored evaluation)" if which == "best" else ""
+        raise UserError(f"{path}: no {which} checkpoint{hint}")
+    return path
+
+
+def load_run(run_dir: Path, which: str = "last") -> Run:
+    """The run in ``run_dir`` with the actor of its ``which`` checkpoint."""
+    path = checkpoint_file(Path(run_dir), which)
+    payload = ckpt.load(str(path))
+    cfg = OmegaConf.create(payload["config"])
+    task = get_task(cfg.env.kind)
+    env = task.make_env(cfg.env, 1, seed=0)
+    agent = Agent(cfg, int(env.observation_spec["observation"].shape[-1]), env.action_spec_unbatched)
+    agent.load_state_dict(payload["agent"])
+    return Run(agent.actor, cfg, task, env, path)
+
+
+def load_actor(run_dir: Path, which: str = "last"):
+    """``(actor, cfg, env)`` of a run (:func:`load_run`)."""
+    run = load_run(run_dir, which)
+    return run.actor, run.cfg, run.env

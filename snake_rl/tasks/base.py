@@ -1,0 +1,101 @@
+"""What a task is: one object holding its env config schema, env factory, evaluator, baselines and score.
+
+A task is selected by ``cfg.env.kind``; :data:`snake_rl.tasks.TASKS` lists them. Subclass
+:class:`Task`, set the class attributes, implement the methods, and add an instance to that table
+(``docs/architecture.md``, "Adding a task").
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+from dataclasses import dataclass
+from typing import Any, ClassVar, Optional
+
+import torch
+from omegaconf import MISSING
+from tensordict import TensorDictBase
+from torchrl.envs import EnvBase
+
+from snake_rl.errors import ConfigError
+
+#: The evaluation env's seed is ``cfg.seed + EVAL_SEED_OFFSET``: a stream apart from the training env's.
+EVAL_SEED_OFFSET = 1_000_003
+
+
+def eval_seed(cfg) -> int:
+    """The seed of a run's evaluation env (every evaluation of a run sees the same starts)."""
+    return (int(cfg.seed) + EVAL_SEED_OFFSET) % 2**32
+
+
+@dataclass
+class EnvConfig:
+    """Base of every task's env config (``cfg.env``): ``kind`` names the task."""
+
+    kind: str = MISSING
+
+
+class Task:
+    """One task of the training entry point. Class attributes:
+
+    * ``name``: the ``env.kind`` value and the ``conf/env/<name>.yaml`` file;
+    * ``schema``: the :class:`EnvConfig` subclass of ``cfg.env`` (stored as ``env/<name>_schema``);
+    * ``score_key``, ``higher_is_better``: the evaluation metric that ranks evaluations (``train.keep_best``);
+    * ``baseline_name``: the classical controller its evaluations are compared with.
+    """
+
+    name: ClassVar[str]
+    schema: ClassVar[type]
+    score_key: ClassVar[str]
+    higher_is_better: ClassVar[bool]
+    baseline_name: ClassVar[str]
+
+    # ------------------------------------------------------------------ config and env
+    def validate(self, env_cfg) -> None:
+        """Range checks of ``cfg.env`` beyond its schema's types; raise :class:`ConfigError` naming the field."""
+        raise NotImplementedError
+
+    def make_env(self, env_cfg, batch_size: int, device: torch.device | str = "cpu",
+                 seed: Optional[int] = None) -> EnvBase:
+        """The batched base env (``batch_size=[B]``; keys ``observation``, a bounded ``action``,
+        ``reward``, ``done`` / ``terminated`` / ``truncated``; seeded ``torch.Generator`` s)."""
+        raise NotImplementedError
+
+    def episode_steps(self, env_cfg) -> int:
+        """Steps of one full episode (the collection length of one training iteration)."""
+        raise NotImplementedError
+
+    def sample_time(self, env_cfg) -> Optional[float]:
+        """The env's sample time in seconds (the OU noise's dt), or None."""
+        return None
+
+    # ------------------------------------------------------------------ evaluation
+    def evaluate(self, actor, cfg, device: torch.device, seed: int, episode: Optional[int] = None,
+                 run_dir: Optional[str] = None) -> dict[str, float]:
+        """Metrics of the greedy ``actor`` (one ``eval.csv`` row; keep the keys fixed for a task).
+        ``episode`` and ``run_dir`` name the figures an evaluation may write."""
+        raise NotImplementedError
+
+    def score(self, metrics: dict) -> Optional[float]:
+        """The evaluation's score, higher is better (None: the metric is missing or not finite)."""
+        v = metrics.get(self.score_key)
+        if v is None or not math.isfinite(float(v)):
+            return None
+        return float(v) if self.higher_is_better else -float(v)
+
+    def baseline_metrics(self, cfg, device: torch.device, seed: int) -> dict[str, float]:
+        """The classical baseline's metrics in the same evaluation as :meth:`evaluate` (same starts or rows)."""
+        raise NotImplementedError
+
+    def offline_data(self, cfg, device: torch.device) -> TensorDictBase:
+        """Transitions ``[N]`` (keys ``observation``, ``action``, ``("next", ...)``) for ``train.offline=true``."""
+        raise ConfigError(f"config field train.offline must be false for env.kind={self.name}: this task has no "
+                          "offline data set")
+
+    # ------------------------------------------------------------------ closed-loop evaluation CLI
+    def add_evaluation_arguments(self, group: argparse._ArgumentGroup) -> None:
+        """The task's own options of ``python -m snake_rl.evaluation`` (none by default)."""
+
+    def evaluate_closed_loop(self, actor, cfg, env: EnvBase, args: argparse.Namespace) -> tuple[str, Any]:
+        """``(markdown, rows)`` of the closed-loop evaluation of a trained run (``python -m snake_rl.evaluation``)."""
+        raise NotImplementedError

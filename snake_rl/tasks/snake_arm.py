@@ -1,0 +1,157 @@
+"""The model-based task (the paper's Section 3): torque regulation of the snake arm (:class:`SnakeEnv`).
+
+Its env config is :class:`~snake_rl.envs.SnakeArmConfig` itself: the Hydra schema
+:data:`SnakeArmEnvSchema` is derived from that dataclass's fields and defaults (plus ``kind`` and
+``dtype``), so an option and its default are written once. Evaluation: greedy rollouts from
+``train.eval_envs`` random starts (:func:`~snake_rl.evaluation.regulation.regulation_metrics`);
+baselines: PD + gravity and computed torque on the nominal model
+(:mod:`snake_rl.controllers.regulators`); closed loop: plant conditions beyond training.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+from typing import Any, Optional, Sequence
+
+import torch
+from omegaconf import DictConfig, OmegaConf
+from tensordict.nn import TensorDictModule
+
+from snake_rl.checks import choice, need
+from snake_rl.controllers.regulators import CT_KD, CT_KP, PD_KD, PD_KP, ComputedTorqueRegulator, PDGravity
+from snake_rl.dtypes import FLOAT_DTYPES, float_dtype
+from snake_rl.envs import SnakeArmConfig, SnakeEnv
+from snake_rl.errors import ConfigError
+from snake_rl.evaluation.regulation import (PlantCondition, plant_conditions, plant_conditions_table,
+                                            regulation_metrics)
+from snake_rl.evaluation.rollouts import greedy_rollout
+from snake_rl.tasks.base import EVAL_SEED_OFFSET, EnvConfig, Task
+
+_SIMPLE_TYPES = {"int": int, "float": float, "bool": bool, "str": str, "Optional[int]": Optional[int]}
+
+
+def _schema_field(f: dataclasses.Field) -> tuple:
+    """A SnakeArmConfig field as an OmegaConf schema field (vectors and ranges: ``Any``, tuples as lists)."""
+    typ = _SIMPLE_TYPES.get(str(f.type), Any)
+    if isinstance(f.default, tuple):
+        return f.name, typ, dataclasses.field(default_factory=lambda v=f.default: list(v))
+    return f.name, typ, dataclasses.field(default=f.default)
+
+
+#: The Hydra schema of ``conf/env/snake_arm.yaml``: every SnakeArmConfig field with its default,
+#: ``kind`` and ``dtype`` (the env's float type).
+SnakeArmEnvSchema = dataclasses.make_dataclass(
+    "SnakeArmEnvSchema",
+    [("kind", str, dataclasses.field(default="snake_arm")), ("dtype", str, dataclasses.field(default="float32"))]
+    + [_schema_field(f) for f in dataclasses.fields(SnakeArmConfig)],
+    bases=(EnvConfig,),
+)
+
+
+def env_options(env_cfg) -> dict:
+    """The SnakeEnv options of an env config (every field but ``kind`` and ``dtype``)."""
+    d = OmegaConf.to_container(env_cfg, resolve=True) if isinstance(env_cfg, DictConfig) else dict(env_cfg)
+    for key in ("kind", "dtype"):
+        d.pop(key, None)
+    return d
+
+
+def _baseline_policy(cls, cfg, kp: float, kd: float) -> TensorDictModule:
+    """A regulator on the *nominal* model of ``cfg.env`` as a TorchRL policy (fixed ``q_target``)."""
+    if cfg.env.get("q_target_range") is not None:
+        raise ConfigError(f"config field env.q_target_range must be null for the {cls.__name__} baseline "
+                          "(it regulates to a fixed env.q_target)")
+    env = SnakeArmTask().make_env(PlantCondition("nominal").apply(cfg).env, 1, seed=0)
+    module = cls(env.core.base_dynamics, cfg.env.q_target, env.action_spec_unbatched.high, kp, kd)
+    return TensorDictModule(module, in_keys=["q", "qd"], out_keys=["action"])
+
+
+def pd_gravity_policy(cfg, kp: float = PD_KP, kd: float = PD_KD) -> TensorDictModule:
+    """PD + gravity compensation (:class:`PDGravity`) for the env of ``cfg``."""
+    return _baseline_policy(PDGravity, cfg, kp, kd)
+
+
+def computed_torque_policy(cfg, kp: float = CT_KP, kd: float = CT_KD) -> TensorDictModule:
+    """Computed torque (:class:`ComputedTorqueRegulator`) for the env of ``cfg``."""
+    return _baseline_policy(ComputedTorqueRegulator, cfg, kp, kd)
+
+
+class SnakeArmTask(Task):
+    name = "snake_arm"
+    schema = SnakeArmEnvSchema
+    score_key, higher_is_better = "eval_reward", True
+    baseline_name = "pd_gravity"
+
+    def validate(self, env_cfg) -> None:
+        choice(env_cfg, "env", "dtype", tuple(FLOAT_DTYPES))
+        try:
+            SnakeArmConfig(**env_options(env_cfg))
+        except TypeError as exc:  # an option SnakeArmConfig does not have
+            need(False, "env", f"SnakeEnv options among {SnakeArmConfig.option_names()}", str(exc))
+        except ValueError as exc:  # SnakeArmConfig's message names the option and its range
+            raise ConfigError(f"config field env.{exc}") from exc
+
+    def make_env(self, env_cfg, batch_size: int, device="cpu", seed: Optional[int] = None) -> SnakeEnv:
+        return SnakeEnv(batch_size=[int(batch_size)], device=torch.device(device), dtype=float_dtype(env_cfg.dtype),
+                        seed=seed, **env_options(env_cfg))
+
+    def episode_steps(self, env_cfg) -> int:
+        return int(env_cfg.max_steps)
+
+    def sample_time(self, env_cfg) -> float:
+        return float(env_cfg.dt)
+
+    def evaluate(self, actor, cfg, device, seed, episode=None, run_dir=None) -> dict[str, float]:
+        env = self.make_env(cfg.env, cfg.train.eval_envs, device, seed)
+        td = greedy_rollout(env, actor, self.episode_steps(cfg.env))
+        env.close()
+        return regulation_metrics(td, float(cfg.env.dt), float(cfg.train.settle_tol))
+
+    def baseline_metrics(self, cfg, device, seed) -> dict[str, float]:
+        return self.evaluate(pd_gravity_policy(cfg), cfg, device, seed)
+
+    # ------------------------------------------------------------------ closed loop
+    def evaluate_plant_conditions(self, actor, cfg, conditions: Optional[Sequence[PlantCondition]] = None,
+                                  n_starts: Optional[int] = None, baseline: bool = True,
+                                  device: torch.device | str = "cpu", start_seed: Optional[int] = None) -> list[dict]:
+        """One row per (condition, controller): ``{"condition", "controller", **metrics}``; controllers:
+        ``learned`` (the greedy ``actor``), ``pd_gravity`` and ``computed_torque`` (nominal model;
+        ``baseline=False`` leaves them out). ``conditions`` default to :func:`plant_conditions` of the
+        run's disturbance. Every controller sees the same ``n_starts`` (default ``train.eval_envs``)
+        random starts, drawn with seed ``start_seed`` (default: the run's evaluation seed), so runs of
+        different seeds can be compared on the same starts."""
+        conditions = plant_conditions(cfg.env.disturbance) if conditions is None else conditions
+        controllers = [("learned", actor)]
+        if baseline:
+            controllers += [("pd_gravity", pd_gravity_policy(cfg)), ("computed_torque", computed_torque_policy(cfg))]
+        rows = []
+        for cond in conditions:
+            c = cond.apply(cfg)
+            if n_starts is not None:
+                c.train.eval_envs = int(n_starts)
+            seed = (int(c.seed) + EVAL_SEED_OFFSET) % 2**32 if start_seed is None else int(start_seed)
+            for name, policy in controllers:
+                rows.append({"condition": cond.name, "controller": name,
+                             **self.evaluate(policy, c, torch.device(device), seed)})
+        return rows
+
+    def add_evaluation_arguments(self, group: argparse._ArgumentGroup) -> None:
+        group.add_argument("--starts", type=int, default=None,
+                           help="random starts per condition (default: the run's train.eval_envs)")
+        group.add_argument("--start-seed", type=int, default=None,
+                           help="seed of the random starts (default: the run's evaluation seed)")
+
+    def evaluate_closed_loop(self, actor, cfg, env, args) -> tuple[str, Any]:
+        if args.starts is not None and args.starts < 1:
+            raise ConfigError(f"--starts must be an integer >= 1, got {args.starts}")
+        conditions = plant_conditions(cfg.env.disturbance)
+        conditions = conditions if args.conditions == "all" else conditions[:1]
+        rows = self.evaluate_plant_conditions(actor, cfg, conditions, n_starts=args.starts, start_seed=args.start_seed)
+        n = args.starts or int(cfg.train.eval_envs)
+        seed = args.start_seed if args.start_seed is not None else "of the run"
+        text = (f"Closed loop, model-based run `{args.run_dir}` ({args.checkpoint} checkpoint; env disturbance "
+                f"{cfg.env.disturbance}, starts in {list(cfg.env.init_q_range)} rad in training): the greedy actor "
+                f"against PD + gravity compensation (nominal model), {n} random starts per condition (seed {seed}), "
+                f"{int(cfg.env.max_steps)} steps of {cfg.env.dt} s\n\n" + plant_conditions_table(rows) + "\n")
+        return text, rows
