@@ -1,6 +1,6 @@
 """Markdown tables of data-driven runs in the paper's layout, with the paper's numbers beside ours.
 
-    python -m snake_rl.report PATH [--out FILE]
+    python -m snake_rl.report PATH [--out FILE] [--wandb]
 
 ``PATH`` is a run directory (it holds ``eval.csv``) or a sweep / parent directory (every run
 directory below it is read). Written to ``PATH/report.md`` unless ``--out`` is given, and printed.
@@ -13,7 +13,8 @@ directory below it is read). Written to ``PATH/report.md`` unless ``--out`` is g
 "Average" is the mean Euclidean error, "MSE" the paper's figure, i.e. the error's variance (see
 :mod:`snake_rl.evaluation.metrics`), in units of 1e-5 m^2; the true mean squared error is given
 too. Over several seeds a cell reads ``mean ± std (n)`` (population std over the seeds' values).
-PNG figures below each run directory are linked.
+PNG figures below each run directory are linked. ``--wandb`` also logs the tables as
+``wandb.Table`` s in a report run of the runs' wandb group (:func:`log_wandb`, offline by default).
 """
 
 from __future__ import annotations
@@ -212,6 +213,8 @@ def _figures(runs: Sequence[Run], base: Path) -> list[str]:
     lines = []
     for r in runs:
         for png in sorted(r.path.rglob("*.png")):
+            if "wandb" in png.relative_to(r.path).parts:  # wandb's own copies of logged images
+                continue
             rel = os.path.relpath(png, base)
             lines.append(f"- [{rel}]({rel})")
     return lines
@@ -250,13 +253,78 @@ def main(argv: Optional[Sequence[str]] = None) -> Path:
     parser = argparse.ArgumentParser(prog="python -m snake_rl.report", description=__doc__.split("\n\n")[0])
     parser.add_argument("path", type=Path, help="a run directory or a sweep directory")
     parser.add_argument("--out", type=Path, default=None, help="output Markdown file (default PATH/report.md)")
+    parser.add_argument("--wandb", action="store_true",
+                        help="also log Tables 2 and 3 as wandb.Table in a report run of the runs' wandb group (offline)")
     args = parser.parse_args(argv)
     out = args.out or (args.path / "report.md" if args.path.is_dir() else args.path.parent / "report.md")
     text = build_report(args.path, out.parent)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(text)
     print(text)
+    if args.wandb:
+        print(f"wandb: report run logged in {log_wandb(args.path, text)}")
     return out
+
+
+# ----------------------------------------------------------------------------- --wandb
+def _md_tables(text: str) -> list[tuple[str, list[str], list[list[str]]]]:
+    """``(section title, header, rows)`` of every Markdown table of a report (its ``##`` title)."""
+    out, title, lines = [], "", text.splitlines()
+    i = 0
+    while i < len(lines):
+        if lines[i].startswith("## "):
+            title = lines[i][3:].strip()
+        if lines[i].startswith("| ") and i + 1 < len(lines) and lines[i + 1].startswith("|---"):
+            cells = lambda line: [c.strip() for c in line.strip().strip("|").split("|")]  # noqa: E731
+            header, rows, i = cells(lines[i]), [], i + 2
+            while i < len(lines) and lines[i].startswith("| "):
+                rows.append(cells(lines[i]))
+                i += 1
+            out.append((title, header, rows))
+            continue
+        i += 1
+    return out
+
+
+def _wandb_key(title: str) -> str:
+    """``table2/<group>`` for a Table 2 section, ``table3`` for Table 3."""
+    if title.startswith("Table 3"):
+        return "table3"
+    label = title.split(":", 1)[-1].strip()
+    group = next((g for g, lab in GROUP_LABELS.items() if lab == label), "runs")
+    return f"table2/{group}"
+
+
+def log_wandb(path: Path, text: str) -> str:
+    """Tables 2 and 3 of the report ``text`` as ``wandb.Table`` s in a wandb run ``job_type=report``
+    of the runs' group (their ``summary.json``'s ``logger.group``, else the group the training would
+    give ``path``: ``<run_name>-<parent>_<name>``), saved under ``path``; returns the run's dir."""
+    import json
+
+    import wandb
+
+    from snake_rl.training.logging import group_name, init_wandb
+
+    path = Path(path)
+    runs = find_runs(path)
+    infos = []
+    for r in runs:
+        s = r.path / "summary.json"
+        infos.append((json.loads(s.read_text()).get("logger") or {}) if s.is_file() else {})
+    groups = sorted({i["group"] for i in infos if i.get("group")})
+    names = sorted({str(r.config.get("run_name")) for r in runs if r.config.get("run_name")})
+    run_name = names[0] if len(names) == 1 else path.name
+    group = groups[0] if len(groups) == 1 else group_name(run_name, path if path.is_dir() else path.parent)
+    project = next((i["project"] for i in infos if i.get("project")), "snake_rl")
+    offline = all((r.config.get("logger") or {}).get("offline", True) for r in runs)
+    save_dir = path if path.is_dir() else path.parent
+    run = init_wandb(project=project, group=group, job_type="report", name=f"{run_name}-report",
+                     save_dir=str(save_dir), offline=offline, config={"path": str(path), "runs": len(runs)})
+    try:
+        run.log({_wandb_key(title): wandb.Table(columns=header, data=rows) for title, header, rows in _md_tables(text)})
+        return str(getattr(run, "dir", save_dir))
+    finally:
+        run.finish()
 
 
 if __name__ == "__main__":
