@@ -1,12 +1,18 @@
 # Config of `python -m snake_rl.data.build out=DIR n_trajectories=N` (snake_rl/data/build.py).
-# Lengths in metres, times in seconds. See docs/data.md.
+# Lengths in metres, times in seconds. See docs/data.md. Schema: snake_rl/data/build_config.py (BuildConfig).
+defaults:
+  - data_build_schema
+  - plant: ideal           # the robot: ideal (the nominal model, read exactly) | realistic (docs/plant.md)
+  - _self_
+
 out: ???                   # database directory to write (required)
 overwrite: false           # replace an existing database at `out` (atomically)
 n_trajectories: 100        # varied trajectories besides the paper circle (>= 0)
 seed: 0                    # seeds the trajectory draws (seed) and the noise (seed + 1)
 controller: fwa_bpnn_pid   # fwa_bpnn_pid | pid | computed_torque
 controller_params: {}      # keyword arguments of the controller (see snake_rl.controllers)
-arm:                       # snake_rl.dynamics.SnakeParams: the paper's 10-link arm
+plant_seed: 0              # draws the robot's errors (plant); (plant, plant_seed) rebuild the same robot
+arm:                       # snake_rl.dynamics.SnakeParams: the paper's 10-link nominal arm (what the controller knows)
   n_links: 10
   link_length: 0.1
   link_mass: 0.1
@@ -20,7 +26,7 @@ duration: 100.0            # simulated seconds per trajectory (the paper: one 10
 control_dt: 0.01           # control period
 sample_dt: 1.0             # recording period (the paper: 1 s); T = duration / sample_dt + 1 samples
 samples_per_episode: null  # transitions per episode, in [1, T - 1]; null: T - 1 (= 100, the paper, at the defaults; ablation: 10)
-sensor_noise: 0.0          # std of the Gaussian noise on the measured tip x_meas
+sensor_noise: 0.0          # std (m) of extra Gaussian noise on x_meas, on top of the plant's tracker (plant.tracker_noise)
 setpoint:                  # exploratory set-point perturbations (off when noise = 0)
   noise: 0.0               # std per coordinate of the AR(1) offset x_set - x_des
   correlation: 0.9         # AR(1) coefficient between consecutive samples, in [0, 1)

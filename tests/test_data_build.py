@@ -21,6 +21,7 @@ from hydra import compose, initialize_config_dir
 from hydra.core.global_hydra import GlobalHydra
 from omegaconf import OmegaConf
 
+from snake_rl.controllers.plant import Plant
 from snake_rl.data import build as build_mod
 from snake_rl.data import load_database, make_replay_buffer
 from snake_rl.data import storage as storage_mod
@@ -104,18 +105,36 @@ def test_build_refuses_overwrite_and_bad_config(small_db):
     for override, match in (("controller=foo", "controller must be one of"),
                             ("duration=6.5", "multiple of sample_dt"),
                             ("sample_dt=0.015", "multiple of control_dt"),
-                            ("setpoint.correlation=1.0", r"setpoint.correlation must be in \[0, 1\)"),
+                            ("setpoint.correlation=1.0", r"setpoint.correlation must be a number in \[0, 1\)"),
                             ("n_trajectories=-1", "n_trajectories must be an integer >= 0"),
-                            ("+trajectories.bogus=1", "unknown keys"),
-                            ("+n_trajectorie=5", "unknown config keys"),
-                            ("+setpoint.sigma=0.1", "setpoint: unknown keys"),
-                            ("arm.n_links=0", "n_links must be an integer >= 1"),
-                            ("+arm.colour=red", "arm:")):
+                            ("failures.policy=keep", "failures.policy must be one of"),
+                            ("arm.n_links=0", "arm: n_links must be an integer >= 1"),
+                            ("plant.tracker_noise=-0.1", r"plant.tracker_noise must be a finite number >= 0"),
+                            ("plant.velocity=estimated", "plant.velocity must be one of"),
+                            ("plant=realistic plant.link_mass_error=1.5", r"plant.link_mass_error must be in \[0, 1\)")):
         with pytest.raises(ValueError, match=match):
+            build_mod.validate_config(compose_cfg(SMALL + ["out=x", *override.split()]))
+        with pytest.raises(ValueError, match=match):  # the same check on the Hydra-free path
+            build_mod.validate_config(build_mod.default_config(SMALL + ["out=x", *override.split()]))
+    # wrong types and unknown group options: refused by the schema at composition, naming the key
+    for override, key in (("plant.control_delay=0.5", "plant.control_delay"), ("plant=bogus", "plant/bogus"),
+                          ("duration=long", "duration")):
+        with pytest.raises(Exception, match=key):
+            compose_cfg(SMALL + ["out=x", override])
+    # keys appended with + (which Hydra lets through) are refused by the schema in validate_config
+    for override, key in (("+trajectories.bogus=1", "bogus"), ("+n_trajectorie=5", "n_trajectorie"),
+                          ("+setpoint.sigma=0.1", "sigma"), ("+arm.colour=red", "colour"),
+                          ("+plant.gear_ratio=100", "gear_ratio")):
+        with pytest.raises(build_mod.BuildConfigError, match=key):
             build_mod.validate_config(compose_cfg(SMALL + ["out=x", override]))
+    for bad, key in (({"n_trajectorie": 5}, "n_trajectorie"), ({"plant": {"gear_ratio": 100}}, "gear_ratio"),
+                     ({"setpoint": {"sigma": 0.1}}, "sigma")):
+        with pytest.raises(build_mod.BuildConfigError, match=key):
+            build_mod.validate_config({**build_mod.default_config(SMALL + ["out=x"]), **bad})
     # the Hydra-free config helper gives what Hydra composes
-    composed = OmegaConf.to_container(compose_cfg(SMALL + ["out=x"]), resolve=True)
-    assert build_mod.default_config(SMALL + ["out=x"]) == composed
+    for extra in ([], ["plant=realistic", "plant_seed=4", "plant.control_delay=2"]):
+        composed = OmegaConf.to_container(compose_cfg(SMALL + ["out=x", *extra]), resolve=True)
+        assert build_mod.default_config(SMALL + ["out=x", *extra]) == composed
 
 
 def test_interrupted_build_leaves_no_target(small_db, tmp_path, monkeypatch):
@@ -160,13 +179,36 @@ def test_hydra_entry_point_subprocess(tmp_path):
     out = tmp_path / "db"
     env = dict(os.environ, OMP_NUM_THREADS="1")
     cmd = [sys.executable, "-m", "snake_rl.data.build", f"out={out}", "n_trajectories=1", "duration=2",
-           f"hydra.run.dir={tmp_path / 'hydra'}", *SMALL]
+           f"hydra.run.dir={tmp_path / 'hydra'}", *SMALL, "plant=realistic", "plant_seed=2"]  # as build_overrides pass it
     res = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=300)
     assert res.returncode == 0, res.stderr[-3000:]
     assert f"wrote {out}" in res.stdout
     db = load_database(out)
     assert db.n_trajectories == 2 and db.n_samples == 3 and db.meta["config"]["duration"] == 2.0
     assert db.trajectory_names == ["paper_circle", "random_spline"]
+    assert db.meta["config"]["plant"]["name"] == "realistic" and db.meta["config"]["plant_seed"] == 2
+
+
+def test_realistic_plant_build_stores_what_rebuilds_the_robot(tmp_path):
+    from snake_rl.controllers.plant import PlantConfig
+
+    cfg = compose_cfg(SMALL + [f"out={tmp_path / 'db'}", "n_trajectories=1", "duration=2", "plant=realistic",
+                               "plant_seed=7"])
+    db = load_database(build_mod.build_database(cfg))
+    meta = db.meta["config"]
+    assert PlantConfig(**meta["plant"]) == PlantConfig() and meta["plant_seed"] == 7
+    rebuilt = build_mod.make_plant(meta)
+    other = build_mod.make_plant({**meta, "plant_seed": 8})
+    assert rebuilt.true_parameters() == build_mod.make_plant(build_mod.validate_config(cfg)).true_parameters()
+    assert rebuilt.true_parameters() != other.true_parameters()
+    assert "true_parameters" not in json.dumps(db.meta)  # the truth is rebuilt, never stored beside the data
+    s = db.samples
+    nominal = SnakeDynamics(SnakeParams(n_links=3, link_length=0.35, link_mass=0.1))
+    # the recorded joint angles are encoder readings: the nominal FK of them misses the true tip by millimetres
+    gap = (nominal.tip_position(s["q"].to(torch.float64)) - s["x_tip"].to(torch.float64)).norm(dim=-1)
+    assert float(gap.mean()) > 1e-3
+    counts = s["q"].to(torch.float64) / PlantConfig().encoder_resolution
+    assert float((counts - counts.round()).abs().max()) < 0.05  # quantised (float32 storage)
 
 
 class _FlakyDynamics(SnakeDynamics):
@@ -202,7 +244,7 @@ class _RaisingDynamics(SnakeDynamics):
 
 
 def test_a_raising_row_is_isolated(tmp_path, monkeypatch):
-    monkeypatch.setattr(build_mod, "make_arm", lambda c: _RaisingDynamics(SnakeParams(**c["arm"])))
+    monkeypatch.setattr(build_mod, "make_plant", lambda c: Plant.around(_RaisingDynamics(SnakeParams(**c["arm"]))))
     with pytest.warns(UserWarning, match="dropped 1 failed closed loop"):
         path = build_mod.build_database(compose_cfg(SMALL + ["n_trajectories=2", "duration=2", f"out={tmp_path / 'db'}"]))
     db = load_database(path)
@@ -211,7 +253,7 @@ def test_a_raising_row_is_isolated(tmp_path, monkeypatch):
 
 
 def test_failed_rows_are_dropped_and_listed(tmp_path, monkeypatch):
-    monkeypatch.setattr(build_mod, "make_arm", lambda c: _FlakyDynamics(SnakeParams(**c["arm"])))
+    monkeypatch.setattr(build_mod, "make_plant", lambda c: Plant.around(_FlakyDynamics(SnakeParams(**c["arm"]))))
     base = SMALL + ["n_trajectories=2", "duration=2"]
     with pytest.raises(FloatingPointError, match="failures.policy=error"):
         build_mod.build_database(compose_cfg(base + [f"out={tmp_path / 'a'}", "failures.policy=error"]))

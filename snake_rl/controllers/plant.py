@@ -285,7 +285,7 @@ class Plant:
         self._b = torch.zeros_like(self.q)
         self.tau_s = None
         if self._on["transmission"]:
-            self.tau_s = self.dyn.gravity(self.q) + self._payload_torque(self.q)
+            self.tau_s = self.dyn.gravity(self.q) - self._payload_torque(self.q)  # holding torque: G + m_p g J_y
         self.q_link = self._link(self.q, self.tau_s)
         self._tip = None
         self._hist = deque([(self._read(self.q), self.qd)], maxlen=max(self._delay) + 2)  # (reading, true qd)

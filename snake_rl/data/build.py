@@ -1,12 +1,17 @@
 """Build the PID trajectory database: ``python -m snake_rl.data.build out=DIR n_trajectories=N``.
 
-The Hydra config is ``conf/data_build.yaml`` (every field documented there). The build
+The Hydra config is ``conf/data_build.yaml`` (every field documented there) on the structured
+schema :mod:`snake_rl.data.build_config`, with the robot from the ``plant`` group
+(``conf/plant/``: ``ideal`` | ``realistic``, :class:`~snake_rl.controllers.plant.PlantConfig`).
+The build
 
-1. makes the arm (``arm.*``: by default the paper's 10 links of 0.1 m and 0.1 kg) and the
+1. makes the nominal arm (``arm.*``: by default the paper's 10 links of 0.1 m and 0.1 kg), the
+   robot (:func:`make_plant`: ``plant`` drawn with ``plant_seed``; the controller never sees its
+   true parameters, only its readings) and the
    trajectory set (:func:`~snake_rl.data.trajectory_set.make_trajectory_set`: the paper's circle
    plus ``n_trajectories`` varied ones, seeded by ``seed``);
 2. makes the controller (``controller``: ``fwa_bpnn_pid`` | ``pid`` | ``computed_torque``, with
-   ``controller_params`` as keyword arguments) from :mod:`snake_rl.controllers`;
+   ``controller_params`` as keyword arguments) from :mod:`snake_rl.controllers` on the nominal arm;
 3. runs every trajectory as ONE batch through :func:`snake_rl.controllers.closed_loop` at
    ``control_dt``, recording every ``sample_dt`` (T = duration / sample_dt + 1 samples), with
    optional sensor noise and exploratory set-point perturbations (``setpoint.*``:
@@ -15,7 +20,9 @@ The Hydra config is ``conf/data_build.yaml`` (every field documented there). The
    :class:`GuardedDynamics` without stopping the other rows, or a tip error above
    ``failures.max_tip_error``), listing them in the metadata (``extra.build.failed``), or aborts
    with ``failures.policy=error``;
-5. writes the database atomically (:func:`~snake_rl.data.storage.write_database`) to ``out``.
+5. writes the database atomically (:func:`~snake_rl.data.storage.write_database`) to ``out``; its
+   metadata's ``config`` holds ``plant`` and ``plant_seed``, from which :func:`make_plant` rebuilds
+   the same robot.
 """
 
 from __future__ import annotations
@@ -29,16 +36,14 @@ from typing import Mapping, Optional
 import torch
 from tensordict import TensorDict
 
-from snake_rl.data import schema
+from snake_rl.data import build_config, schema
+from snake_rl.data.build_config import CONTROLLERS, BuildConfigError
 from snake_rl.data.storage import write_database
 from snake_rl.data.trajectory_set import TrajectorySetConfig, make_trajectory_set
 
-CONTROLLERS = ("fwa_bpnn_pid", "pid", "computed_torque")
 DTYPES = {"float32": torch.float32, "float64": torch.float64}
 #: Keys of :func:`closed_loop`'s result stored in the database's ``samples``.
 RECORDED = tuple(schema.SAMPLE_VECTORS) + schema.SAMPLE_SCALARS
-SETPOINT_KEYS = {"noise", "correlation", "fraction", "perturb_circle", "hold"}
-FAILURE_POLICIES = ("drop", "error")
 
 
 class SetpointPerturbation:
@@ -72,24 +77,47 @@ class SetpointPerturbation:
 CONFIG_FILE = Path(__file__).resolve().parents[2] / "conf" / "data_build.yaml"
 
 
-def default_config(overrides: Optional[Mapping | list] = None) -> dict:
-    """``conf/data_build.yaml`` (without its ``hydra`` node) merged with ``overrides``, as a plain dict.
+#: The build's config directory (the ``plant`` group lives in ``conf/plant/``).
+CONF_DIR = CONFIG_FILE.parent
 
-    ``overrides`` is a nested mapping (``{"arm": {"n_links": 3}}``) or a list of dotted
-    ``"key=value"`` strings (``["arm.n_links=3", "out=db"]``). Needs no Hydra state, so it can be
-    called from inside another Hydra app (e.g. the training entry point building a missing database).
+
+def default_config(overrides: Optional[Mapping | list] = None) -> dict:
+    """``conf/data_build.yaml`` composed on its schema (without ``hydra``) with ``overrides``, as a plain dict.
+
+    ``overrides`` is a nested mapping (``{"arm": {"n_links": 3}}``) or a list of ``"key=value"``
+    strings (``["arm.n_links=3", "out=db", "plant=realistic"]``; ``plant=NAME`` picks the group
+    file ``conf/plant/NAME.yaml``). Needs no Hydra state, so it can be called from inside another
+    Hydra app (e.g. the training entry point building a missing database). Not range-checked:
+    :func:`validate_config` does that.
     """
     from omegaconf import OmegaConf
 
     base = OmegaConf.load(CONFIG_FILE)
     base.pop("hydra", None)
-    if overrides is None:
-        extra = OmegaConf.create({})
-    elif isinstance(overrides, Mapping):
+    defaults = list(base.pop("defaults", []))
+    plant = next((d["plant"] for d in defaults if hasattr(d, "get") and "plant" in d), "ideal")
+    dotlist = []
+    extra = OmegaConf.create({})
+    if isinstance(overrides, Mapping):
         extra = OmegaConf.create(dict(overrides))
-    else:
-        extra = OmegaConf.from_dotlist([str(o).lstrip("+") for o in overrides])
-    return OmegaConf.to_container(OmegaConf.merge(base, extra), resolve=True)
+    elif overrides is not None:
+        for o in (str(o).lstrip("+") for o in overrides):
+            if o.startswith("plant="):
+                plant = o.split("=", 1)[1]
+            else:
+                dotlist.append(o)
+    group = CONF_DIR / "plant" / f"{plant}.yaml"
+    if not group.is_file():
+        names = sorted(p.stem for p in (CONF_DIR / "plant").glob("*.yaml"))
+        raise BuildConfigError(f"plant: no config {plant!r} in {CONF_DIR / 'plant'}; allowed {names}")
+    plant_node = OmegaConf.load(group)
+    plant_node.pop("defaults", None)
+    cfg = build_config.to_schema(OmegaConf.merge(OmegaConf.create({"plant": plant_node}), base))
+    try:
+        cfg = OmegaConf.merge(cfg, extra, OmegaConf.from_dotlist(dotlist))
+    except Exception as exc:  # omegaconf's errors name the key
+        raise BuildConfigError(str(exc)) from exc
+    return OmegaConf.to_container(cfg, resolve=True)
 
 
 class GuardedDynamics:
@@ -165,92 +193,9 @@ def failed_rows(td: TensorDict, guard: GuardedDynamics, max_tip_error: Optional[
     return out
 
 
-def _to_dict(cfg) -> dict:
-    try:
-        from omegaconf import DictConfig, OmegaConf
-
-        if isinstance(cfg, DictConfig):
-            return OmegaConf.to_container(cfg, resolve=True)
-    except ImportError:  # pragma: no cover
-        pass
-    return dict(cfg)
-
-
-def _positive(cfg: dict, key: str, *, allow_zero: bool = False) -> float:
-    v = cfg.get(key)
-    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or (v < 0 if allow_zero else v <= 0):
-        raise ValueError(f"{key} must be a finite number {'>= 0' if allow_zero else '> 0'}, got {v!r}")
-    return float(v)
-
-
 def validate_config(cfg) -> dict:
-    """The build config as a plain dict, checked; errors name the field and its allowed values."""
-    c = _to_dict(cfg)
-    c.pop("hydra", None)
-    known = set(default_config())
-    unknown = sorted(set(c) - known)
-    if unknown:
-        raise ValueError(f"unknown config keys {unknown}; allowed {sorted(known)}")
-    if c.get("out") in (None, "", "???"):
-        raise ValueError("out must be set: the database directory to write (out=DIR)")
-    n = c.get("n_trajectories")
-    if isinstance(n, bool) or not isinstance(n, int) or n < 0:
-        raise ValueError(f"n_trajectories must be an integer >= 0 (varied trajectories besides the circle), got {n!r}")
-    if c.get("controller") not in CONTROLLERS:
-        raise ValueError(f"controller must be one of {CONTROLLERS}, got {c.get('controller')!r}")
-    if not isinstance(c.get("controller_params") or {}, dict):
-        raise ValueError("controller_params must be a mapping of keyword arguments")
-    for key in ("duration", "control_dt", "sample_dt"):
-        _positive(c, key)
-    _positive(c, "sensor_noise", allow_zero=True)
-    ratio = c["sample_dt"] / c["control_dt"]
-    if abs(ratio - round(ratio)) > 1e-6 * ratio or round(ratio) < 1:
-        raise ValueError(f"sample_dt ({c['sample_dt']}) must be an integer multiple of control_dt ({c['control_dt']})")
-    steps = c["duration"] / c["sample_dt"]
-    if abs(steps - round(steps)) > 1e-6 * steps or round(steps) < 1:
-        raise ValueError(f"duration ({c['duration']}) must be a positive integer multiple of sample_dt ({c['sample_dt']})")
-    n_samples = int(round(steps)) + 1
-    spe = c.get("samples_per_episode")
-    if spe is None:
-        c["samples_per_episode"] = spe = n_samples - 1
-    schema.check_samples_per_episode(spe, n_samples)
-    nt = c.get("num_threads")
-    if nt is not None and (isinstance(nt, bool) or not isinstance(nt, int) or nt < 1):
-        raise ValueError(f"num_threads must be null (torch's default) or an integer >= 1, got {nt!r}")
-    if c.get("dtype") not in DTYPES:
-        raise ValueError(f"dtype must be one of {tuple(DTYPES)}, got {c.get('dtype')!r}")
-    if c.get("action_key") not in schema.ACTION_KEYS:
-        raise ValueError(f"action_key must be one of {schema.ACTION_KEYS}, got {c.get('action_key')!r}")
-    sp = c.setdefault("setpoint", {})
-    bad = sorted(set(sp) - SETPOINT_KEYS)
-    if bad:
-        raise ValueError(f"setpoint: unknown keys {bad}; allowed {sorted(SETPOINT_KEYS)}")
-    _positive(sp, "noise", allow_zero=True)
-    rho = sp.get("correlation", 0.0)
-    if not (isinstance(rho, (int, float)) and 0 <= rho < 1):
-        raise ValueError(f"setpoint.correlation must be in [0, 1), got {rho!r}")
-    frac = sp.get("fraction", 1.0)
-    if not (isinstance(frac, (int, float)) and 0 <= frac <= 1):
-        raise ValueError(f"setpoint.fraction must be in [0, 1], got {frac!r}")
-    if sp.get("hold", "offset") not in ("offset", "value"):
-        raise ValueError(f"setpoint.hold must be 'offset' or 'value', got {sp.get('hold')!r}")
-    fl = c.setdefault("failures", {})
-    fl.setdefault("policy", "drop")
-    fl.setdefault("max_tip_error", None)
-    if set(fl) - {"policy", "max_tip_error"}:
-        raise ValueError(f"failures: unknown keys {sorted(set(fl) - {'policy', 'max_tip_error'})}; "
-                         "allowed ['max_tip_error', 'policy']")
-    if fl["policy"] not in FAILURE_POLICIES:
-        raise ValueError(f"failures.policy must be one of {FAILURE_POLICIES}, got {fl['policy']!r}")
-    mte = fl["max_tip_error"]
-    if mte is not None and (isinstance(mte, bool) or not isinstance(mte, (int, float)) or not mte > 0):
-        raise ValueError(f"failures.max_tip_error must be null or a number > 0 (metres), got {mte!r}")
-    TrajectorySetConfig.from_dict(c.get("trajectories"))
-    try:
-        make_arm(c)
-    except TypeError as exc:  # an unknown arm.* key
-        raise ValueError(f"arm: {exc}") from exc
-    return c
+    """The build config as a plain dict, checked by :func:`snake_rl.data.build_config.validate`."""
+    return build_config.validate(cfg)
 
 
 def make_arm(cfg: dict):
@@ -261,6 +206,16 @@ def make_arm(cfg: dict):
     params = SnakeParams(**arm)
     return SnakeDynamics(params, dtype=torch.float64, integrator=cfg.get("integrator", "rk4"),
                          substeps=int(cfg.get("substeps", 1)))
+
+
+def make_plant(cfg: dict):
+    """The robot of ``cfg`` (:class:`~snake_rl.controllers.plant.Plant`): ``plant`` drawn with ``plant_seed``
+    around the nominal ``arm``, with the build's ``integrator`` and ``substeps`` (float64)."""
+    from snake_rl.controllers.plant import Plant
+    from snake_rl.dynamics import SnakeParams
+
+    return Plant(build_config.plant_config(cfg), SnakeParams(**dict(cfg.get("arm") or {})), int(cfg.get("plant_seed", 0)),
+                 dtype=torch.float64, integrator=cfg.get("integrator", "rk4"), substeps=int(cfg.get("substeps", 1)))
 
 
 def make_controller(name: str, dyn, control_dt: float, params: Optional[dict] = None):
@@ -326,12 +281,13 @@ def _simulate(c: dict) -> tuple[TensorDict, list[str], list[dict], dict]:
         if tcfg.include_circle and not sp.get("perturb_circle", False):
             mask[0] = False
         setpoint_fn = SetpointPerturbation(sp["noise"], sp.get("correlation", 0.0), mask, gen)
+    plant = make_plant(c)
+    guard = plant.dyn = GuardedDynamics(plant.dyn, len(trajs))
     t_sim = time.perf_counter()
-    guard = GuardedDynamics(dyn, len(trajs))
-    td = closed_loop(guard, controller, trajs, duration=c["duration"], control_dt=c["control_dt"],
+    td = closed_loop(dyn, controller, trajs, duration=c["duration"], control_dt=c["control_dt"],
                      sample_dt=c["sample_dt"], sensor_noise=c["sensor_noise"], setpoint_fn=setpoint_fn,
                      generator=gen, progress=bool(c.get("progress", True)), setpoint_hold=sp.get("hold", "offset"),
-                     reach_margin=tcfg.reach_margin)
+                     reach_margin=tcfg.reach_margin, plant=plant)
     t_end = time.perf_counter()
     dtype = DTYPES[c["dtype"]]
     missing = [k for k in RECORDED if k not in td.keys()]
