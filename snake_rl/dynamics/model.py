@@ -31,11 +31,12 @@ import math
 
 import torch
 
+from snake_rl.dynamics import numpy_arm
 from snake_rl.dynamics.fast import RigidFastPath
 from snake_rl.dynamics.params import SnakeParams
 
 INTEGRATORS = ("rk4", "semi_implicit_euler")
-ALGORITHMS = ("auto", "aba", "cholesky")
+ALGORITHMS = ("auto", "aba", "cholesky", "closed_form")
 
 
 class ChainState(NamedTuple):
@@ -79,7 +80,10 @@ class SnakeDynamics:
             for large batches), ``"cholesky"`` (H and the bias from the Jacobian recursion, then a
             batched Cholesky solve: fewer ops, best for small batches), or ``"auto"`` (ABA for
             the rigid model when the batch holds at least ``aba_min_batch`` states or when
-            ``compile=True``, else Cholesky).
+            ``compile=True``, else Cholesky), or ``"closed_form"`` (opt-in, :meth:`step` only, 2 links, no
+            autograd: :mod:`snake_rl.dynamics.numpy_arm`'s loop-free float64 H / bias / LDL^T, the
+            whole step in Python floats row by row for small batches, in NumPy beyond; the result
+            is cast back to ``dtype``, so float32 runs get float64-accurate steps).
         aba_min_batch: the batch size from which ``"auto"`` picks ABA (measured crossover on
             2 cores: ``python scripts/bench_algorithms.py``, see ``docs/benchmarks.md``).
     """
@@ -101,6 +105,8 @@ class SnakeDynamics:
             raise ValueError(f"aba_min_batch must be an integer >= 0, got {aba_min_batch!r}")
         if algorithm == "aba" and params.kinematics != "rigid":
             raise ValueError('algorithm="aba" needs kinematics="rigid" (the paper model is no rigid chain)')
+        if algorithm == "closed_form" and params.n_links != numpy_arm.N_LINKS:
+            raise ValueError(f'algorithm="closed_form" needs n_links={numpy_arm.N_LINKS}, got {params.n_links}')
         self.algorithm = algorithm
         self.aba_min_batch = aba_min_batch
         if integrator not in INTEGRATORS:
@@ -126,8 +132,17 @@ class SnakeDynamics:
         self.compile = compile
         self._fast = RigidFastPath(compile=compile)  # shared by scaled() copies, with its compiled graph
 
+    def _closed_form_step(self, q, qd, tau, batch, h):
+        """:meth:`step` through :func:`snake_rl.dynamics.numpy_arm.batch_step` (float64, CPU)."""
+        rows = lambda x: x.detach().expand(*batch, x.shape[-1]).reshape(-1, x.shape[-1]).to("cpu", torch.float64).numpy()  # noqa: E731
+        per_row = lambda x: None if x.dim() == 1 else rows(x)  # noqa: E731
+        q1, qd1 = numpy_arm.batch_step(self.params, rows(q), rows(qd), rows(tau), h, self.substeps, self.integrator,
+                                       lengths=per_row(self.lengths), masses=per_row(self.masses))
+        out = lambda x: torch.from_numpy(x).reshape(*batch, self.n_dof).to(self.device, q.dtype)  # noqa: E731
+        return out(q1), out(qd1)
+
     def _use_aba(self, batch: torch.Size) -> bool:
-        if self.params.kinematics != "rigid" or self.algorithm == "cholesky":
+        if self.params.kinematics != "rigid" or self.algorithm in ("cholesky", "closed_form"):
             return False
         return self.algorithm == "aba" or self.compile or math.prod(batch) >= self.aba_min_batch
 
@@ -303,6 +318,8 @@ class SnakeDynamics:
             raise ValueError(f"dt must be a finite float > 0, got {dt!r}")
         h = float(dt) / self.substeps
         batch = torch.broadcast_shapes(q.shape[:-1], qd.shape[:-1], tau.shape[:-1])
+        if self.algorithm == "closed_form":
+            return self._closed_form_step(q, qd, tau, batch, h)
         if self._use_aba(batch):
             return self._fast.step(self, q, qd, tau, h, self.substeps, self.integrator)
 

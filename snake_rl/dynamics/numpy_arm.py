@@ -15,7 +15,7 @@ source serves a single state (Python floats with :mod:`math`: the Gymnasium env)
 from __future__ import annotations
 
 import math
-from typing import Callable, NamedTuple, Sequence
+from typing import Callable, NamedTuple, Optional, Sequence
 
 import numpy as np
 
@@ -50,12 +50,20 @@ class ArmModel(NamedTuple):
     damp4: float
 
 
-def arm_model(params: SnakeParams, length_scale=(1.0, 1.0), mass_scale=(1.0, 1.0)) -> ArmModel:
-    """The :class:`ArmModel` of a 2-link ``params``, lengths and masses times per-link scales."""
+def arm_model(params: SnakeParams, length_scale=(1.0, 1.0), mass_scale=(1.0, 1.0), lengths=None,
+              masses=None) -> ArmModel:
+    """The :class:`ArmModel` of a 2-link ``params``, lengths and masses times per-link scales.
+
+    ``lengths`` / ``masses`` (2 floats or arrays, e.g. ``SnakeDynamics.scaled``'s) replace the
+    scaled values of ``params`` when given.
+    """
     if params.n_links != N_LINKS:
         raise ValueError(f"the closed-form arm needs n_links = {N_LINKS}, got {params.n_links}")
-    (a1, a2), (m1, m2) = params.lengths, params.masses
-    a1, a2, m1, m2 = a1 * length_scale[0], a2 * length_scale[1], m1 * mass_scale[0], m2 * mass_scale[1]
+    if lengths is None:
+        lengths = (params.lengths[0] * length_scale[0], params.lengths[1] * length_scale[1])
+    if masses is None:
+        masses = (params.masses[0] * mass_scale[0], params.masses[1] * mass_scale[1])
+    (a1, a2), (m1, m2) = lengths, masses
     lc1, lc2 = 0.5 * a1, 0.5 * a2
     arm, damp = params.armatures, params.dampings
     return ArmModel(a1, lc1, lc2, m2, float(params.gravity), m1 * lc1, m1 * lc1 * lc1, m1 * lc1 * lc1 + arm[1],
@@ -247,6 +255,41 @@ def tip_position(q, P: ArmModel, kinematics: str, sin=math.sin, cos=math.cos):
         d2 = tuple(ux * x + uy * y + uz * z for x, y, z in zip(X, Y, Z))
     l1, l2 = P.l1, 2.0 * P.lc2
     return tuple(l1 * x + l2 * d for x, d in zip(X, d2))
+
+
+#: what a blown-up state can raise in Python float arithmetic (torch gives NaN / LinAlgError instead)
+FLOAT_ERRORS = (ZeroDivisionError, OverflowError, ValueError)
+
+#: batches up to this size run row by row in Python floats (each NumPy op on a small array costs
+#: about as much as a whole row's op); larger ones as NumPy arrays (``docs/benchmarks.md``)
+ROW_LOOP_MAX_BATCH = 32
+
+
+def batch_step(params: SnakeParams, q: np.ndarray, qd: np.ndarray, tau: np.ndarray, h: float, substeps: int,
+               integrator: str, lengths: Optional[np.ndarray] = None, masses: Optional[np.ndarray] = None):
+    """:func:`step` for float64 ``(B, 4)`` states; ``lengths`` / ``masses`` ``(B, 2)`` per-row models or ``None``.
+
+    Returns ``(q, qd)`` as ``(B, 4)`` arrays; row by row up to :data:`ROW_LOOP_MAX_BATCH` rows.
+    """
+    kernel, B = KERNELS[params.kinematics], q.shape[0]
+    if B > ROW_LOOP_MAX_BATCH:
+        cols = lambda x: None if x is None else tuple(x.T)  # noqa: E731
+        qdd = kernel(arm_model(params, lengths=cols(lengths), masses=cols(masses)), np.sin, np.cos)
+        with np.errstate(all="ignore"):  # a blown-up row turns non-finite, as in torch
+            q1, qd1 = step(tuple(q.T), tuple(qd.T), tuple(tau.T), qdd, h, substeps, integrator)
+        return np.stack(q1, -1), np.stack(qd1, -1)
+    shared = kernel(arm_model(params)) if lengths is None and masses is None else None
+    rows_q, rows_qd = [], []
+    for i, (qi, qdi, ti) in enumerate(zip(q.tolist(), qd.tolist(), tau.tolist())):
+        qdd = shared or kernel(arm_model(params, lengths=None if lengths is None else lengths[i].tolist(),
+                                         masses=None if masses is None else masses[i].tolist()))
+        try:
+            qi, qdi = step(qi, qdi, ti, qdd, h, substeps, integrator)
+        except FLOAT_ERRORS:  # a blown-up row turns non-finite, as in torch
+            qi = qdi = (math.nan,) * (2 * N_LINKS)
+        rows_q.append(qi)
+        rows_qd.append(qdi)
+    return np.array(rows_q, dtype=np.float64), np.array(rows_qd, dtype=np.float64)
 
 
 class NumpyArm:

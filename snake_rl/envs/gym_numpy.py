@@ -22,8 +22,6 @@ from snake_rl.envs.config import SnakeArmConfig
 _TWO_PI = 2.0 * math.pi
 #: reward parts are floored here, as SnakeArmCore floors them at finfo(float64).min / 8
 _REWARD_FLOOR = float(np.finfo(np.float64).min) / 8
-#: what a blown-up step can raise in float arithmetic (torch returns NaN / raises LinAlgError instead)
-_FLOAT_ERRORS = (ZeroDivisionError, OverflowError, ValueError)
 
 
 def _wrap(x: float) -> float:
@@ -113,7 +111,7 @@ class NumpyArmTask:
         try:
             q, qd = numpy_arm.step(self.q, self.qd, tau, self._qdd, self._h, self.config.substeps,
                                    self.config.integrator)
-        except _FLOAT_ERRORS:
+        except numpy_arm.FLOAT_ERRORS:
             return None
         if not math.isfinite(sum(q) + sum(qd)) and not all(map(math.isfinite, q + qd)):
             return None

@@ -1,0 +1,74 @@
+"""SnakeDynamics(algorithm="closed_form"): the opt-in small-batch step against the default paths."""
+
+import math
+
+import numpy as np
+import pytest
+import torch
+from tensordict import TensorDict
+
+from snake_rl.dynamics import SnakeDynamics, SnakeParams
+from snake_rl.dynamics.numpy_arm import ROW_LOOP_MAX_BATCH
+
+
+def _state(B, dtype=torch.float64, seed=0):
+    g = torch.Generator().manual_seed(seed)
+    u = lambda s: (2 * torch.rand(B, 4, generator=g, dtype=torch.float64) - 1) * s  # noqa: E731
+    return u(3.0).to(dtype), u(8.0).to(dtype), u(5.0).to(dtype)
+
+
+@pytest.mark.parametrize("kinematics", ["rigid", "paper"])
+@pytest.mark.parametrize("integrator", ["rk4", "semi_implicit_euler"])
+@pytest.mark.parametrize("B", [1, 8, ROW_LOOP_MAX_BATCH + 9])  # row by row, and the NumPy-array path
+def test_closed_form_step_matches_default(kinematics, integrator, B):
+    params = SnakeParams(armature=[0.1, 0.05, 0.02, 0.1], damping=0.3, link_length=[0.3, 0.25], kinematics=kinematics)
+    kw = dict(dtype=torch.float64, integrator=integrator, substeps=4)
+    ref, ours = SnakeDynamics(params, **kw), SnakeDynamics(params, algorithm="closed_form", **kw)
+    q, qd, tau = _state(B)
+    for a, b in zip(ref.step(q, qd, tau, 0.05), ours.step(q, qd, tau, 0.05)):
+        assert b.dtype == torch.float64 and b.shape == (B, 4)
+        torch.testing.assert_close(b, a, rtol=0, atol=1e-11)
+    # per-row models (SnakeDynamics.scaled, as SnakeEnv's model randomization uses)
+    ls, ms = 0.8 + 0.4 * torch.rand(B, 2, dtype=torch.float64), 0.5 + torch.rand(B, 1, dtype=torch.float64)
+    for a, b in zip(ref.scaled(ls, ms).step(q, qd, tau, 0.05), ours.scaled(ls, ms).step(q, qd, tau, 0.05)):
+        torch.testing.assert_close(b, a, rtol=0, atol=1e-11)
+
+
+def test_closed_form_float32_batch_shapes_and_errors():
+    params = SnakeParams(armature=0.1, damping=0.5)
+    q, qd, tau = _state(6, torch.float32)
+    ref = SnakeDynamics(params, dtype=torch.float64, substeps=4).step(q.double(), qd.double(), tau.double(), 0.05)
+    out = SnakeDynamics(params, dtype=torch.float32, substeps=4, algorithm="closed_form").step(q, qd, tau, 0.05)
+    assert out[0].dtype == torch.float32
+    # computed in float64, rounded once: as close to the float64 result as float32 allows
+    for a, b in zip(ref, out):
+        torch.testing.assert_close(b.double(), a, rtol=1e-6, atol=1e-6)
+    d = SnakeDynamics(params, substeps=2, algorithm="closed_form")
+    q1, _ = d.step(q.double().reshape(2, 3, 4), qd.double().reshape(2, 3, 4), torch.zeros(4, dtype=torch.float64), 0.05)
+    assert q1.shape == (2, 3, 4)
+    bad = q.double().clone()
+    bad[2, 1] = math.inf  # one blown-up row turns non-finite, the others are untouched
+    q2, qd2 = d.step(bad, qd.double(), tau.double(), 0.05)
+    assert not torch.isfinite(q2[2]).all() and torch.isfinite(q2[[0, 1, 3, 4, 5]]).all()
+    with pytest.raises(ValueError, match="n_links=2"):
+        SnakeDynamics(SnakeParams(n_links=3), algorithm="closed_form")
+    with pytest.raises(ValueError, match="algorithm"):
+        SnakeDynamics(params, algorithm="closed")
+
+
+def test_snake_env_with_closed_form_dynamics_matches():
+    from snake_rl.envs import SnakeEnv
+
+    envs = [SnakeEnv(batch_size=[8], dtype=torch.float64, seed=3) for _ in range(2)]
+    core = envs[1].core  # the opt-in until SnakeEnv has an option for it: swap the core's dynamics
+    cfg = core.config
+    core.base_dynamics = core.dynamics = SnakeDynamics(cfg.params(), dtype=torch.float64, substeps=cfg.substeps,
+                                                       integrator=cfg.integrator, algorithm="closed_form")
+    tds = [e.reset() for e in envs]
+    torch.testing.assert_close(tds[0]["observation"], tds[1]["observation"], rtol=0, atol=0)
+    g = torch.Generator().manual_seed(0)
+    for _ in range(50):
+        a = (2 * torch.rand(8, 4, generator=g, dtype=torch.float64) - 1) * 5
+        tds = [e.step(td.set("action", a))["next"] for e, td in zip(envs, tds)]
+        torch.testing.assert_close(tds[1]["observation"], tds[0]["observation"], rtol=0, atol=1e-10)
+        torch.testing.assert_close(tds[1]["reward"], tds[0]["reward"], rtol=1e-12, atol=1e-10)
