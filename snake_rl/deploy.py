@@ -20,13 +20,15 @@ from typing import Optional
 
 import numpy as np
 
+from snake_rl.errors import UserError
+
 LAYOUT_FILE = "policy.json"
 #: Version of the policy.json layout this module reads.
 LAYOUT_VERSION = 1
 MODEL_FILES = {"torchscript": "policy.pt", "onnx": "policy.onnx"}
 
 
-class DeployError(ValueError):
+class DeployError(UserError):
     """A policy that cannot be loaded or an observation it cannot take; the message says which."""
 
 

@@ -33,7 +33,8 @@ from typing import Optional
 import torch
 from torch import nn
 
-from snake_rl.deploy import LAYOUT_FILE, LAYOUT_VERSION, MODEL_FILES, DeployError, Policy
+from snake_rl.deploy import LAYOUT_FILE, LAYOUT_VERSION, MODEL_FILES, Policy
+from snake_rl.errors import UserError
 from snake_rl.training import checkpoint as ckpt
 
 FORMATS = tuple(MODEL_FILES)
@@ -53,7 +54,7 @@ SNAKE_ARM_OBS_DOC = {"q": "joint angles", "qd": "joint velocities", "q_target": 
                      "mass_scale": "link mass scale", "length_scale": "link length scale"}
 
 
-class ExportError(ValueError):
+class ExportError(UserError):
     """An export that cannot be made; the message names the path or field and what to do."""
 
 
@@ -193,7 +194,7 @@ def verify(actor, policy: Policy, obs_dim: int, dtype: torch.dtype) -> float:
 
 def export(run_dir, fmt: str, which: str = "last", out: Optional[Path] = None, force: bool = False) -> Path:
     """Export ``run_dir``'s ``which`` checkpoint (``last``/``best``) as ``fmt`` into ``out``; returns ``out``."""
-    from snake_rl.evaluation.__main__ import load_actor
+    from snake_rl.cli.runs import load_run
 
     run_dir = Path(run_dir)
     if fmt not in FORMATS:
@@ -207,7 +208,8 @@ def export(run_dir, fmt: str, which: str = "last", out: Optional[Path] = None, f
     out = Path(out) if out is not None else run_dir / EXPORT_DIR / f"{fmt}-{which}"
     if out.exists() and not force:
         raise ExportError(f"{out} exists; pass --force to replace it, or --out another folder")
-    actor, cfg, env = load_actor(run_dir, which)
+    run = load_run(run_dir, which)
+    actor, cfg, env = run.actor, run.cfg, run.env
     module = deployable(actor)
     info = layout(cfg, env, module, fmt, run_dir, which, path, payload)
     dtype = module.low.dtype
@@ -244,7 +246,7 @@ def main(argv=None) -> int:
     args = p.parse_args(argv)
     try:
         out = export(args.run_dir, args.format, args.checkpoint, args.out, args.force)
-    except (ExportError, ckpt.CheckpointError, DeployError) as exc:
+    except UserError as exc:  # ExportError, CheckpointError, DeployError, the run loader's errors
         if args.debug:
             raise
         print(f"error: {exc}", file=sys.stderr)

@@ -28,6 +28,8 @@ import numpy as np
 import torch
 import yaml
 
+from snake_rl.errors import UserError
+
 CHECKPOINT_DIR = "checkpoints"
 CHECKPOINT_NAME = "last.pt"
 BEST_NAME = "best.pt"
@@ -42,7 +44,7 @@ MAX_LISTED = 8
 _LEAVES = (str, int, float, bool, type(None), torch.Size, torch.dtype, torch.device)
 
 
-class CheckpointError(ValueError):
+class CheckpointError(UserError):
     """A checkpoint that cannot be used; the message names the file, the problem and what to do."""
 
     def __init__(self, path: str, problem: str, todo: str) -> None:
