@@ -225,3 +225,13 @@ def test_to_plain_rejects_subclasses_of_plain_types():
 
     with pytest.raises(TypeError, match="checkpoint.mode is a .*Mode"):
         ckpt.to_plain({"mode": Mode.A})  # an int subclass would pickle as its class and be refused on load
+
+
+def test_d4rl_npz_reader_refuses_object_arrays(tmp_path):
+    from snake_rl.data.export import load_d4rl
+
+    marker, path = tmp_path / "payload_ran", tmp_path / "d4rl.npz"
+    np.savez(path, observations=np.array([Payload(marker)], dtype=object))  # stored as a pickle
+    with pytest.raises(ValueError, match="allow_pickle"):
+        load_d4rl(path)
+    assert not marker.exists()

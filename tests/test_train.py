@@ -47,13 +47,13 @@ def test_model_based_run_writes_all_outputs(tmp_path):
     assert all(0 <= r["settling_time"] <= 8 * 0.05 + 1e-9 for r in ev)
     for name in ("training_curves.png", "losses.png", "eval.png"):
         assert (tmp_path / name).stat().st_size > 1000
-    ck = torch.load(tmp_path / "checkpoints" / "last.pt", weights_only=False)
+    ck = torch.load(tmp_path / "checkpoints" / "last.pt", weights_only=True)
     assert ck["loop"]["episodes"] == 6 and ck["agent"]["n_updates"] == summary["updates"] > 0
     assert ck["buffer"]["size"] == ck["buffer"]["data"]["observation"].shape[0] == summary["frames"]
     assert not glob.glob(str(tmp_path / "checkpoints" / "*.tmp*"))
     assert (tmp_path / "summary.json").exists() and summary["episodes"] == 6
     # train.keep_best: best.pt holds the agent of the evaluation with the highest eval_reward
-    best = torch.load(tmp_path / "checkpoints" / "best.pt", weights_only=False)
+    best = torch.load(tmp_path / "checkpoints" / "best.pt", weights_only=True)
     top = max(ev, key=lambda r: r["eval_reward"])
     assert best["episode"] == top["episode"] == summary["best_episode"]
     assert best["metrics"]["eval_reward"] == pytest.approx(top["eval_reward"])

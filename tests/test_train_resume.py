@@ -26,7 +26,7 @@ def _metrics(path):
 
 
 def _params(run_dir):
-    ck = torch.load(os.path.join(run_dir, "checkpoints", "last.pt"), weights_only=False)
+    ck = torch.load(os.path.join(run_dir, "checkpoints", "last.pt"), weights_only=True)
     return ck["agent"]["loss"], ck
 
 
@@ -37,7 +37,7 @@ def test_killed_and_resumed_run_equals_uninterrupted(tmp_path):
 
     summary = train(compose(OVERRIDES + ["train.stop_after_episodes=6"]), str(killed))
     assert summary["killed"]
-    ck_episode = torch.load(killed / "checkpoints" / "last.pt", weights_only=False)["loop"]["episodes"]
+    ck_episode = torch.load(killed / "checkpoints" / "last.pt", weights_only=True)["loop"]["episodes"]
     logged = len(read_csv(killed / "metrics.csv"))
     assert ck_episode == 4 and logged == 6  # two episodes logged after the checkpoint: cut on resume
 

@@ -99,7 +99,7 @@ def load_d4rl(path: str | os.PathLike) -> dict[str, np.ndarray]:
         with h5py.File(path, "r") as f:
             f.visititems(lambda name, obj: out.__setitem__(name, obj[()]) if isinstance(obj, h5py.Dataset) else None)
     else:
-        with np.load(path) as f:
+        with np.load(path, allow_pickle=False) as f:  # object arrays would be unpickled: refused
             out = {k: f[k] for k in f.files}
     missing = [k for k in D4RL_KEYS if k not in out]
     if missing:
