@@ -68,8 +68,10 @@ def test_written_checkpoints_are_plain_data(run):
         assert payload["arch"]["actor"] == [[8, 16], [16, 24], [24, 4]]
 
 
-def test_planted_payload_is_refused_by_load_resume_and_evaluation(copy, tmp_path):
+def test_planted_payload_is_refused_by_load_resume_evaluation_and_render(copy, tmp_path, capsys):
     from snake_rl.evaluation.__main__ import load_actor
+    from snake_rl.evaluation.__main__ import main as evaluation_main
+    from snake_rl.render import main as render_main
 
     marker = tmp_path / "payload_ran"
     _plant(copy, marker)
@@ -83,7 +85,14 @@ def test_planted_payload_is_refused_by_load_resume_and_evaluation(copy, tmp_path
     for which in ("last", "best"):
         with pytest.raises(ckpt.CheckpointError, match=f"{which}.pt: contains objects other than"):
             load_actor(copy, which)
-    assert not marker.exists()
+    with pytest.raises(ckpt.CheckpointError, match="last.pt: contains objects other than"):
+        evaluation_main([str(copy), "--conditions", "nominal"])  # python -m snake_rl.evaluation
+    for which in ("last", "best"):  # python -m snake_rl.render: one line, exit 2
+        with pytest.raises(SystemExit) as exc:
+            render_main([str(copy), "--checkpoint", which, "--out", str(tmp_path / "r.gif"), "--no-wandb"])
+        assert exc.value.code == 2
+        assert f"{which}.pt: contains objects other than" in capsys.readouterr().err
+    assert not marker.exists() and not (tmp_path / "r.gif").exists()
     assert (copy / "metrics.csv").read_bytes() == metrics_before  # a refused resume overwrites nothing
 
 
