@@ -14,8 +14,18 @@ Rows: n_links x batch x dtype. Columns, in environment steps per second (batch x
 * ``x``: our throughput over MuJoCo's, measured in the same run, each number the best of
   ``--repeats`` interleaved tries (the machine may be shared: ratios are what to compare).
 
+``--gym``: instead, ``snake_rl/SnakeArm-v0`` steps/s through ``gym.make`` on one thread
+(``backend="numpy"`` and the old ``backend="torch"``, geared and light joints) against Gymnasium's
+MuJoCo envs (``--gym-peers``), pre-drawn random actions, reset when an episode ends, and the
+batched ``gym.make_vec`` env; ``x numpy`` is each row's rate over the numpy geared row.
+``--small-batch``: instead, ``SnakeEnv`` (batch ``--small-batch-size``, the defaults) ``env.step``,
+``core.step`` and ``dynamics.step`` with the default dynamics against
+``SnakeDynamics(algorithm="closed_form")`` swapped into the core.
+
 Examples::
 
+    python scripts/bench_env.py --gym                    # the Gymnasium env against MuJoCo's
+    python scripts/bench_env.py --small-batch            # batch 8: default vs closed_form dynamics
     python scripts/bench_env.py --quick                  # n=10, batch 64 and 4096, float32
     python scripts/bench_env.py --quick --compile        # plus the torch.compile column
     python scripts/bench_env.py                          # the full table
@@ -60,6 +70,12 @@ def parse_args(argv=None) -> argparse.Namespace:
     ap.add_argument("--no-mujoco", action="store_true", help="skip MuJoCo")
     ap.add_argument("--quick", action="store_true", help="n_links 10, batch 64 and 4096, float32, 3 repeats")
     ap.add_argument("--markdown", type=str, default=None, help="also write the table to this markdown file")
+    ap.add_argument("--gym", action="store_true", help="only the Gymnasium rows (one thread)")
+    ap.add_argument("--gym-steps", type=int, default=20000, help="steps per timed try of the fast gym rows")
+    ap.add_argument("--gym-peers", nargs="*", default=["InvertedDoublePendulum-v5", "Reacher-v5"],
+                    help="Gymnasium MuJoCo ids timed beside SnakeArm-v0 (need gymnasium[mujoco])")
+    ap.add_argument("--small-batch", action="store_true", help="only the small-batch SnakeEnv rows (one thread)")
+    ap.add_argument("--small-batch-size", type=int, default=8)
     args = ap.parse_args(argv)
     if args.quick:
         args.n_links, args.batch, args.dtype, args.repeats = [10], [64, 4096], ["float32"], 3
@@ -157,12 +173,106 @@ def best_of(fns: dict[str, Callable[[], None]], repeats: int) -> dict[str, float
     return best
 
 
+def gym_fn(make: Callable, steps: int) -> Callable[[], None]:
+    """``steps`` env steps with pre-drawn random actions, resetting when an episode ends."""
+    env = make()
+    env.reset(seed=0)
+    env.action_space.seed(0)
+    actions = [env.action_space.sample() for _ in range(min(steps, 1000))]
+
+    def run():
+        for i in range(steps):
+            _, _, term, trunc, _ = env.step(actions[i % len(actions)])
+            if np.any(term) or np.any(trunc):
+                env.reset()
+
+    run()
+    return run
+
+
+def gym_main(args) -> int:
+    import gymnasium as gym
+
+    import snake_rl  # noqa: F401  (registers snake_rl/SnakeArm-v0)
+
+    torch.set_num_threads(1)
+    env_id, n, slow = "snake_rl/SnakeArm-v0", args.gym_steps, max(50, args.gym_steps // 100)
+    rows = {  # name: (callable, env steps per call)
+        "SnakeArm-v0 numpy, geared (default)": (gym_fn(lambda: gym.make(env_id), n), n),
+        "SnakeArm-v0 numpy, light": (gym_fn(lambda: gym.make(env_id, joints="light"), n), n),
+        "SnakeArm-v0 numpy, paper kinematics": (gym_fn(lambda: gym.make(env_id, kinematics="paper"), n), n),
+        "SnakeArm-v0 torch, geared": (gym_fn(lambda: gym.make(env_id, backend="torch"), slow), slow),
+        "SnakeArm-v0 torch, light": (gym_fn(lambda: gym.make(env_id, backend="torch", joints="light"), slow), slow),
+        "make_vec(num_envs=64), geared": (gym_fn(lambda: gym.make_vec(env_id, num_envs=64), slow), 64 * slow),
+    }
+    for peer in args.gym_peers:
+        try:
+            rows[peer] = (gym_fn(lambda p=peer: gym.make(p), n), n)
+        except Exception as exc:  # gymnasium[mujoco] missing: say so, time the rest
+            print(f"{peer} not available ({exc!r}); skipped", file=sys.stderr)
+    best = best_of({k: fn for k, (fn, _) in rows.items()}, args.repeats)
+    rate = {k: rows[k][1] / t for k, t in best.items()}
+    base = rate["SnakeArm-v0 numpy, geared (default)"]
+    print(f"gymnasium {gym.__version__}, 1 thread, best of {args.repeats}, env steps/s (gym.make wrappers included)")
+    lines = ["| env | steps/s | x numpy |", "|---|---|---|"]
+    lines += [f"| {k} | {fmt(r)} | {fmt(r / base)} |" for k, r in rate.items()]
+    print("\n".join(lines))
+    return 0
+
+
+def small_batch_main(args) -> int:
+    from snake_rl.envs import SnakeEnv
+
+    torch.set_num_threads(1)
+    B, steps = args.small_batch_size, 50
+    fns = {}
+    for alg in ("auto", "closed_form"):
+        env = SnakeEnv(batch_size=[B], seed=0)
+        core, cfg = env.core, env.config
+        if alg != "auto":  # the opt-in, swapped into the core until SnakeEnv has an option for it
+            core.base_dynamics = core.dynamics = SnakeDynamics(
+                cfg.params(), dtype=env.dtype, substeps=cfg.substeps, integrator=cfg.integrator, algorithm=alg)
+        td0 = env.reset()
+        action = env.full_action_spec["action"].rand()
+
+        def env_step(env=env, td0=td0, action=action):
+            td = td0
+            for _ in range(steps):
+                td = env.step(td.set("action", action))["next"]
+
+        def core_step(core=core, action=action):
+            for _ in range(steps):
+                core.step(action)
+
+        def dyn_step(core=core, action=action):
+            q, qd = core.q, core.qd
+            for _ in range(steps):
+                core.dynamics.step(q, qd, action, cfg.dt)
+
+        for name, fn in (("env.step", env_step), ("core.step", core_step), ("dynamics.step", dyn_step)):
+            fn()
+            fns[(name, alg)] = fn
+    best = best_of(fns, args.repeats)
+    print(f"SnakeEnv batch {B} (defaults: substeps {cfg.substeps}, {cfg.integrator}), 1 thread, best of {args.repeats};"
+          " ms per call")
+    lines = ["| call | auto (default) | closed_form | x |", "|---|---|---|---|"]
+    for name in ("env.step", "core.step", "dynamics.step"):
+        a, c = best[(name, "auto")] / steps * 1e3, best[(name, "closed_form")] / steps * 1e3
+        lines.append(f"| {name} | {a:.3g} | {c:.3g} | {a / c:.3g} |")
+    print("\n".join(lines))
+    return 0
+
+
 def fmt(x: Optional[float]) -> str:
     return "-" if x is None else f"{x:.3g}"
 
 
 def main(argv=None) -> int:
     args = parse_args(argv)
+    if args.gym:
+        return gym_main(args)
+    if args.small_batch:
+        return small_batch_main(args)
     torch.set_num_threads(args.threads)
     try:
         from tqdm import tqdm
