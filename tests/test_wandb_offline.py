@@ -7,7 +7,6 @@ blocks and parses each record with wandb's own protobuf, ``wandb.proto.wandb_int
 
 import glob
 import json
-import os
 import struct
 import time
 
@@ -117,7 +116,7 @@ def test_sweep_runs_share_a_group_with_step_metric_images_and_artifact(tmp_path,
         cfg = compose(["+experiment=model_based", *TINY, "logger=wandb", "run_name=tiny", f"seed={seed}",
                        "train.episodes=4", "train.eval_at=[0,2]"])
         tic = time.time()
-        summary = train(cfg, str(run_dir))
+        train(cfg, str(run_dir))
         assert time.time() - tic < 90  # the fake key made no network wait (wandb's retry lasts ~100 s)
         assert wandb.run is None  # finished
         dirs.append(run_dir)

@@ -18,7 +18,7 @@ from __future__ import annotations
 import os
 import sys
 from dataclasses import dataclass
-from typing import Optional, Sequence
+from typing import Optional
 
 import numpy as np
 import torch
@@ -97,7 +97,7 @@ class ArmRenderer:
         self._text = self.fig.text(0.02, 0.02, "", fontsize=8, family="monospace", va="bottom")
 
     @classmethod
-    def for_dynamics(cls, dynamics, config: RenderConfig = RenderConfig(), title: str = "") -> "ArmRenderer":
+    def for_dynamics(cls, dynamics, config: RenderConfig = RenderConfig(), title: str = "") -> ArmRenderer:
         """A renderer whose box fits every arm of ``dynamics`` (per-row scaled lengths included)."""
         lengths = dynamics.lengths
         reach = float(lengths.sum(-1).max()) if lengths.dim() > 1 else float(lengths.sum())

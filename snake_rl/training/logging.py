@@ -16,7 +16,7 @@ import csv
 import math
 import os
 from pathlib import Path
-from typing import Callable, Dict, Iterable, Mapping, Optional, Sequence
+from typing import Iterable, Mapping, Optional, Sequence
 
 import numpy as np
 from omegaconf import DictConfig
