@@ -29,6 +29,9 @@ from typing import Iterable, Optional, Sequence
 
 import yaml
 
+from snake_rl import atomic
+from snake_rl.errors import UserError, cli
+
 #: The paper's Table 2: (column, average error in m, "MSE" in 1e-5 m^2). The table prints the
 #: 12th-episode average as 0.1420 while the text says 0.0142; the text's value is used.
 PAPER_TABLE2 = (("FWA-BPNN-PID", 0.0119, 2.543), ("12th", 0.0142, 8.119), ("1000th", 0.0060, 0.265), ("3000th", 0.0034, 0.284))
@@ -121,7 +124,7 @@ def find_runs(path: Path) -> list[Run]:
     """Every directory at or below ``path`` holding an ``eval.csv`` with data-set metrics."""
     path = Path(path)
     if not path.exists():
-        raise FileNotFoundError(f"report: {path} does not exist")
+        raise UserError(f"{path} does not exist (give a run directory or a sweep directory)")
     runs = []
     for csv_path in sorted(path.rglob("eval.csv")):
         evals = read_eval_csv(csv_path)
@@ -249,17 +252,18 @@ def build_report(path: Path, out_dir: Optional[Path] = None) -> str:
     return "\n".join(parts) + "\n"
 
 
+@cli("snake_rl.report")
 def main(argv: Optional[Sequence[str]] = None) -> Path:
     parser = argparse.ArgumentParser(prog="python -m snake_rl.report", description=__doc__.split("\n\n")[0])
     parser.add_argument("path", type=Path, help="a run directory or a sweep directory")
     parser.add_argument("--out", type=Path, default=None, help="output Markdown file (default PATH/report.md)")
     parser.add_argument("--wandb", action="store_true",
                         help="also log Tables 2 and 3 as wandb.Table in a report run of the runs' wandb group (offline)")
+    parser.add_argument("--debug", action="store_true", help="show the traceback of an expected error")
     args = parser.parse_args(argv)
     out = args.out or (args.path / "report.md" if args.path.is_dir() else args.path.parent / "report.md")
     text = build_report(args.path, out.parent)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(text)
+    atomic.write_text(out, text)
     print(text)
     if args.wandb:
         print(f"wandb: report run logged in {log_wandb(args.path, text)}")

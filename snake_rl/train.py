@@ -12,13 +12,12 @@ See ``docs/training.md`` for the config groups, outputs and resume rules.
 
 from __future__ import annotations
 
-import sys
-
 import hydra
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig
 
-from snake_rl.config import ConfigError, register_configs, validate
+from snake_rl.config import register_configs, validate
+from snake_rl.errors import UserError, debug_requested, report_and_exit
 from snake_rl.training import train
 
 
@@ -26,10 +25,11 @@ from snake_rl.training import train
 def _run(cfg: DictConfig) -> float:
     try:
         validate(cfg)  # ranges first, before any work
-    except ConfigError as err:  # a user's mistake: the message, not a traceback
-        print(f"snake_rl.train: {err}", file=sys.stderr)
-        raise SystemExit(2) from None
-    summary = train(cfg, HydraConfig.get().runtime.output_dir)
+        summary = train(cfg, HydraConfig.get().runtime.output_dir)
+    except UserError as err:  # a user's mistake (config, database, checkpoint): the message, not a traceback
+        if debug_requested():
+            raise
+        report_and_exit("snake_rl.train", err)
     return summary["final_average_reward"]
 
 

@@ -5,6 +5,7 @@ import torch
 from omegaconf import OmegaConf
 
 from snake_rl.config import ConfigError, compose, validate
+from snake_rl.data import DatabaseError
 from snake_rl.data.cache import default_database_dir, resolve_database
 from snake_rl.tasks import TASKS
 from snake_rl.tasks.dataset_tracking import rows as split_rows
@@ -35,9 +36,9 @@ def test_cache_dir_names_the_build(monkeypatch, tmp_path):
     a = default_database_dir(8, {"controller": "pid"})
     b = default_database_dir(8, {"controller": "computed_torque"})
     assert a != b and a.name.startswith("pid_db_n8_")
-    with pytest.raises(FileNotFoundError, match="not a database"):
+    with pytest.raises(DatabaseError, match="not a database"):
         resolve_database(str(tmp_path), 8)
-    with pytest.raises(FileNotFoundError, match="no cached database"):
+    with pytest.raises(DatabaseError, match="no cached database"):
         resolve_database(None, 8, build=False)
 
 

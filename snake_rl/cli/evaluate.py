@@ -17,7 +17,9 @@ from typing import Optional, Sequence
 
 import torch
 
+from snake_rl import atomic
 from snake_rl.cli.runs import CHECKPOINTS, load_actor, load_run
+from snake_rl.errors import cli
 from snake_rl.tasks import TASKS
 
 __all__ = ["main", "load_actor"]
@@ -31,6 +33,7 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--checkpoint", default="last", choices=list(CHECKPOINTS),
                    help="the actor of checkpoints/last.pt (default) or of best.pt (train.keep_best)")
     p.add_argument("--threads", type=int, default=1)
+    p.add_argument("--debug", action="store_true", help="show the traceback of an expected error")
     p.add_argument("--out", type=Path, default=None,
                    help="Markdown file (default RUN_DIR/closed_loop.md; the JSON beside it)")
     for task in TASKS.values():
@@ -38,14 +41,14 @@ def parser() -> argparse.ArgumentParser:
     return p
 
 
+@cli("snake_rl.evaluation")
 def main(argv: Optional[Sequence[str]] = None) -> Path:
     args = parser().parse_args(argv)
     torch.set_num_threads(args.threads)
     run = load_run(args.run_dir, args.checkpoint)
     text, rows = run.task.evaluate_closed_loop(run.actor, run.cfg, run.env, args)
     out = args.out or args.run_dir / "closed_loop.md"
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(text)
-    out.with_suffix(".json").write_text(json.dumps(rows, indent=2))
+    atomic.write_text(out.with_suffix(".json"), json.dumps(rows, indent=2))
+    atomic.write_text(out, text)
     print(text)
     return out

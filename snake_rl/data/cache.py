@@ -17,7 +17,7 @@ from pathlib import Path
 from typing import Mapping, Optional
 
 from snake_rl.data.loading import load_database
-from snake_rl.data.storage import TrajectoryDatabase, is_database_dir
+from snake_rl.data.storage import DatabaseError, TrajectoryDatabase, is_database_dir
 
 #: Environment variable naming the cache directory of automatically built databases.
 CACHE_ENV = "SNAKE_RL_CACHE"
@@ -47,20 +47,23 @@ def resolve_database(path: Optional[str], n_trajectories: int, overrides: Option
     if path:
         p = Path(str(path)).expanduser()
         if not is_database_dir(p):
-            raise FileNotFoundError(f"env.database: {p} is not a database directory (build one with "
-                                    f"python -m snake_rl.data.build out={p})")
+            what = "does not exist" if not p.exists() else ("is a file" if p.is_file() else "holds no database.json")
+            raise DatabaseError(f"env.database: {p} {what}, so it is not a database directory (build one with "
+                                f"python -m snake_rl.data.build out={p})", check="path", path=p)
         return load_database(p)
     p = default_database_dir(n_trajectories, overrides)
     if not is_database_dir(p):
         if not build:
-            raise FileNotFoundError(f"no cached database at {p}")
+            raise DatabaseError(f"no cached database at {p}", check="path", path=p)
         p.parent.mkdir(parents=True, exist_ok=True)
         with open(p.parent / f".{p.name}.lock", "w") as lock:
             fcntl.flock(lock, fcntl.LOCK_EX)
             if not is_database_dir(p):
                 cmd = [sys.executable, "-m", "snake_rl.data.build", f"out={p}", f"n_trajectories={int(n_trajectories)}",
                        *build_overrides(overrides)]
-                subprocess.run(cmd, check=True)
+                if subprocess.run(cmd).returncode != 0:
+                    raise DatabaseError(f"the automatic database build failed ({' '.join(cmd[1:])}); its message is "
+                                        "above", check="build", path=p)
     return load_database(p)
 
 

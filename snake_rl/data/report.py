@@ -26,9 +26,12 @@ from typing import Optional, Sequence
 
 import numpy as np
 import torch
+from matplotlib.figure import Figure
 
+from snake_rl import atomic
 from snake_rl.data.loading import load_database
 from snake_rl.data.storage import TrajectoryDatabase
+from snake_rl.errors import cli
 from snake_rl.evaluation.metrics import error_stats, tip_errors
 
 #: The paper's Table 2, FWA-BPNN-PID column: average tip error (m) and its "MSE" (the variance, m^2).
@@ -108,18 +111,13 @@ def markdown(stats: dict) -> str:
 
 def plot_report(db: TrajectoryDatabase, out: Path, trajectory: Optional[int] = None) -> list[Path]:
     """Write the three PNG figures (module docstring) to ``out``; returns their paths."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     row = report_trajectory(db, trajectory)
     name = db.trajectory_names[row]
     t = db.samples.get("t")[row].numpy()
     des, meas = db.samples.get("x_des")[row].numpy(), db.samples.get("x_meas")[row].numpy()
     paths = []
 
-    fig = plt.figure(figsize=(11, 4.8))
+    fig = Figure(figsize=(11, 4.8))
     ax = fig.add_subplot(1, 2, 1, projection="3d")
     ax.plot(des[:, 0], des[:, 2], des[:, 1], "b-", label="desired")
     ax.plot(meas[:, 0], meas[:, 2], meas[:, 1], "r--", label="measured")
@@ -138,10 +136,10 @@ def plot_report(db: TrajectoryDatabase, out: Path, trajectory: Optional[int] = N
     ax2.legend()
     fig.tight_layout()
     paths.append(out / "fig9_circle_3d.png")
-    fig.savefig(paths[-1], dpi=110)
-    plt.close(fig)
+    atomic.save_figure(fig, paths[-1], dpi=110)
 
-    fig, axes = plt.subplots(3, 1, figsize=(8, 7), sharex=True)
+    fig = Figure(figsize=(8, 7))
+    axes = fig.subplots(3, 1, sharex=True)
     for i, (ax, lab) in enumerate(zip(axes, "xyz")):
         ax.plot(t, des[:, i], "b-", label="desired (output data set)")
         ax.plot(t, meas[:, i], "r--", label="measured (input data set)")
@@ -152,12 +150,12 @@ def plot_report(db: TrajectoryDatabase, out: Path, trajectory: Optional[int] = N
     axes[-1].set_xlabel("t (s)")
     fig.tight_layout()
     paths.append(out / "fig10_circle_xyz.png")
-    fig.savefig(paths[-1], dpi=110)
-    plt.close(fig)
+    atomic.save_figure(fig, paths[-1], dpi=110)
 
     err = tip_errors(db.samples.get("x_meas").to(torch.float64), db.samples.get("x_des").to(torch.float64)).mean(-1)
     kinds = sorted(set(db.trajectory_names))
-    fig, ax = plt.subplots(figsize=(8, 4))
+    fig = Figure(figsize=(8, 4))
+    ax = fig.subplots()
     for j, kind in enumerate(kinds):
         rows = [i for i, n in enumerate(db.trajectory_names) if n == kind]
         ax.scatter(rows, err[rows].numpy(), label=kind, s=14, color=f"C{j}")
@@ -167,8 +165,7 @@ def plot_report(db: TrajectoryDatabase, out: Path, trajectory: Optional[int] = N
     ax.legend(fontsize=8)
     fig.tight_layout()
     paths.append(out / "errors_by_trajectory.png")
-    fig.savefig(paths[-1], dpi=110)
-    plt.close(fig)
+    atomic.save_figure(fig, paths[-1], dpi=110)
     return paths
 
 
@@ -178,18 +175,20 @@ def write_report(path, out=None, trajectory: Optional[int] = None, plots: bool =
     out = Path(out) if out is not None else db.path / "report"
     out.mkdir(parents=True, exist_ok=True)
     stats = controller_stats(db, trajectory)
-    (out / "report.json").write_text(json.dumps(stats, indent=2))
-    (out / "report.md").write_text(markdown(stats))
+    atomic.write_text(out / "report.json", json.dumps(stats, indent=2))
+    atomic.write_text(out / "report.md", markdown(stats))
     stats["figures"] = [str(p) for p in plot_report(db, out, trajectory)] if plots else []
     return stats
 
 
+@cli("snake_rl.data.report")
 def main(argv: Optional[Sequence[str]] = None) -> None:
     ap = argparse.ArgumentParser(prog="python -m snake_rl.data.report", description=__doc__.split("\n")[0])
     ap.add_argument("database", help="database directory")
     ap.add_argument("--out", default=None, help="output directory (default DATABASE/report)")
     ap.add_argument("--trajectory", type=int, default=None, help="trajectory row (default: the paper circle)")
     ap.add_argument("--no-plots", action="store_true", help="statistics only")
+    ap.add_argument("--debug", action="store_true", help="show the traceback of an expected error")
     args = ap.parse_args(argv)
     stats = write_report(args.database, args.out, args.trajectory, plots=not args.no_plots)
     print(markdown(stats))

@@ -40,6 +40,7 @@ import torch
 from tensordict import TensorDict, TensorDictBase
 
 from snake_rl.data import schema
+from snake_rl.errors import UserError
 
 FORMAT = "snake_rl.trajectory_database"
 FORMAT_VERSION = 1
@@ -53,7 +54,7 @@ _DTYPES = {str(d).removeprefix("torch."): d for d in (torch.float32, torch.float
 FLOAT_DTYPES = ("float32", "float64")
 
 
-class DatabaseError(ValueError):
+class DatabaseError(UserError):
     """A database directory failed a check; ``check`` names it, ``key`` the array (or None)."""
 
     def __init__(self, message: str, *, check: str, key: Optional[str] = None, path: Optional[Path] = None) -> None:

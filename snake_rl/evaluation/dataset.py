@@ -17,6 +17,7 @@ from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
+from snake_rl import atomic
 from snake_rl.evaluation.metrics import error_stats, tip_errors
 
 Actor = Union[TensorDictModuleBase, Callable[[torch.Tensor], torch.Tensor]]
@@ -131,5 +132,4 @@ def plot_dataset_eval(result: DatasetEval, path: Union[str, Path], row: int = 0,
     if title:
         fig.suptitle(title)
     fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    return path
+    return atomic.save_figure(fig, path, dpi=100)

@@ -131,6 +131,9 @@ class DatasetTrackingTask(Task):
         selected = dict(zip(("train", "heldout"), rows(env_cfg, db.n_trajectories)))[split]
         need(bool(selected), f"env.{split}_trajectories" if split == "train" else "env.heldout_trajectories",
              f"a non-empty selection of the database's {db.n_trajectories} rows for the {split} env", selected)
+        need(int(env_cfg.samples_per_episode) <= db.n_samples - 1, "env.samples_per_episode",
+             f"an integer in [1, {db.n_samples - 1}] (the database's {db.n_samples} samples per trajectory, minus one)",
+             env_cfg.samples_per_episode)
         return DatasetTrackingEnv(
             db.samples, trajectories=selected, samples_per_episode=int(env_cfg.samples_per_episode),
             start=env_cfg.start, num_envs=int(batch_size), workspace=env_cfg.workspace,

@@ -37,6 +37,7 @@ from tqdm.auto import tqdm
 
 from snake_rl.agents import Agent
 from snake_rl.config import to_container, validate
+from snake_rl.errors import UserError
 from snake_rl.training import checkpoint as ckpt
 from snake_rl.evaluation.rollouts import first_episode_rewards, greedy_rollout
 from snake_rl.tasks import eval_seed, get_task
@@ -109,6 +110,15 @@ class Trainer:
     # ----------------------------------------------------------------- set-up
     def setup(self) -> Optional[dict]:
         cfg, t = self.cfg, self.t
+        existing = [f for f in ("metrics.csv", os.path.join(ckpt.CHECKPOINT_DIR, ckpt.CHECKPOINT_NAME))
+                    if os.path.exists(os.path.join(self.run_dir, f))]
+        if not cfg.resume and existing:  # a new run never overwrites an old one
+            raise UserError(f"run directory {self.run_dir} already holds a run ({', '.join(existing)}): continue it "
+                            "with resume=true, or choose another hydra.run.dir")
+        if cfg.resume and not os.path.exists(self.ckpt_path):  # refuse before anything is written
+            raise UserError(f"resume=true: {self.ckpt_path} does not exist, so there is nothing to resume and "
+                            f"the run directory {self.run_dir} is left as it is; to start afresh, drop resume=true "
+                            "or choose another hydra.run.dir")
         self._threads_before = torch.get_num_threads()
         self._apply_threads()
         seed_everything(cfg.seed)
@@ -131,12 +141,9 @@ class Trainer:
             )
         resumed = None
         if cfg.resume:
-            if os.path.exists(self.ckpt_path):
-                resumed = ckpt.load(self.ckpt_path, kind="last")
-                ckpt.check_resume(resumed, to_container(cfg), self.agent, self.ckpt_path)
-                self._restore(resumed)
-            else:
-                warnings.warn(f"resume=true but no checkpoint at {self.ckpt_path}: starting from scratch")
+            resumed = ckpt.load(self.ckpt_path, kind="last")
+            ckpt.check_resume(resumed, to_container(cfg), self.agent, self.ckpt_path)
+            self._restore(resumed)
         self.metrics = CsvTable(os.path.join(self.run_dir, "metrics.csv"), METRICS_COLUMNS)
         self.eval_table: Optional[CsvTable] = None
         eval_path = os.path.join(self.run_dir, "eval.csv")
