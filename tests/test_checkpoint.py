@@ -85,13 +85,14 @@ def test_planted_payload_is_refused_by_load_resume_evaluation_and_render(copy, t
     for which in ("last", "best"):
         with pytest.raises(ckpt.CheckpointError, match=f"{which}.pt: contains objects other than"):
             load_actor(copy, which)
-    with pytest.raises(ckpt.CheckpointError, match="last.pt: contains objects other than"):
-        evaluation_main([str(copy), "--conditions", "nominal"])  # python -m snake_rl.evaluation
-    for which in ("last", "best"):  # python -m snake_rl.render: one line, exit 2
-        with pytest.raises(SystemExit) as exc:
-            render_main([str(copy), "--checkpoint", which, "--out", str(tmp_path / "r.gif"), "--no-wandb"])
-        assert exc.value.code == 2
-        assert f"{which}.pt: contains objects other than" in capsys.readouterr().err
+    for which in ("last", "best"):  # python -m snake_rl.evaluation and snake_rl.render: one line, exit 2
+        for tool in (lambda: evaluation_main([str(copy), "--conditions", "nominal", "--checkpoint", which]),
+                     lambda: render_main([str(copy), "--checkpoint", which, "--out", str(tmp_path / "r.gif"),
+                                          "--no-wandb"])):
+            with pytest.raises(SystemExit) as exc:
+                tool()
+            err = capsys.readouterr().err.strip().splitlines()
+            assert exc.value.code == 2 and len(err) == 1 and f"{which}.pt: contains objects other than" in err[0]
     assert not marker.exists() and not (tmp_path / "r.gif").exists()
     assert (copy / "metrics.csv").read_bytes() == metrics_before  # a refused resume overwrites nothing
 
