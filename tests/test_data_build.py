@@ -27,6 +27,7 @@ from snake_rl.data import load_database, make_replay_buffer
 from snake_rl.data import storage as storage_mod
 from snake_rl.data.report import write_report
 from snake_rl.data.trajectory_set import make_trajectory_set
+from snake_rl.data import build_config
 from snake_rl.dynamics import SnakeDynamics, SnakeParams
 from snake_rl.trajectories import paper_circle
 
@@ -35,6 +36,7 @@ SMALL = ["arm.n_links=3", "arm.link_length=0.35", "control_dt=0.02", "progress=f
 
 
 def compose_cfg(overrides):
+    build_config.register_configs()
     GlobalHydra.instance().clear()
     with initialize_config_dir(version_base="1.3", config_dir=str(CONF)):
         return compose(config_name="data_build", overrides=list(overrides))

@@ -4,6 +4,8 @@ import csv
 import math
 
 import pytest
+
+from snake_rl.errors import UserError
 import yaml
 
 from snake_rl import report
@@ -72,7 +74,7 @@ def test_sweep_report_has_table3_and_figures(tmp_path):
 
 
 def test_errors(tmp_path):
-    with pytest.raises(FileNotFoundError):
+    with pytest.raises(UserError, match="missing does not exist"):
         report.find_runs(tmp_path / "missing")
     with pytest.raises(ValueError, match="no run directory"):
         report.build_report(tmp_path)

@@ -120,10 +120,10 @@ def test_updates_run_with_num_threads_after_an_evaluation_changed_them(tmp_path,
     # closing a TorchRL SerialEnv (e.g. an evaluator's) raises torch's thread count by its workers;
     # on the shared 2-core machine that made updates ~13x slower: the Trainer sets it back
     from snake_rl.agents import Agent
-    from snake_rl.training import loop
 
+    task = TASKS["snake_arm"]
     seen = []
-    update, evaluate = Agent.update_from, loop.evaluate
+    update, evaluate = Agent.update_from, task.evaluate
 
     def spy_update(self, *args, **kwargs):
         seen.append(torch.get_num_threads())
@@ -135,7 +135,7 @@ def test_updates_run_with_num_threads_after_an_evaluation_changed_them(tmp_path,
         return out
 
     monkeypatch.setattr(Agent, "update_from", spy_update)
-    monkeypatch.setattr(loop, "evaluate", evaluate_then_raise_threads)
+    monkeypatch.setattr(task, "evaluate", evaluate_then_raise_threads)
     cfg = compose([*TINY, "num_threads=1", "train.episodes=4", "train.eval_at=[0,2]", "train.plots=false"])
     train(cfg, str(tmp_path))
     assert seen and set(seen) == {1}

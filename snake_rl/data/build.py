@@ -27,19 +27,28 @@ The build
 
 from __future__ import annotations
 
+import importlib.resources
 import math
 import time
 import warnings
 from pathlib import Path
 from typing import Mapping, Optional
 
+import hydra
 import torch
+from omegaconf import OmegaConf
 from tensordict import TensorDict
 
+import snake_rl.controllers as ctl
+from snake_rl.controllers import closed_loop
+from snake_rl.controllers.plant import Plant
+from snake_rl.controllers.tuning import fwa_bpnn_pid
 from snake_rl.data import build_config, schema
 from snake_rl.data.build_config import CONTROLLERS, BuildConfigError
 from snake_rl.data.storage import write_database
 from snake_rl.data.trajectory_set import TrajectorySetConfig, make_trajectory_set
+from snake_rl.dynamics import SnakeDynamics, SnakeParams
+from snake_rl.errors import UserError, debug_requested, report_and_exit
 
 DTYPES = {"float32": torch.float32, "float64": torch.float64}
 #: Keys of :func:`closed_loop`'s result stored in the database's ``samples``.
@@ -73,12 +82,14 @@ class SetpointPerturbation:
         return x_des + self.offset * self.mask.to(x_des).unsqueeze(-1)
 
 
-#: The build's Hydra config file.
-CONFIG_FILE = Path(__file__).resolve().parents[2] / "conf" / "data_build.yaml"
+#: The build's config directory (the top-level ``conf/``, shipped as the package ``snake_rl.conf``;
+#: the ``plant`` group lives in ``conf/plant/``) and its Hydra config file.
+CONF_DIR = Path(str(importlib.resources.files("snake_rl.conf")))
+CONFIG_FILE = CONF_DIR / "data_build.yaml"
 
 
-#: The build's config directory (the ``plant`` group lives in ``conf/plant/``).
-CONF_DIR = CONFIG_FILE.parent
+class DatabaseExistsError(UserError, FileExistsError):
+    """``out`` already holds something and ``overwrite`` is false."""
 
 
 def default_config(overrides: Optional[Mapping | list] = None) -> dict:
@@ -90,8 +101,6 @@ def default_config(overrides: Optional[Mapping | list] = None) -> dict:
     Hydra app (e.g. the training entry point building a missing database). Not range-checked:
     :func:`validate_config` does that.
     """
-    from omegaconf import OmegaConf
-
     base = OmegaConf.load(CONFIG_FILE)
     base.pop("hydra", None)
     defaults = list(base.pop("defaults", []))
@@ -200,8 +209,6 @@ def validate_config(cfg) -> dict:
 
 def make_arm(cfg: dict):
     """``SnakeDynamics`` (float64) from ``cfg["arm"]``, ``integrator`` and ``substeps``."""
-    from snake_rl.dynamics import SnakeDynamics, SnakeParams
-
     arm = dict(cfg.get("arm") or {})
     params = SnakeParams(**arm)
     return SnakeDynamics(params, dtype=torch.float64, integrator=cfg.get("integrator", "rk4"),
@@ -211,9 +218,6 @@ def make_arm(cfg: dict):
 def make_plant(cfg: dict):
     """The robot of ``cfg`` (:class:`~snake_rl.controllers.plant.Plant`): ``plant`` drawn with ``plant_seed``
     around the nominal ``arm``, with the build's ``integrator`` and ``substeps`` (float64)."""
-    from snake_rl.controllers.plant import Plant
-    from snake_rl.dynamics import SnakeParams
-
     return Plant(build_config.plant_config(cfg), SnakeParams(**dict(cfg.get("arm") or {})), int(cfg.get("plant_seed", 0)),
                  dtype=torch.float64, integrator=cfg.get("integrator", "rk4"), substeps=int(cfg.get("substeps", 1)))
 
@@ -227,8 +231,6 @@ def make_controller(name: str, dyn, control_dt: float, params: Optional[dict] = 
     :func:`snake_rl.controllers.tuning.fwa_bpnn_pid` (``path``: a saved tuning to load, or where to
     save a new one; the FWA tuning budget). ``info`` (JSON-ready) describes the tuning, if any.
     """
-    import snake_rl.controllers as ctl
-
     params = dict(params or {})
     if name == "pid":
         params.setdefault("model", dyn)
@@ -236,16 +238,11 @@ def make_controller(name: str, dyn, control_dt: float, params: Optional[dict] = 
     if name == "computed_torque":
         return ctl.ComputedTorque(dyn, dt=control_dt, **params), {}
     if name == "fwa_bpnn_pid":
-        try:
-            from snake_rl.controllers.tuning import fwa_bpnn_pid
-        except ImportError as exc:
-            raise ValueError("controller=fwa_bpnn_pid needs snake_rl.controllers.tuning.fwa_bpnn_pid, which this "
-                             "checkout lacks; use controller=pid or controller=computed_torque") from exc
         controller, tuned = fwa_bpnn_pid(dyn, dt=control_dt, **params)
         info = {"fwa": {k: getattr(tuned, k) for k in ("fitness", "baseline_fitness", "n_evals", "lr", "momentum")
                         if hasattr(tuned, k)}}
         return controller, info
-    raise ValueError(f"controller must be one of {CONTROLLERS}, got {name!r}")
+    raise BuildConfigError(f"config field controller must be one of {CONTROLLERS}, got {name!r}")
 
 
 def simulate(cfg) -> tuple[TensorDict, list[str], list[dict], dict]:
@@ -266,8 +263,6 @@ def simulate(cfg) -> tuple[TensorDict, list[str], list[dict], dict]:
 
 
 def _simulate(c: dict) -> tuple[TensorDict, list[str], list[dict], dict]:
-    from snake_rl.controllers import closed_loop
-
     t_start = time.perf_counter()
     dyn = make_arm(c)
     tcfg = TrajectorySetConfig.from_dict(c.get("trajectories"))
@@ -318,7 +313,8 @@ def build_database(cfg) -> Path:
     c = validate_config(cfg)
     out = Path(c["out"])
     if out.exists() and not c.get("overwrite", False):  # fail before minutes of simulation
-        raise FileExistsError(f"out: {out} already exists; pass overwrite=true to replace it")
+        raise DatabaseExistsError(f"out: {out} already exists and is left as it is; pass overwrite=true to replace "
+                                  "it, or choose another out")
     samples, names, tparams, info = simulate(c)
     return write_database(
         samples, out, samples_per_episode=c["samples_per_episode"], sample_dt=c["sample_dt"],
@@ -328,17 +324,23 @@ def build_database(cfg) -> Path:
     )
 
 
-def _hydra_main():
-    import hydra
-
-    @hydra.main(version_base="1.3", config_path="../../conf", config_name="data_build")
-    def main(cfg) -> None:
-        t0 = time.perf_counter()
+@hydra.main(version_base="1.3", config_path="pkg://snake_rl.conf", config_name="data_build")
+def _run(cfg) -> None:
+    t0 = time.perf_counter()
+    try:
         path = build_database(cfg)
-        print(f"wrote {path} in {time.perf_counter() - t0:.1f} s")
+    except UserError as err:  # a bad config or an existing out: the message, not a traceback
+        if debug_requested():
+            raise
+        report_and_exit("snake_rl.data.build", err)
+    print(f"wrote {path} in {time.perf_counter() - t0:.1f} s")
 
-    main()
+
+def main() -> None:
+    """``python -m snake_rl.data.build`` / ``snake-rl-build-db``: register the schema, then run Hydra."""
+    build_config.register_configs()
+    _run()
 
 
 if __name__ == "__main__":
-    _hydra_main()
+    main()

@@ -22,6 +22,7 @@ from snake_rl.controllers.plant import PlantConfig
 from snake_rl.data import schema
 from snake_rl.data.trajectory_set import TrajectorySetConfig
 from snake_rl.dynamics import INTEGRATORS, KINEMATICS, SnakeParams
+from snake_rl.errors import ConfigError
 
 CONTROLLERS = ("fwa_bpnn_pid", "pid", "computed_torque")
 DTYPES = ("float32", "float64")
@@ -29,7 +30,7 @@ FAILURE_POLICIES = ("drop", "error")
 SETPOINT_HOLDS = ("offset", "value")
 
 
-class BuildConfigError(ValueError):
+class BuildConfigError(ConfigError):
     """A build config value out of its allowed range; the message names the field."""
 
 
@@ -121,8 +122,6 @@ def register_configs() -> None:
     """Store the schema (``data_build_schema``) in Hydra's ConfigStore."""
     ConfigStore.instance().store(name="data_build_schema", node=BuildConfig)
 
-
-register_configs()
 
 
 def _need(ok: bool, key: str, allowed: str, value: Any) -> None:
