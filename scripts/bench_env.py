@@ -20,7 +20,7 @@ MuJoCo envs (``--gym-peers``), pre-drawn random actions, reset when an episode e
 batched ``gym.make_vec`` env; ``x numpy`` is each row's rate over the numpy geared row.
 ``--small-batch``: instead, ``SnakeEnv`` (batch ``--small-batch-size``, the defaults) ``env.step``,
 ``core.step`` and ``dynamics.step`` with the default dynamics against
-``SnakeDynamics(algorithm="closed_form")`` swapped into the core.
+``SnakeEnv(dynamics_algorithm="closed_form")``.
 
 Examples::
 
@@ -227,11 +227,8 @@ def small_batch_main(args) -> int:
     B, steps = args.small_batch_size, 50
     fns = {}
     for alg in ("auto", "closed_form"):
-        env = SnakeEnv(batch_size=[B], seed=0)
-        core, cfg = env.core, env.config
-        if alg != "auto":  # the opt-in, swapped into the core until SnakeEnv has an option for it
-            core.base_dynamics = core.dynamics = SnakeDynamics(
-                cfg.params(), dtype=env.dtype, substeps=cfg.substeps, integrator=cfg.integrator, algorithm=alg)
+        env = SnakeEnv(batch_size=[B], seed=0, dynamics_algorithm=alg)
+        core = env.core
         td0 = env.reset()
         action = env.full_action_spec["action"].rand()
 

@@ -35,20 +35,25 @@ import gymnasium as gym
 import numpy as np
 import torch
 
+from snake_rl.dynamics import SnakeDynamics
+from snake_rl.dynamics.numpy_arm import N_LINKS as NUMPY_N_LINKS
 from snake_rl.envs.config import SnakeArmConfig
 from snake_rl.envs.core import SnakeArmCore
 from snake_rl.envs.gym_numpy import NumpyArmTask
-from snake_rl.dynamics.numpy_arm import N_LINKS as NUMPY_N_LINKS
+from snake_rl.envs.render import ArmRenderer, HumanViewer, has_display
 
 ENV_ID = "snake_rl/SnakeArm-v0"  # registered in snake_rl/__init__.py with max_episode_steps=200
 BACKENDS = ("auto", "numpy", "torch")
+RENDER_MODES = ("rgb_array", "human")
 
 
 class SnakeArmEnv(gym.Env):
     """A single snake arm under torque control (see the module docstring).
 
     Args:
-        render_mode: only ``None`` (no rendering).
+        render_mode: ``None``, ``"rgb_array"`` (:meth:`render` returns an HxWx3 uint8 frame of the
+            arm in 3-D, drawn from the forward kinematics, with the target posture) or ``"human"``
+            (the same frame in a window; needs a display).
         backend: ``"auto"`` (default: ``"numpy"`` for 2 links without ``compile_dynamics``, else
             ``"torch"``), ``"numpy"`` or ``"torch"`` (module docstring).
         dtype: precision of the simulation: ``"float64"`` only for numpy (the default there),
@@ -56,12 +61,13 @@ class SnakeArmEnv(gym.Env):
         **options: :class:`SnakeArmConfig` options (``max_steps`` excluded).
     """
 
-    metadata = {"render_modes": []}
+    # "human" only where a window can open (gymnasium's check_env makes an env of every listed mode)
+    metadata = {"render_modes": [m for m in RENDER_MODES if m != "human" or has_display()], "render_fps": 20}
 
     def __init__(self, render_mode: Optional[str] = None, backend: str = "auto", dtype: Optional[str] = None,
                  **options: Any) -> None:
-        if render_mode is not None:
-            raise ValueError(f"render_mode must be None (SnakeArm-v0 does not render), got {render_mode!r}")
+        if render_mode is not None and render_mode not in RENDER_MODES:
+            raise ValueError(f"render_mode must be None or one of {RENDER_MODES}, got {render_mode!r}")
         if "max_steps" in options:
             raise ValueError(
                 "max_steps is not an option of SnakeArm-v0: use gym.make(..., max_episode_steps=N)"
@@ -73,7 +79,9 @@ class SnakeArmEnv(gym.Env):
             numpy_ok = self.config.n_links == NUMPY_N_LINKS and not self.config.compile_dynamics
             backend = "numpy" if numpy_ok else "torch"
         self.backend = backend
-        self.render_mode = None
+        self.render_mode = render_mode
+        self._renderer: Optional[ArmRenderer] = None
+        self._viewer: Optional[HumanViewer] = None
         if backend == "numpy":
             if dtype not in (None, "float64"):
                 raise ValueError(f"dtype must be 'float64' (or None) with backend='numpy', got {dtype!r}")
@@ -133,3 +141,38 @@ class SnakeArmEnv(gym.Env):
         a = torch.as_tensor(np.asarray(action, dtype=np.float64)).reshape(1, -1)
         res = self.core.step(a)
         return self._obs(), float(res["reward"][0]), bool(res["terminated"][0]), False, self._info()
+
+    # ------------------------------------------------------------------ rendering
+    def _state(self) -> tuple[torch.Tensor, torch.Tensor, list, int]:
+        """``(q, q_target, length_scale, step_count)`` of the arm, whichever backend runs it."""
+        if self.task is not None:
+            t = self.task
+            return (torch.tensor([t.q], dtype=torch.float64), torch.tensor([t.q_target], dtype=torch.float64),
+                    list(t.length_scale), int(t.step_count))
+        c = self.core
+        return c.q[:1].double(), c.q_target[:1].double(), c.length_scale[0].tolist(), int(c.step_count[0])
+
+    def render(self) -> Optional[np.ndarray]:
+        """The arm at its current pose (``render_mode="rgb_array"``: returned; ``"human"``: shown)."""
+        if self.render_mode is None:
+            gym.logger.warn("SnakeArm-v0.render() called without a render_mode (gym.make(..., render_mode='rgb_array'))")
+            return None
+        q, q_target, length_scale, steps = self._state()
+        dyn = SnakeDynamics(self.config.params(), dtype=torch.float64).scaled(
+            length_scale=torch.tensor(length_scale, dtype=torch.float64))
+        if self._renderer is None:
+            self._renderer = ArmRenderer.for_dynamics(dyn)
+        with torch.no_grad():
+            joints, target = dyn.forward_kinematics(q)[0], dyn.forward_kinematics(q_target)[0]
+        frame = self._renderer.frame(joints, target_joints=target, target_tip=target[-1], t=steps * self.config.dt)
+        if self.render_mode == "human":
+            self._viewer = self._viewer or HumanViewer()
+            self._viewer.show(frame)
+            return None
+        return frame
+
+    def close(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+        super().close()

@@ -59,11 +59,8 @@ def test_closed_form_float32_batch_shapes_and_errors():
 def test_snake_env_with_closed_form_dynamics_matches():
     from snake_rl.envs import SnakeEnv
 
-    envs = [SnakeEnv(batch_size=[8], dtype=torch.float64, seed=3) for _ in range(2)]
-    core = envs[1].core  # the opt-in until SnakeEnv has an option for it: swap the core's dynamics
-    cfg = core.config
-    core.base_dynamics = core.dynamics = SnakeDynamics(cfg.params(), dtype=torch.float64, substeps=cfg.substeps,
-                                                       integrator=cfg.integrator, algorithm="closed_form")
+    envs = [SnakeEnv(batch_size=[8], dtype=torch.float64, seed=3, dynamics_algorithm=alg)
+            for alg in ("auto", "closed_form")]
     tds = [e.reset() for e in envs]
     torch.testing.assert_close(tds[0]["observation"], tds[1]["observation"], rtol=0, atol=0)
     g = torch.Generator().manual_seed(0)

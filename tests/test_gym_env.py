@@ -97,3 +97,18 @@ def test_stable_baselines3_ddpg_runs():
     model.learn(total_timesteps=50)
     action, _ = model.predict(env.reset(seed=1)[0], deterministic=True)
     assert action.shape == (4,) and np.all(np.abs(action) <= 5.0)
+
+
+@pytest.mark.parametrize("backend", ["numpy", "torch"])
+def test_rgb_array_render_draws_the_arm(backend):
+    env = gym.make("snake_rl/SnakeArm-v0", render_mode="rgb_array", backend=backend)
+    env.reset(seed=0)
+    first = env.render()
+    for _ in range(5):
+        env.step(env.action_space.high)
+    frame = env.render()
+    assert frame.shape[2] == 3 and frame.dtype == np.uint8 and frame.std() > 1.0  # not blank
+    assert (frame != first).any()  # the arm moved
+    env.close()
+    with pytest.raises(ValueError, match="render_mode"):
+        gym.make("snake_rl/SnakeArm-v0", render_mode="video")

@@ -44,12 +44,12 @@ def checkpoint_file(run_dir: Path, which: str = "last") -> Path:
 def load_run(run_dir: Path, which: str = "last") -> Run:
     """The run in ``run_dir`` with the actor of its ``which`` checkpoint."""
     path = checkpoint_file(Path(run_dir), which)
-    payload = ckpt.load(str(path))
-    cfg = OmegaConf.create(payload["config"])
+    payload = ckpt.load(str(path), kind=which)
+    cfg = OmegaConf.create(ckpt.config_of(payload))
     task = get_task(cfg.env.kind)
     env = task.make_env(cfg.env, 1, seed=0)
     agent = Agent(cfg, int(env.observation_spec["observation"].shape[-1]), env.action_spec_unbatched)
-    agent.load_state_dict(payload["agent"])
+    ckpt.load_agent(agent, payload, str(path))
     return Run(agent.actor, cfg, task, env, path)
 
 

@@ -23,6 +23,7 @@ from dataclasses import dataclass, fields
 from typing import Any, Optional, Sequence, Union
 
 from snake_rl.dynamics import INTEGRATORS, KINEMATICS, SnakeParams
+from snake_rl.dynamics.model import ALGORITHMS
 
 DISTURBANCES = ("none", "constant", "gaussian", "steps")
 EXTRA_OBS = ("q_target", "tip", "tip_target", "mass_scale", "length_scale")
@@ -131,7 +132,9 @@ class SnakeArmConfig:
     Physics (passed to :class:`~snake_rl.dynamics.SnakeParams` / ``SnakeDynamics``):
         link_length (0.3 m), link_mass (0.5 kg), gravity (9.81), kinematics (``"rigid"`` |
         ``"paper"``), integrator (``"rk4"`` | ``"semi_implicit_euler"``), compile_dynamics (False:
-        ``SnakeDynamics(compile=...)``, torch.compile of the rigid model's forward dynamics).
+        ``SnakeDynamics(compile=...)``, torch.compile of the rigid model's forward dynamics),
+        dynamics_algorithm (``SnakeDynamics(algorithm=...)``: ``"auto"``, ``"aba"``, ``"cholesky"`` or
+        ``"closed_form"``, the 2-link float64 small-batch step, opt-in: ``docs/benchmarks.md``).
     Joints:
         joints: ``"geared"`` (default) | ``"light"``, a preset (:data:`JOINT_PRESETS`) of the three
             options below, each of which, when given, replaces the preset's value. ``"geared"``
@@ -184,6 +187,7 @@ class SnakeArmConfig:
     integrator: str = "rk4"
     substeps: Optional[int] = None
     compile_dynamics: bool = False
+    dynamics_algorithm: str = "auto"
     disturbance: str = "none"
     disturbance_scale: FloatOrSeq = 1.0
     disturbance_hold: int = 20
@@ -226,6 +230,8 @@ class SnakeArmConfig:
         set_(self, "substeps", _check_int("substeps", self.substeps, low=1))
         if not isinstance(self.wrap_angles, bool):
             raise ValueError(f"wrap_angles must be a bool, got {self.wrap_angles!r}")
+        if self.dynamics_algorithm not in ALGORITHMS:
+            raise ValueError(f"dynamics_algorithm must be one of {ALGORITHMS}, got {self.dynamics_algorithm!r}")
         if not isinstance(self.compile_dynamics, bool):
             raise ValueError(f"compile_dynamics must be a bool, got {self.compile_dynamics!r}")
         if self.disturbance not in DISTURBANCES:

@@ -73,7 +73,7 @@ class SnakeArmCore:
         kw = dict(dtype=dtype, device=self.device)
         self.base_dynamics = SnakeDynamics(
             cfg.params(), dtype=dtype, device=self.device, integrator=cfg.integrator, substeps=cfg.substeps,
-            compile=cfg.compile_dynamics,
+            compile=cfg.compile_dynamics, algorithm=cfg.dynamics_algorithm,
         )
         t = lambda v: torch.tensor(v, **kw)  # noqa: E731
         self.tau_max = t(cfg.tau_max)
