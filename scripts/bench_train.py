@@ -1,6 +1,6 @@
 """DDPG training throughput: snake_rl (TorchRL) against Stable-Baselines3, measured in the same run.
 
-    python scripts/bench_train.py [--updates 1000] [--steps 2000] [--threads 1] [--skip-loop]
+    python scripts/bench_train.py [--updates 1000] [--steps 2000] [--threads 1] [--skip-loop] [--ref GITREF]
 
 Both sides use the paper's networks (actor FC128-ReLU-FC200-ReLU-FC(a)-tanh, critic widths 128/200;
 SB3's critic concatenates observation and action at its input, ours adds the two paths as in the
@@ -21,31 +21,62 @@ Measured (each a rate over the timed section only, after a warm-up):
    counted as B transitions), SB3's side the Gymnasium env stepped in a Python loop.
 
 The same update timing for TD3 (ours: ``agent=td3``, fast path and TorchRL ``TD3Loss`` path;
-SB3: ``TD3.train``, policy delay 2, target noise 0.2 clipped at 0.5). Prints one line per
-measurement and the ratio ours / SB3. Timings are wall-clock on a shared
+SB3: ``TD3.train``, policy delay 2, target noise 0.2 clipped at 0.5). The fast path is timed with
+its hand-written backward (the default) and with autograd on the same tensors
+(``Agent(fast_backward="autograd")``); ``--ref GITREF`` also times ``snake_rl/agents`` as it was at
+that git revision (extracted with ``git archive`` into a temporary package), so a change of the
+update path is measured before/after in one process. Prints one line per measurement and the
+ratio of the two columns (best of ``--rounds`` interleaved rounds), then the paired comparisons
+(manual / autograd backward; this tree / ``--ref``) as the median, min and max over
+``--pair-rounds`` rounds of one ratio each, timed a, b, b, a. Timings are wall-clock on a shared
 machine: compare ratios from one run, not absolute numbers across runs.
 """
 
 from __future__ import annotations
 
 import argparse
+import importlib
+import io
 import os
+import re
+import subprocess
 import sys
+import tarfile
 import tempfile
 import time
+from pathlib import Path
 
 import numpy as np
 import torch
 
 
-def ours_updater(cfg, fast_update: bool, adam_impl: str, warmup: int = 50, chunked: bool = True, agent_name: str = "ddpg"):
+def ref_agent_class(ref: str):
+    """``Agent`` of ``snake_rl/agents`` at git revision ``ref``, imported as a package of its own
+    (its ``snake_rl.agents`` imports renamed; everything else is today's ``snake_rl``)."""
+    repo = Path(__file__).resolve().parents[1]
+    tar = subprocess.run(["git", "-C", str(repo), "archive", ref, "snake_rl/agents"], capture_output=True, check=True)
+    root = Path(tempfile.mkdtemp(prefix="bench_train_ref_"))
+    tarfile.open(fileobj=io.BytesIO(tar.stdout)).extractall(root, filter="data")
+    pkg = "snake_rl_agents_at_" + re.sub(r"\W", "_", ref)
+    (root / "snake_rl" / "agents").rename(root / pkg)
+    for f in (root / pkg).glob("*.py"):
+        f.write_text(f.read_text().replace("snake_rl.agents", pkg))
+    sys.path.insert(0, str(root))
+    return importlib.import_module(pkg).Agent
+
+
+def ours_updater(cfg, fast_update: bool, adam_impl: str, warmup: int = 50, chunked: bool = True, agent_name: str = "ddpg",
+                 agent_cls=None, **agent_kwargs):
     """A callable running n of our updates on a filled TorchRL replay buffer (8 envs x 200 steps):
     ``Agent.update_from(rb, n)`` as the training loop calls it (``chunked``: minibatches of
-    ``buffer.sample_chunk`` updates per buffer sample call), or one ``rb.sample()`` per update."""
+    ``buffer.sample_chunk`` updates per buffer sample call), or one ``rb.sample()`` per update.
+    ``agent_cls``: another ``Agent`` class (``ref_agent_class``); ``agent_kwargs`` go to it."""
     from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
 
     from snake_rl.agents import Agent
     from snake_rl.training.envs import make_base_env
+
+    Agent = agent_cls or Agent
 
     if agent_name != "ddpg":
         from snake_rl.config import compose
@@ -54,7 +85,7 @@ def ours_updater(cfg, fast_update: bool, adam_impl: str, warmup: int = 50, chunk
     env = make_base_env(cfg, 8, seed=0)
     torch.manual_seed(0)
     agent = Agent(cfg, int(env.observation_spec["observation"].shape[-1]), env.action_spec[0],
-                  fast_update=fast_update, adam_impl=adam_impl)
+                  fast_update=fast_update, adam_impl=adam_impl, **agent_kwargs)
     with torch.no_grad():
         td = env.rollout(200, break_when_any_done=False).reshape(-1)
     rb = TensorDictReplayBuffer(storage=LazyTensorStorage(len(td)), batch_size=int(cfg.agent.batch_size))
@@ -91,6 +122,21 @@ def best_rates(runners: dict, n: int, rounds: int) -> dict:
             run(n)
             best[k] = max(best[k], n / (time.perf_counter() - t))
     return best
+
+
+def paired_ratios(pairs: dict, n: int, rounds: int) -> dict:
+    """Per pair (run_a, run_b): the ratio of a's to b's updates/s in each of ``rounds`` rounds, each
+    timed a, b, b, a (n updates each; the mirrored order cancels a load that drifts within the round)."""
+    out = {k: [] for k in pairs}
+    for _ in range(rounds):
+        for k, (run_a, run_b) in pairs.items():
+            secs = []
+            for run in (run_a, run_b, run_b, run_a):
+                t = time.perf_counter()
+                run(n)
+                secs.append(time.perf_counter() - t)
+            out[k].append((secs[1] + secs[2]) / (secs[0] + secs[3]))
+    return out
 
 
 def make_sb3(batch_size: int, learning_starts: int, seed: int = 0, algo: str = "ddpg"):
@@ -175,6 +221,8 @@ def main(argv=None) -> None:
     p.add_argument("--threads", type=int, default=1, help="torch threads (both sides)")
     p.add_argument("--loop-envs", type=int, default=8, help="our batched envs in the online loop")
     p.add_argument("--skip-loop", action="store_true", help="skip the (slow) online-loop comparison")
+    p.add_argument("--ref", default=None, help="also time snake_rl/agents at this git revision (before/after)")
+    p.add_argument("--pair-rounds", type=int, default=9, help="rounds of the paired (a, b, b, a) comparisons")
     args = p.parse_args(argv)
     torch.set_num_threads(args.threads)
     os.environ.setdefault("WANDB_MODE", "disabled")
@@ -191,23 +239,46 @@ def main(argv=None) -> None:
     def row(name, a, b):
         print(f"{name:<62}  {a:>10.1f}  {b:>10.1f}  {a / b:>6.2f}", flush=True)
 
-    rates = best_rates({
+    runners = {
         "fast": ours_updater(cfg, True, "fused"),           # the default Agent (fast DDPG update, fused Adam)
         "fast_per_call": ours_updater(cfg, True, "fused", chunked=False),  # one rb.sample() per update
+        "fast_autograd": ours_updater(cfg, True, "fused", fast_backward="autograd"),  # autograd, same tensors
         "torchrl": ours_updater(cfg, False, "fused"),       # DDPGLoss + SoftUpdate calls, fused Adam
         "torchrl_loop_adam": ours_updater(cfg, False, "loop"),  # the previous default (per-tensor Adam)
         "sb3": sb3_updater(bs),
         "td3_fast": ours_updater(cfg, True, "fused", agent_name="td3"),
+        "td3_fast_autograd": ours_updater(cfg, True, "fused", agent_name="td3", fast_backward="autograd"),
         "td3_torchrl": ours_updater(cfg, False, "fused", agent_name="td3"),
         "sb3_td3": sb3_updater(bs, algo="td3"),
-    }, args.updates, args.rounds)
+    }
+    if args.ref:
+        ref_cls = ref_agent_class(args.ref)
+        for name, fast, agent_name in (("fast", True, "ddpg"), ("torchrl", False, "ddpg"), ("td3_fast", True, "td3"),
+                                       ("td3_torchrl", False, "td3")):
+            runners[f"ref_{name}"] = ours_updater(cfg, fast, "fused", agent_name=agent_name, agent_cls=ref_cls)
+    rates = best_rates(runners, args.updates, args.rounds)
     sb3 = rates["sb3"]
     row("gradient updates/s, default (fast DDPG update, fused Adam)", rates["fast"], sb3)
     row("gradient updates/s, default but one rb.sample() per update", rates["fast_per_call"], sb3)
+    row("gradient updates/s, fast DDPG update with autograd backward", rates["fast_autograd"], sb3)
     row("gradient updates/s, TorchRL DDPGLoss path, fused Adam", rates["torchrl"], sb3)
     row("gradient updates/s, TorchRL DDPGLoss path, per-tensor Adam", rates["torchrl_loop_adam"], sb3)
     row("TD3 gradient updates/s, default (fast TD3 update) vs SB3 TD3", rates["td3_fast"], rates["sb3_td3"])
+    row("TD3 gradient updates/s, fast TD3 update, autograd backward", rates["td3_fast_autograd"], rates["sb3_td3"])
     row("TD3 gradient updates/s, TorchRL TD3Loss path vs SB3 TD3", rates["td3_torchrl"], rates["sb3_td3"])
+    pairs = {"DDPG, hand-written / autograd backward": ("fast", "fast_autograd"),
+             "TD3, hand-written / autograd backward": ("td3_fast", "td3_fast_autograd")}
+    if args.ref:
+        pairs.update({f"DDPG fast, this tree / {args.ref}": ("fast", "ref_fast"),
+                      f"DDPG TorchRL loss, this tree / {args.ref}": ("torchrl", "ref_torchrl"),
+                      f"TD3 fast, this tree / {args.ref}": ("td3_fast", "ref_td3_fast"),
+                      f"TD3 TorchRL loss, this tree / {args.ref}": ("td3_torchrl", "ref_td3_torchrl")})
+    ratios = paired_ratios({k: (runners[a], runners[b]) for k, (a, b) in pairs.items()}, args.updates,
+                           args.pair_rounds)
+    print(f"{'paired updates/s ratios (' + str(args.pair_rounds) + ' rounds a,b,b,a)':<62}  {'median':>10}  "
+          f"{'min':>10}  {'max':>6}")
+    for k, r in ratios.items():
+        print(f"{k:<62}  {float(np.median(r)):>10.3f}  {min(r):>10.3f}  {max(r):>6.3f}", flush=True)
     print(f"# load average {os.getloadavg()[0]:.1f} after the update timings", flush=True)
     gym_e = gym_env_rate(args.steps)
     row("env steps/s, ours B=1 vs the Gymnasium env", ours_env_rate(cfg, 1, args.steps), gym_e)

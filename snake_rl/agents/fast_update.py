@@ -110,6 +110,8 @@ class _Nets:
         self.critic_obs = [layout.lin(critic_params, e) for e in layout.critic_obs]
         self.critic_action = layout.lin(critic_params, layout.critic_action)
         self.critic_head = layout.lin(critic_params, layout.critic_head)
+        d = lambda wb: (wb[0].detach(), wb[1].detach())  # noqa: E731  (views: see the in-place updates)
+        self._fixed = ([d(wb) for wb in self.critic_obs], d(self.critic_action), d(self.critic_head))
 
     def act(self, obs: torch.Tensor) -> torch.Tensor:
         t = _mlp(obs, self.actor).tanh()
@@ -125,8 +127,7 @@ class _Nets:
 
     def q_fixed(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         """Q(s, a) with the critic's tensors detached (the actor step's critic)."""
-        d = lambda wb: (wb[0].detach(), wb[1].detach())  # noqa: E731
-        return self.q_with(obs, action, [d(wb) for wb in self.critic_obs], d(self.critic_action), d(self.critic_head))
+        return self.q_with(obs, action, *self._fixed)
 
     def actor_tensors(self) -> list[torch.Tensor]:
         return [t for wb in self.actor for t in wb]
