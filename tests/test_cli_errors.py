@@ -30,11 +30,13 @@ def snapshot(*roots) -> dict:
     return out
 
 
-def check_refused(result, stderr: str, names: list[str], before: dict, roots) -> None:
-    assert result == 2, f"exit status {result}, stderr: {stderr[-1500:]}"
+def check_refused(result, stderr: str, names: list[str], before: dict, roots, hydra: bool = False) -> None:
+    """Exit status 2 and one to three lines (``hydra``: Hydra's own composition error, status 1 and its
+    list of the allowed options), naming ``names``, no traceback, ``roots`` unchanged."""
+    assert result == (1 if hydra else 2), f"exit status {result}, stderr: {stderr[-1500:]}"
     assert "Traceback" not in stderr, stderr[-1500:]
     lines = [line for line in stderr.strip().splitlines() if line.strip() and "Warning" not in line]
-    assert 1 <= len(lines) <= 3, stderr
+    assert 1 <= len(lines) <= (12 if hydra else 3), stderr
     for name in names:
         assert name in stderr, f"{name!r} not in {stderr!r}"
     assert snapshot(*roots) == before, "a file that existed before was changed"
@@ -217,3 +219,70 @@ def test_database_report_refuses_missing_and_broken_databases(tmp_path, capsys, 
     code, err = call(main, [str(broken)], capsys)
     check_refused(code, err, [str(broken)], before, [broken])
     assert torch.__version__  # the module imports torch: the in-process call ran the real tool
+
+
+# ----------------------------------------------------------------------------- database build
+BUILD_SMALL = ["arm.n_links=3", "arm.link_length=0.35", "control_dt=0.02", "progress=false", "controller=pid",
+               "duration=6", "sample_dt=1.0", "samples_per_episode=3"]
+
+
+def run_build(args, cwd) -> subprocess.CompletedProcess:
+    env = {k: v for k, v in os.environ.items() if k != "HYDRA_FULL_ERROR"}
+    return subprocess.run([sys.executable, "-m", "snake_rl.data.build", *args], cwd=cwd, env=env,
+                          capture_output=True, text=True, timeout=300)
+
+
+BUILD_CASES = {
+    "n_trajectories": (["n_trajectories=-1"], ["n_trajectories"]),
+    "controller": (["controller=lqr"], ["controller"]),
+    "sample_dt": (["sample_dt=0.013"], ["sample_dt"]),
+}
+
+
+def test_build_and_train_report_hydra_composition_errors_without_traceback(tmp_path):
+    out = run_build([f"out={tmp_path / 'db'}", *BUILD_SMALL, "plant=unobtainium", f"hydra.run.dir={tmp_path / 'h'}"],
+                    tmp_path)
+    check_refused(out.returncode, out.stderr, ["plant/unobtainium", "realistic"], {}, [], hydra=True)
+    out = run_train([*TINY, "env.nonsense=1", f"hydra.run.dir={tmp_path / 'r'}"], tmp_path)
+    check_refused(out.returncode, out.stderr, ["env.nonsense"], {}, [], hydra=True)
+
+
+@pytest.mark.parametrize("case", sorted(BUILD_CASES))
+def test_build_refuses_bad_configs(case, tmp_path):
+    overrides, names = BUILD_CASES[case]
+    out = run_build([f"out={tmp_path / 'db'}", *BUILD_SMALL, *overrides, f"hydra.run.dir={tmp_path / 'h'}"], tmp_path)
+    check_refused(out.returncode, out.stderr, names, {}, [])
+    assert not (tmp_path / "db").exists()
+
+
+def test_build_refuses_an_existing_out(tmp_path, db):
+    before = snapshot(db)
+    out = run_build([f"out={db}", *BUILD_SMALL, "n_trajectories=0", f"hydra.run.dir={tmp_path / 'h'}"], tmp_path)
+    check_refused(out.returncode, out.stderr, [str(db), "overwrite=true"], before, [db])
+
+
+@pytest.mark.slow
+def test_a_killed_build_leaves_no_database_and_a_rerun_completes_it(tmp_path):
+    from snake_rl.data import load_database
+    from snake_rl.data.storage import is_database_dir
+
+    out = tmp_path / "db"
+    cmd = [sys.executable, "-m", "snake_rl.data.build", f"out={out}", *BUILD_SMALL, "n_trajectories=1",
+           f"hydra.run.dir={tmp_path / 'h'}"]
+    for delay in (0.5, 2.0, 4.0):  # during start-up, simulation and writing
+        proc = subprocess.Popen(cmd, cwd=tmp_path, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        try:
+            proc.wait(timeout=delay)
+        except subprocess.TimeoutExpired:
+            proc.kill()  # SIGKILL
+            proc.wait()
+        if out.exists():  # finished before the kill: it must be complete
+            load_database(out, verify_checksums=True)
+            break
+    done = subprocess.run(cmd, cwd=tmp_path, capture_output=True, text=True, timeout=300)
+    if is_database_dir(out) and done.returncode == 2:  # an earlier run finished: out exists, refused
+        assert "already exists" in done.stderr
+    else:
+        assert done.returncode == 0, done.stderr[-1500:]
+    load_database(out, verify_checksums=True)
+    assert not list(tmp_path.glob(".db.tmp-*"))  # the killed builds' temporaries are gone

@@ -172,6 +172,22 @@ def is_database_dir(path: Path) -> bool:
 
 
 # ---------------------------------------------------------------------------- writing
+def _remove_stale_temporaries(target: Path) -> None:
+    """Remove the temporary directories of earlier writes of ``target`` whose process is gone (a
+    build killed with SIGKILL leaves its ``.NAME.tmp-PID-XXXX`` behind; ``target`` itself is never touched)."""
+    for tmp in target.parent.glob(f".{target.name}.tmp-*-*"):
+        try:
+            pid = int(tmp.name.rsplit("-", 2)[-2])
+        except ValueError:
+            continue
+        try:
+            os.kill(pid, 0)
+        except ProcessLookupError:
+            shutil.rmtree(tmp, ignore_errors=True)
+        except PermissionError:  # another user's live process
+            pass
+
+
 def write_database(
     samples: TensorDictBase,
     path: str | os.PathLike,
@@ -212,6 +228,7 @@ def write_database(
     root = TensorDict({"samples": samples.contiguous(), "transitions": transitions}, batch_size=[])
 
     target.parent.mkdir(parents=True, exist_ok=True)
+    _remove_stale_temporaries(target)
     tmp = target.parent / f".{target.name}.tmp-{os.getpid()}-{secrets.token_hex(4)}"
     try:
         tmp.mkdir()
