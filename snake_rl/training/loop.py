@@ -18,80 +18,31 @@ Outputs in ``run_dir``: ``metrics.csv``, ``eval.csv``, ``checkpoints/last.pt``, 
 from __future__ import annotations
 
 import json
-import math
 import os
-import random
 import re
 import time
-import warnings
-from collections import deque
 from typing import Optional
 
 import numpy as np
 import torch
 from omegaconf import DictConfig
 from torchrl.collectors import Collector
-from torchrl.data import LazyMemmapStorage, LazyTensorStorage, TensorDictReplayBuffer
 from torchrl.envs.utils import ExplorationType
 from tqdm.auto import tqdm
 
 from snake_rl.agents import Agent
 from snake_rl.config import to_container, validate
 from snake_rl.errors import UserError
-from snake_rl.training import checkpoint as ckpt
 from snake_rl.evaluation.rollouts import first_episode_rewards, greedy_rollout
 from snake_rl.tasks import eval_seed, get_task
+from snake_rl.training import checkpoint as ckpt
 from snake_rl.training.envs import generators, make_env
 from snake_rl.training.logging import METRICS_COLUMNS, CsvTable, RunLogger, baseline_score, format_summary
 from snake_rl.training.plots import plot_training
+from snake_rl.training.state import TRANSITION_KEYS, LoopState, jsonable, make_buffer, seed_everything
 
-TRANSITION_KEYS = ("observation", "action", ("next", "observation"), ("next", "reward"),
-                   ("next", "done"), ("next", "terminated"), ("next", "truncated"))
 NAN = float("nan")
 LOGGER_DIRS = ("wandb", "tensorboard", "logs", "checkpoints")  # not searched for an evaluator's figures
-
-
-def seed_everything(seed: int) -> None:
-    torch.manual_seed(seed)
-    np.random.seed(seed % 2**32)
-    random.seed(seed)
-
-
-def make_buffer(cfg: DictConfig, device: torch.device, capacity: Optional[int] = None) -> TensorDictReplayBuffer:
-    cap = int(capacity or cfg.buffer.capacity)
-    if cfg.buffer.storage == "lazy_memmap":
-        storage = LazyMemmapStorage(cap)
-        rb = TensorDictReplayBuffer(storage=storage, batch_size=cfg.agent.batch_size)
-        rb.append_transform(lambda td: td.to(device))
-        return rb
-    return TensorDictReplayBuffer(storage=LazyTensorStorage(cap, device=device), batch_size=cfg.agent.batch_size)
-
-
-class _State:
-    """Counters and histories of the loop (what the checkpoint stores besides modules and RNG)."""
-
-    def __init__(self, window: int) -> None:
-        self.episodes = 0
-        self.iteration = 0
-        self.frames = 0
-        self.rewards: deque = deque(maxlen=window)
-        self.evals_done: list[int] = []
-        self.last_ckpt_episode = 0
-        self.wall_offset = 0.0
-        self.stopped_by_reward = False
-        self.wandb_id: Optional[str] = None
-        self.best_score: Optional[float] = None  # train.keep_best: the best evaluation so far
-        self.best_episode: Optional[int] = None
-
-    def state_dict(self) -> dict:
-        d = dict(vars(self))
-        d["rewards"] = list(self.rewards)
-        return d
-
-    def load_state_dict(self, d: dict) -> None:
-        rewards = d.pop("rewards")
-        vars(self).update(d)
-        self.rewards.extend(rewards)
 
 
 class Trainer:
@@ -102,7 +53,7 @@ class Trainer:
         self.run_dir = run_dir
         self.t = cfg.train
         self.device = torch.device(cfg.device)
-        self.state = _State(self.t.avg_window)
+        self.state = LoopState(self.t.avg_window)
         self.t0 = time.time()
         self.ckpt_path = ckpt.checkpoint_path(run_dir)
         os.makedirs(run_dir, exist_ok=True)
@@ -392,23 +343,12 @@ class Trainer:
             self._apply_threads()
         path = os.path.join(self.run_dir, "summary.json")
         with open(path + ".tmp", "w") as fh:
-            json.dump(_jsonable(summary), fh, indent=2)
+            json.dump(jsonable(summary), fh, indent=2)
         os.replace(path + ".tmp", path)
         outputs = [self.ckpt_path, ckpt.best_checkpoint_path(self.run_dir), path]
-        self.logger.log_outputs(outputs, metadata=_jsonable({"episodes": summary["episodes"], "last_eval": self.last_eval}))
+        self.logger.log_outputs(outputs, metadata=jsonable({"episodes": summary["episodes"], "last_eval": self.last_eval}))
         if self.cfg.logger.summary:
             print(format_summary(summary, self.cfg.run_name), flush=True)
-
-
-def _jsonable(obj):
-    """NaN/inf floats as None, so summary.json is standard JSON."""
-    if isinstance(obj, dict):
-        return {k: _jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_jsonable(v) for v in obj]
-    if isinstance(obj, float) and not math.isfinite(obj):
-        return None
-    return obj
 
 
 def train(cfg: DictConfig, run_dir: str) -> dict:
