@@ -19,7 +19,12 @@ from pathlib import Path
 from typing import Iterable, Mapping, Optional, Sequence
 
 import numpy as np
+import wandb
+from hydra.core.hydra_config import HydraConfig
+from hydra.types import RunMode
 from omegaconf import DictConfig
+from PIL import Image
+from torchrl.record.loggers import CSVLogger, TensorboardLogger, WandbLogger
 
 METRICS_COLUMNS = (
     "episode",          # 1-based count of completed episodes (over all batched envs)
@@ -102,9 +107,6 @@ def read_csv(path: str) -> list[dict]:
 def hydra_job() -> Optional[dict]:
     """``{"multirun", "sweep_dir", "choices"}`` of the running Hydra job, or None outside one."""
     try:
-        from hydra.core.hydra_config import HydraConfig
-        from hydra.types import RunMode
-
         if not HydraConfig.initialized():
             return None
         h = HydraConfig.get()
@@ -157,16 +159,12 @@ def wandb_mode(offline: bool) -> str:
 
 def wandb_settings():
     """Settings of every wandb run here: no console capture (tqdm and the summary stay readable)."""
-    import wandb
-
     return wandb.Settings(console="off", silent=True)
 
 
 def init_wandb(*, project: str, group: str, job_type: str, name: str, save_dir: str, offline: bool = True,
                config: Optional[dict] = None, entity: Optional[str] = None):
     """A plain wandb run with :func:`wandb_mode` / :func:`wandb_settings` (report and render runs)."""
-    import wandb
-
     os.makedirs(save_dir, exist_ok=True)
     return wandb.init(project=project, group=group, job_type=job_type, name=name, dir=save_dir, config=config,
                       entity=entity, mode=wandb_mode(offline), settings=wandb_settings(), reinit="create_new")
@@ -198,8 +196,6 @@ class RunLogger:
         exp_name = f"{cfg.run_name}-seed{cfg.seed}"
         flat = {**flatten_config(config), "ablation": (job or {}).get("choices", {}).get("ablation"), "seed": cfg.seed}
         if self.backend == "csv":
-            from torchrl.record.loggers import CSVLogger
-
             self.logger = CSVLogger(exp_name="torchrl", log_dir=os.path.join(run_dir, "logs"))
             self.logger.log_hparams(config)
         elif self.backend == "tensorboard":
@@ -208,14 +204,10 @@ class RunLogger:
             except ImportError:
                 raise ImportError("logger=tensorboard needs the tensorboard package: "
                                   'pip install -e ".[dashboards]" (or pip install tensorboard)') from None
-            from torchrl.record.loggers import TensorboardLogger
-
             self.logger = TensorboardLogger(exp_name=exp_name, log_dir=os.path.join(run_dir, "tensorboard"))
             # add_hparams takes scalars and strings only
             self.logger.log_hparams({k: v if isinstance(v, (int, float, str, bool)) else str(v) for k, v in flat.items()})
         elif self.backend == "wandb":
-            from torchrl.record.loggers import WandbLogger
-
             # offline=False: TorchRL's offline flag would set WANDB_MODE for the whole process;
             # the mode goes to wandb.init instead (wandb_mode)
             self.logger = WandbLogger(
@@ -265,15 +257,11 @@ class RunLogger:
         payload = _finite_numbers(metrics, "eval/")
         figures = figures if self.images else {}
         if self.backend == "wandb":
-            import wandb
-
             payload.update({f"figures/{k}": wandb.Image(p) for k, p in figures.items()})
             self._log(payload, episode)
             return
         self._log(payload, episode)
         if figures:  # tensorboard
-            from PIL import Image
-
             for k, p in figures.items():
                 with Image.open(p) as im:
                     arr = np.asarray(im.convert("RGB"))
@@ -283,8 +271,6 @@ class RunLogger:
         """``artifact``: the final checkpoint and summary.json as one wandb artifact (type model)."""
         if not self.artifact or self.wandb_run is None or self.mode == "disabled":
             return
-        import wandb
-
         art = wandb.Artifact(f"outputs-{self.wandb_id}", type="model", metadata=metadata or {})
         for p in paths:
             if os.path.exists(p):
@@ -305,8 +291,6 @@ def baseline_score(task, cfg, device, seed: int, metrics: Optional[Mapping]) -> 
     """The final greedy score beside the task's classical baseline (``task.baseline_metrics``: the
     same evaluation starts or rows): ``{"metric", "learned", "baseline", "label", "higher_is_better"}``,
     ``{"skipped": reason}`` when the baseline does not apply, None without a final evaluation."""
-    from snake_rl.errors import ConfigError
-
     key = task.score_key
     if not metrics or key not in metrics:
         return None
