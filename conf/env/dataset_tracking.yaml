@@ -1,7 +1,7 @@
 # The data-driven env (snake_rl.envs.DatasetTrackingEnv): replays the PID trajectory database.
 # Observation: measured tip (3); action: corrected position (3) in the workspace box; reward:
 # -|action - x_des|; an episode: samples_per_episode consecutive samples of one trajectory.
-# Schema: DatasetTrackingEnvConfig (snake_rl/envs/dataset_kind.py), every field documented there.
+# Schema: DatasetTrackingEnvConfig (snake_rl/tasks/dataset_tracking.py), every field documented there.
 defaults:
   - dataset_tracking_schema
   - _self_
@@ -22,3 +22,13 @@ workspace: data
 workspace_margin: 0.05
 eval_rows_plot: 1
 dtype: float32
+# The learned corrector (CorrectorConfig in snake_rl/tasks/dataset_tracking.py): input paper (the
+# measured tip) | extended (+ velocity_scale x desired velocity); action position (the paper) |
+# offset (a residual in [-offset_bound, offset_bound]^3, m); reward target x_set (the set-point the
+# PID was given; = x_des unless the build perturbed set-points) | x_des.
+corrector:
+  input: paper
+  action: position
+  offset_bound: 0.05
+  velocity_scale: 10.0
+  target: x_set

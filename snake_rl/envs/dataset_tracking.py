@@ -5,9 +5,14 @@ The PID trajectory database holds, per trajectory and sample, the desired tip po
 :class:`DatasetTrackingEnv` replays it so that an ordinary DDPG loop learns the map
 "measured tip -> corrected position" of the paper:
 
-* observation (key ``observation``, 3 values): the measured tip position of the current sample;
-* action (3 values): the corrected position, bounded by a workspace box;
-* reward: ``-|action - x_des|`` (Euclidean), written with the error itself (key ``error``);
+* observation (key ``observation``): the measured tip position of the current sample (3 values,
+  ``inputs="paper"``), or that and the desired velocity, scaled to a length (6, ``"extended"``:
+  :class:`CorrectorSpec`);
+* action (3 values): the corrected position, bounded by a workspace box (``action="position"``,
+  the paper's), or an offset from the measured tip bounded by ``offset_bound`` (``"offset"``);
+* reward: ``-|position - target|`` (Euclidean; ``target`` ``x_des``, the paper's, or ``x_set``, the
+  set-point the controller was given: the inverse model's target when set-points were perturbed),
+  written with the error itself (key ``error``);
 * an episode is ``samples_per_episode`` consecutive samples of ONE trajectory (the paper: 100;
   its ablation: 10), ``truncated`` at its end; the next observation is the next sample's
   measured tip. The observation does not depend on the action: the data are replayed.
@@ -22,6 +27,7 @@ the env samples from (a train/held-out split, see :func:`split_rows`).
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Optional, Sequence
 
 import torch
@@ -31,6 +37,57 @@ from torchrl.envs import EnvBase
 
 START_MODES = ("random", "aligned")
 WORKSPACE_MODES = ("data", "reach")
+CORRECTOR_INPUTS = ("paper", "extended")
+CORRECTOR_ACTIONS = ("position", "offset")
+TARGET_KEYS = ("x_des", "x_set")
+
+
+def desired_velocity(x_des: torch.Tensor, dt: float) -> torch.Tensor:
+    """Finite-difference velocity of sampled positions ``(..., T, 3)`` (central inside, one-sided at
+    the ends: :func:`torch.gradient`), the same formula the closed-loop deployment uses."""
+    return torch.gradient(x_des, spacing=float(dt), dim=-2)[0]
+
+
+@dataclass(frozen=True)
+class CorrectorSpec:
+    """What the corrector reads and what its action means (shared by training, data-set and closed-loop evaluation).
+
+    Args:
+        inputs: ``"paper"``: the tip position (3); ``"extended"``: the tip position and
+            ``velocity_scale`` x the desired velocity (6), so the map can cancel the lag of
+            friction and delays, which grows with the speed.
+        action: ``"position"``: the action is the corrected position (the paper); ``"offset"``:
+            the corrected position is the input position plus the action (a residual).
+        velocity_scale: seconds; the velocity feature is a length of the positions' order.
+    """
+
+    inputs: str = "paper"
+    action: str = "position"
+    velocity_scale: float = 1.0
+
+    def __post_init__(self) -> None:
+        if self.inputs not in CORRECTOR_INPUTS:
+            raise ValueError(f"corrector input must be one of {CORRECTOR_INPUTS}, got {self.inputs!r}")
+        if self.action not in CORRECTOR_ACTIONS:
+            raise ValueError(f"corrector action must be one of {CORRECTOR_ACTIONS}, got {self.action!r}")
+        if not (isinstance(self.velocity_scale, (int, float)) and self.velocity_scale > 0):
+            raise ValueError(f"corrector velocity_scale must be a float > 0 (s), got {self.velocity_scale!r}")
+
+    @property
+    def obs_dim(self) -> int:
+        return 3 if self.inputs == "paper" else 6
+
+    def observation(self, position: torch.Tensor, velocity: Optional[torch.Tensor] = None) -> torch.Tensor:
+        """The corrector's input from a tip ``position`` and the desired ``velocity`` (``(..., 3)`` each)."""
+        if self.inputs == "paper":
+            return position
+        if velocity is None:
+            raise ValueError("the extended corrector input needs the desired velocity")
+        return torch.cat([position, self.velocity_scale * velocity.to(position)], -1)
+
+    def position(self, position: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        """The corrected position of an ``action`` taken at input ``position``."""
+        return action if self.action == "position" else position + action
 
 
 def workspace_box(
@@ -112,6 +169,10 @@ class DatasetTrackingEnv(EnvBase):
         action_low, action_high: explicit bounds (``(3,)`` each), overriding ``workspace``.
         clip_actions: clip actions into the box before computing the reward (exploration noise
             may leave it).
+        corrector: the observation and action layout (:class:`CorrectorSpec`).
+        offset_bound: metres, the action box ``[-b, b]^3`` of ``corrector.action="offset"``.
+        target: the database key the corrected position is rewarded against (:data:`TARGET_KEYS`).
+        sample_dt: seconds between samples (the desired velocity's finite difference).
         dtype, device: of the env's tensors.
         seed: seed of the env's generator (``None``: a random seed).
 
@@ -135,6 +196,10 @@ class DatasetTrackingEnv(EnvBase):
         action_low: Optional[Sequence[float]] = None,
         action_high: Optional[Sequence[float]] = None,
         clip_actions: bool = True,
+        corrector: CorrectorSpec = CorrectorSpec(),
+        offset_bound: float = 0.05,
+        target: str = "x_des",
+        sample_dt: float = 1.0,
         dtype: torch.dtype = torch.float32,
         device: torch.device | str = "cpu",
         seed: Optional[int] = None,
@@ -144,7 +209,15 @@ class DatasetTrackingEnv(EnvBase):
         super().__init__(device=device, batch_size=torch.Size([num_envs]))
         if not isinstance(database, TensorDictBase) or database.batch_dims != 2:
             raise ValueError("database must be a TensorDict with batch dims (n_trajectories, T)")
-        for key in ("x_des", "x_meas"):
+        if target not in TARGET_KEYS:
+            raise ValueError(f"target must be one of {TARGET_KEYS}, got {target!r}")
+        if not isinstance(corrector, CorrectorSpec):
+            raise ValueError(f"corrector must be a CorrectorSpec, got {corrector!r}")
+        if corrector.action == "offset" and not (isinstance(offset_bound, (int, float)) and offset_bound > 0):
+            raise ValueError(f"offset_bound must be a float > 0 (m), got {offset_bound!r}")
+        if not (isinstance(sample_dt, (int, float)) and sample_dt > 0):
+            raise ValueError(f"sample_dt must be a float > 0 (s), got {sample_dt!r}")
+        for key in dict.fromkeys(("x_des", "x_meas", target)):
             if key not in database.keys() or database.get(key).shape[-1] != 3:
                 raise ValueError(f"database needs key {key!r} of shape (n_trajectories, T, 3)")
         n_traj, horizon = database.batch_size
@@ -169,11 +242,17 @@ class DatasetTrackingEnv(EnvBase):
         self.trajectories = torch.tensor(rows, dtype=torch.long, device=self.device)
         self.x_des = database.get("x_des").to(device=self.device, dtype=dtype)
         self.x_meas = database.get("x_meas").to(device=self.device, dtype=dtype)
-        if not (torch.isfinite(self.x_des).all() and torch.isfinite(self.x_meas).all()):
-            raise ValueError("database x_des / x_meas contain non-finite values")
+        self.target = database.get(target).to(device=self.device, dtype=dtype)
+        if not (torch.isfinite(self.x_des).all() and torch.isfinite(self.x_meas).all() and torch.isfinite(self.target).all()):
+            raise ValueError(f"database x_des / x_meas / {target} contain non-finite values")
+        self.corrector = corrector
+        self.features = corrector.observation(self.x_meas, desired_velocity(self.x_des, sample_dt))
         if (action_low is None) != (action_high is None):
             raise ValueError("give both action_low and action_high, or neither")
-        if action_low is None:
+        if corrector.action == "offset" and action_low is None:
+            high = torch.full((3,), float(offset_bound), dtype=torch.float64)
+            low = -high
+        elif action_low is None:
             low, high = workspace_box(database, workspace, workspace_margin, reach)
         else:
             low, high = torch.as_tensor(action_low, dtype=torch.float64), torch.as_tensor(action_high, dtype=torch.float64)
@@ -194,7 +273,7 @@ class DatasetTrackingEnv(EnvBase):
     def _make_specs(self) -> None:
         b, dev, dt = self.num_envs, self.device, self.dtype
         self.observation_spec = Composite(
-            observation=Unbounded(shape=(b, 3), dtype=dt, device=dev),
+            observation=Unbounded(shape=(b, self.corrector.obs_dim), dtype=dt, device=dev),
             x_des=Unbounded(shape=(b, 3), dtype=dt, device=dev),
             error=Unbounded(shape=(b, 1), dtype=dt, device=dev),
             shape=(b,),
@@ -227,7 +306,7 @@ class DatasetTrackingEnv(EnvBase):
 
     def _obs(self, error: torch.Tensor) -> dict:
         return {
-            "observation": self.x_meas[self._traj, self._idx],
+            "observation": self.features[self._traj, self._idx],
             "x_des": self.x_des[self._traj, self._idx],
             "error": error,
         }
@@ -256,8 +335,9 @@ class DatasetTrackingEnv(EnvBase):
         action = tensordict.get("action").to(self.dtype)
         if self.clip_actions:
             action = torch.maximum(torch.minimum(action, self.action_high), self.action_low)
-        target = self.x_des[self._traj, self._idx]
-        error = torch.linalg.vector_norm(action - target, dim=-1, keepdim=True)
+        target = self.target[self._traj, self._idx]
+        position = self.corrector.position(self.x_meas[self._traj, self._idx], action)
+        error = torch.linalg.vector_norm(position - target, dim=-1, keepdim=True)
         self._count = self._count + 1
         self._idx = self._idx + 1
         truncated = (self._count >= self.samples_per_episode).unsqueeze(-1)

@@ -11,6 +11,12 @@ Model mismatch: the plant is ``dyn.scaled(length_scale, mass_scale)`` (e.g. mass
 is seen by the controller's IK (a calibrated kinematic model); only the dynamic terms (the PID's
 model weighting and gravity compensation) stay nominal. Every condition and trajectory runs as
 one batch row of a single ``closed_loop`` call.
+
+On one (realistic) robot, :func:`compare_methods` runs several set-point methods side by side in
+one batched closed loop: the plain controller, the calibrated one
+(:mod:`snake_rl.controllers.calibration`), the learned corrector deployed on the desired path
+(:func:`corrector_setpoint`: set-point = corrector(x_des), a direct inverse of the closed loop)
+and their combination.
 """
 
 from __future__ import annotations
@@ -21,6 +27,7 @@ from typing import Callable, Optional, Sequence
 import torch
 
 from snake_rl.controllers import closed_loop
+from snake_rl.envs.dataset_tracking import CorrectorSpec
 from snake_rl.evaluation.dataset import Actor, apply_actor
 from snake_rl.evaluation.metrics import error_stats, tip_errors
 from snake_rl.trajectories import DEFAULT_REACH_MARGIN
@@ -148,4 +155,115 @@ def closed_loop_table(rows: Sequence[dict]) -> str:
         change = f"{100 * (b - a) / a:+.1f} %" if a > 0 else "–"
         lines.append(f"| {r['condition']} | {1e3 * a:.3f} | {1e3 * b:.3f} | {change} | "
                      f"{r['pid_error_var'] / 1e-5:.4f} | {r['corrected_error_var'] / 1e-5:.4f} |")
+    return "\n".join(lines)
+
+
+# ---------------------------------------------------------------------- methods on one robot
+#: ``f(t, x_meas, x_des, q, rows) -> x_set`` for the batch rows ``rows`` of a method (all (R, 3);
+#: ``q`` the plant's newest joint reading, (R, 2n)); ``None``: the controller tracks ``x_des``.
+SetpointMethod = Optional[Callable]
+
+
+def corrector_setpoint(actor: Actor, spec: CorrectorSpec, trajectories: Sequence, duration: float, sample_dt: float,
+                       low: Optional[torch.Tensor] = None, high: Optional[torch.Tensor] = None,
+                       actor_dtype: torch.dtype = torch.float32, base: SetpointMethod = None) -> Callable:
+    """The learned corrector deployed as a direct inverse: set-point = corrector(x_des, xd_des).
+
+    The input is ``spec.observation(x_des, xd_des)`` with ``xd_des`` the same finite difference
+    as in training (:func:`~snake_rl.envs.dataset_tracking.desired_velocity`: central over
+    ``sample_dt``, one-sided at the ends) of ``trajectories[i]`` (one per row of the method);
+    the corrected position is ``spec.position(x_des, action)``. ``base``: a method whose
+    set-point the correction is added to (e.g. the calibrated controller's).
+    """
+    trajectories = list(trajectories)
+
+    def fn(t, x_meas, x_des, q, rows):
+        kw = dict(dtype=torch.float64)
+        lo, hi = max(t - sample_dt, 0.0), min(t + sample_dt, duration)
+        ends = torch.tensor([lo, hi], **kw)
+        pos = torch.stack([trajectories[i].positions(ends) for i in range(len(rows))]).to(x_des)
+        xd = (pos[:, 1] - pos[:, 0]) / (hi - lo)
+        obs = spec.observation(x_des, xd).to(actor_dtype)
+        x_cor = spec.position(x_des, apply_actor(actor, obs, low, high, action_dim=3).to(x_des))
+        if base is None:
+            return x_cor
+        return base(t, x_meas, x_des, q, rows) + (x_cor - x_des)
+
+    return fn
+
+
+def calibrated_setpoint(model) -> Callable:
+    """The calibrated controller (:class:`~snake_rl.controllers.calibration.CalibratedModel`):
+    the nominal IK gets ``x_des - d(q)`` at the current reading."""
+    return lambda t, x_meas, x_des, q, rows: model.setpoint(x_des, q)
+
+
+def compare_methods(methods: dict, dyn, plant, make_controller: Callable, trajectories: Sequence, duration: float,
+                    control_dt: float, sample_dt: float, names: Optional[Sequence[str]] = None,
+                    durations: Optional[Sequence[float]] = None, **closed_loop_kw) -> dict:
+    """Every method on every trajectory in ONE batched closed loop on ``plant``, rows method-major.
+
+    Args:
+        methods: ``{name: SetpointMethod}`` (e.g. ``{"pid": None, "corrector": corrector_setpoint(...)}``).
+        dyn: the nominal model (the controller's, the IK's).
+        plant: ``plant(n_rows) -> Plant``, the robot for ``n_rows`` batch rows.
+        make_controller: ``make_controller(dyn) -> Controller``.
+        trajectories, duration, control_dt, sample_dt: as in :func:`~snake_rl.controllers.closed_loop`.
+        names: a name per trajectory (default ``traj<i>``); equal names are pooled into one entry
+            (e.g. one trajectory under several tracker-noise draws).
+        durations: seconds per trajectory (<= ``duration``): its statistics use the samples up to it.
+
+    Returns:
+        ``{"trajectories": [{"name", "methods": {method: stats}}], "methods": {method: pooled stats}}``
+        with stats ``mean_error``, ``rms_error``, ``max_error`` (true tip against the desired path,
+        m, over the samples) and ``effort`` (RMS joint torque over samples and joints, N m).
+    """
+    trajectories = list(trajectories)
+    if not trajectories or not methods:
+        raise ValueError("compare_methods needs at least one trajectory and one method")
+    names = list(names or [f"traj{i}" for i in range(len(trajectories))])
+    n_tr, order = len(trajectories), list(methods)
+    robot = plant(len(order) * n_tr)
+    blocks = {m: list(range(i * n_tr, (i + 1) * n_tr)) for i, m in enumerate(order)}
+
+    def setpoint(t, x_meas, x_des):
+        x_set = x_des.clone()
+        q = robot.reading()[0]
+        for m, rows_ in blocks.items():
+            if methods[m] is not None:
+                idx = torch.tensor(rows_)
+                x_set[idx] = methods[m](t, x_meas[idx], x_des[idx], q[idx], rows_).to(x_set)
+        return x_set
+
+    rows_tr = [tr for _ in order for tr in trajectories]
+    td = closed_loop(dyn, make_controller(dyn), rows_tr, duration, control_dt=control_dt, sample_dt=sample_dt,
+                     setpoint_fn=setpoint, plant=robot, **closed_loop_kw)
+    err = tip_errors(td.get("x_tip"), td.get("x_des"))  # (B, T)
+    tau = td.get("torque")
+    ends = torch.tensor(list(durations or [duration] * n_tr), dtype=torch.float64).repeat(len(order))
+    keep = td.get("t").to(torch.float64) <= ends.unsqueeze(-1) + 1e-9  # (B, T)
+
+    def stats(rows_):
+        k = keep[rows_]
+        e, u = err[rows_][k], tau[rows_][k]
+        return {"mean_error": float(e.mean()), "rms_error": float(e.pow(2).mean().sqrt()),
+                "max_error": float(e.max()), "effort": float(u.pow(2).mean().sqrt())}
+
+    groups = {n: [j for j in range(n_tr) if names[j] == n] for n in dict.fromkeys(names)}
+    per = [{"name": n, "methods": {m: stats([blocks[m][j] for j in js]) for m in order}} for n, js in groups.items()]
+    return {"trajectories": per, "methods": {m: stats(blocks[m]) for m in order}}
+
+
+def methods_table(result: dict, baseline: str = "pid") -> str:
+    """Markdown table of :func:`compare_methods`: mean / RMS / max tip error (mm), effort (N m), ratio to ``baseline``."""
+    order = list(result["methods"])
+    head = "| trajectory | method | mean (mm) | RMS (mm) | max (mm) | effort (N m) | mean / " + baseline + " |"
+    lines = [head, "|---|---|---:|---:|---:|---:|---:|"]
+    for entry in result["trajectories"] + [{"name": "**all**", "methods": result["methods"]}]:
+        ref = entry["methods"].get(baseline, {}).get("mean_error")
+        for m in order:
+            s = entry["methods"][m]
+            ratio = f"{s['mean_error'] / ref:.3f}" if ref else "–"
+            lines.append(f"| {entry['name']} | {m} | {1e3 * s['mean_error']:.3f} | {1e3 * s['rms_error']:.3f} | "
+                         f"{1e3 * s['max_error']:.3f} | {s['effort']:.3f} | {ratio} |")
     return "\n".join(lines)

@@ -18,6 +18,7 @@ from tensordict.nn import TensorDictModuleBase
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from snake_rl import atomic
+from snake_rl.envs.dataset_tracking import CorrectorSpec, desired_velocity
 from snake_rl.evaluation.metrics import error_stats, tip_errors
 
 Actor = Union[TensorDictModuleBase, Callable[[torch.Tensor], torch.Tensor]]
@@ -30,11 +31,13 @@ def apply_actor(
     high: Optional[torch.Tensor] = None,
     observation_key: str = "observation",
     action_key: str = "action",
+    action_dim: Optional[int] = None,
 ) -> torch.Tensor:
     """The deterministic (greedy) action for ``observation`` (``(..., 3)``), clipped to ``[low, high]``.
 
     ``actor`` is a TensorDict module reading ``observation_key`` and writing ``action_key``, or a
-    plain tensor-to-tensor callable. Exploration is off and no graph is recorded.
+    plain tensor-to-tensor callable. Exploration is off and no graph is recorded. The action has
+    the observation's shape unless ``action_dim`` gives its last size.
     """
     with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
         if isinstance(actor, TensorDictModuleBase):
@@ -42,8 +45,9 @@ def apply_actor(
             action = actor(td).get(action_key)
         else:
             action = actor(observation)
-    if action.shape != observation.shape:
-        raise ValueError(f"actor returned shape {tuple(action.shape)}, expected {tuple(observation.shape)}")
+    expected = observation.shape if action_dim is None else observation.shape[:-1] + (action_dim,)
+    if action.shape != expected:
+        raise ValueError(f"actor returned shape {tuple(action.shape)}, expected {tuple(expected)}")
     if low is not None and high is not None:
         action = torch.maximum(torch.minimum(action, high.to(action)), low.to(action))
     return action
@@ -74,10 +78,14 @@ def evaluate_dataset(
     rows: Optional[Sequence[int]] = None,
     low: Optional[torch.Tensor] = None,
     high: Optional[torch.Tensor] = None,
+    corrector: CorrectorSpec = CorrectorSpec(),
+    sample_dt: float = 1.0,
 ) -> DatasetEval:
     """Apply the greedy ``actor`` to every sample of ``database[rows]`` (all rows if ``None``).
 
-    ``low``/``high``: the env's action box (the env clips actions the same way).
+    ``low``/``high``: the env's action box (the env clips actions the same way). ``corrector``: the
+    input / action layout the actor was trained with (the env's), ``sample_dt`` the sample time
+    of the desired velocity's finite difference. ``action`` is the corrected position.
     """
     if database.batch_dims != 2:
         raise ValueError("database must have batch dims (n_trajectories, T)")
@@ -89,7 +97,9 @@ def evaluate_dataset(
     x_des, x_meas = sub.get("x_des"), sub.get("x_meas")
     params = next(iter(actor.parameters()), None) if hasattr(actor, "parameters") else None
     dtype = params.dtype if params is not None else x_meas.dtype
-    action = apply_actor(actor, x_meas.to(dtype), low, high).to(x_des.dtype)
+    obs = corrector.observation(x_meas, desired_velocity(x_des, sample_dt)).to(dtype)
+    action = apply_actor(actor, obs, low, high, action_dim=3).to(x_des.dtype)
+    action = corrector.position(x_meas, action)
     t = sub.get("t") if "t" in sub.keys() else torch.arange(sub.batch_size[1]).expand(len(rows), -1)
     if t.dim() == 3:
         t = t.squeeze(-1)

@@ -18,21 +18,70 @@ import torch
 
 from snake_rl.checks import choice, float_range, need, pos_int
 from snake_rl.data import transitions_view
-from snake_rl.data.build import make_arm, make_controller
+from snake_rl.data.build import make_arm
 from snake_rl.data.cache import cached_database
 from snake_rl.data.trajectory_set import TrajectorySetConfig, make_trajectory_set
 from snake_rl.dtypes import FLOAT_DTYPES, float_dtype
-from snake_rl.envs.dataset_tracking import START_MODES, WORKSPACE_MODES, DatasetTrackingEnv, split_rows, workspace_box
+from snake_rl.envs.dataset_tracking import (
+    CORRECTOR_ACTIONS,
+    CORRECTOR_INPUTS,
+    START_MODES,
+    TARGET_KEYS,
+    WORKSPACE_MODES,
+    CorrectorSpec,
+    DatasetTrackingEnv,
+    desired_velocity,
+    split_rows,
+    workspace_box,
+)
 from snake_rl.errors import ConfigError
-from snake_rl.evaluation.closed_loop import MISMATCH_CONDITIONS, closed_loop_table, compare_closed_loop
 from snake_rl.evaluation.dataset import evaluate_dataset, plot_dataset_eval
 from snake_rl.tasks.base import EnvConfig, Task
+from snake_rl.tasks.dataset_closed_loop import DEFAULT_TRAJECTORIES, METHODS, evaluate_methods, load_trajectory_file
 from snake_rl.trajectories import CatmullRom
 
 #: Directory (below the run directory) of the Figure-12 plots of the evaluations.
 FIGURE_DIR = "figures"
 #: Largest difference (m) between a regenerated trajectory and the database's x_des to accept it.
 MATCH_TOL = 1e-5
+
+
+@dataclass
+class CorrectorConfig:
+    """``env.corrector``: what the learned corrector reads, what its action means, what it is rewarded against.
+
+    Fields:
+        input: ``paper`` (the measured tip, 3 values: the paper's observation) or ``extended``
+            (also ``velocity_scale`` x the desired velocity, finite-differenced from the stored
+            ``x_des``: friction and delays make the error grow with the speed).
+        action: ``position`` (the paper: the corrected position, in the workspace box) or
+            ``offset`` (a residual added to the input position, in ``[-offset_bound, offset_bound]^3``).
+        offset_bound: metres, the offset action's bound (> 0).
+        velocity_scale: seconds (> 0), turns the velocity into a length of the positions' order.
+        target: the key the corrected position is rewarded against: ``x_set`` (the set-point the
+            controller was given; equal to ``x_des`` unless the build perturbed set-points, and then the
+            inverse model's right target) or ``x_des`` (the paper's reward on a perturbed database).
+    Deployed in closed loop (``python -m snake_rl.evaluation``) the corrector reads the *desired*
+    path: set-point = corrector(x_des, xd_des), a direct inverse of the closed loop.
+    """
+
+    input: str = "paper"
+    action: str = "position"
+    offset_bound: float = 0.05
+    velocity_scale: float = 10.0
+    target: str = "x_set"
+
+
+def corrector_config(env_cfg) -> CorrectorConfig:
+    """``env.corrector`` of a config (the defaults for a run saved before the field existed)."""
+    c = env_cfg.get("corrector") if hasattr(env_cfg, "get") else getattr(env_cfg, "corrector", None)
+    return CorrectorConfig(**{**CorrectorConfig().__dict__, **dict(c or {})})
+
+
+def corrector_spec(env_cfg) -> CorrectorSpec:
+    """The :class:`CorrectorSpec` of an env config."""
+    c = corrector_config(env_cfg)
+    return CorrectorSpec(inputs=c.input, action=c.action, velocity_scale=float(c.velocity_scale))
 
 
 @dataclass
@@ -53,6 +102,7 @@ class DatasetTrackingEnvConfig(EnvConfig):
         workspace, workspace_margin: the action box (:func:`workspace_box`); ``reach`` mode uses
             the arm's reach stored in the database metadata.
         eval_rows_plot: how many train rows get a Figure-12 plot at each evaluation.
+        corrector: :class:`CorrectorConfig` (input, action layout, reward target).
         dtype: ``float32`` or ``float64``.
     """
 
@@ -67,7 +117,16 @@ class DatasetTrackingEnvConfig(EnvConfig):
     workspace: str = "data"
     workspace_margin: float = 0.05
     eval_rows_plot: int = 1
+    corrector: CorrectorConfig = field(default_factory=CorrectorConfig)
     dtype: str = "float32"
+
+
+def action_box(env_cfg, db) -> tuple[torch.Tensor, torch.Tensor]:
+    """The corrector's action bounds: the workspace box, or ``[-offset_bound, offset_bound]^3`` for offsets."""
+    if corrector_config(env_cfg).action == "offset":
+        high = torch.full((3,), float(corrector_config(env_cfg).offset_bound))
+        return -high, high
+    return workspace_box(db.samples, env_cfg.workspace, float(env_cfg.workspace_margin), db.meta.get("reach"))
 
 
 def database(env_cfg):
@@ -123,6 +182,11 @@ class DatasetTrackingTask(Task):
         float_range(env_cfg, "env", "workspace_margin", 0.0, float("inf"), hi_open=True)
         pos_int(env_cfg, "env", "eval_rows_plot", 0)
         choice(env_cfg, "env", "dtype", tuple(FLOAT_DTYPES))
+        choice(env_cfg.corrector, "env.corrector", "input", CORRECTOR_INPUTS)
+        choice(env_cfg.corrector, "env.corrector", "action", CORRECTOR_ACTIONS)
+        choice(env_cfg.corrector, "env.corrector", "target", TARGET_KEYS)
+        float_range(env_cfg.corrector, "env.corrector", "offset_bound", 0.0, float("inf"), lo_open=True, hi_open=True)
+        float_range(env_cfg.corrector, "env.corrector", "velocity_scale", 0.0, float("inf"), lo_open=True, hi_open=True)
 
     def make_env(self, env_cfg, batch_size: int, device="cpu", seed: Optional[int] = None,
                  split: str = "train") -> DatasetTrackingEnv:
@@ -138,6 +202,8 @@ class DatasetTrackingTask(Task):
             db.samples, trajectories=selected, samples_per_episode=int(env_cfg.samples_per_episode),
             start=env_cfg.start, num_envs=int(batch_size), workspace=env_cfg.workspace,
             workspace_margin=float(env_cfg.workspace_margin), reach=db.meta.get("reach"),
+            corrector=corrector_spec(env_cfg), offset_bound=float(corrector_config(env_cfg).offset_bound),
+            target=corrector_config(env_cfg).target, sample_dt=float(db.sample_dt),
             dtype=float_dtype(env_cfg.dtype), device=torch.device(device), seed=seed,
         )
 
@@ -152,11 +218,12 @@ class DatasetTrackingTask(Task):
         when ``run_dir`` is given. Deterministic: ``seed`` is not used (every sample is evaluated)."""
         db = database(cfg.env)
         train, held = rows(cfg.env, db.n_trajectories)
-        low, high = workspace_box(db.samples, cfg.env.workspace, float(cfg.env.workspace_margin), db.meta.get("reach"))
-        res = evaluate_dataset(actor, db.samples, train, low, high)
+        low, high = action_box(cfg.env, db)
+        kw = dict(corrector=corrector_spec(cfg.env), sample_dt=float(db.sample_dt))
+        res = evaluate_dataset(actor, db.samples, train, low, high, **kw)
         out = res.metrics()
         if held:
-            out.update(evaluate_dataset(actor, db.samples, held, low, high).metrics(prefix="heldout_"))
+            out.update(evaluate_dataset(actor, db.samples, held, low, high, **kw).metrics(prefix="heldout_"))
         else:
             out.update({f"heldout_{k}": float("nan") for k in res.metrics()})
         if run_dir is not None and int(cfg.env.eval_rows_plot) > 0:
@@ -185,36 +252,61 @@ class DatasetTrackingTask(Task):
         per = db.n_samples - 1
         idx = torch.cat([torch.arange(r * per, (r + 1) * per) for r in train])
         dtype = float_dtype(cfg.env.dtype)
-        return td[idx].to(device).apply(lambda x: x.to(dtype) if x.is_floating_point() else x)
+        td = td[idx].to(device).apply(lambda x: x.to(dtype) if x.is_floating_point() else x)
+        spec = corrector_spec(cfg.env)
+        if corrector_config(cfg.env).target == "x_set":  # the stored action is the target itself: reward -|x_set - x_set|
+            td = td.clone()
+            td.set(("next", "reward"), torch.zeros_like(td.get(("next", "reward"))))
+        if spec.inputs == "paper" and spec.action == "position":
+            return td
+        # the corrector's own layout: features of this and the next sample, the action as an offset
+        s = db.samples
+        x_meas = s.get("x_meas").to(dtype)
+        feats = spec.observation(x_meas, desired_velocity(s.get("x_des").to(dtype), float(db.sample_dt)))
+        now = feats[:, :-1].reshape(-1, spec.obs_dim)[idx].to(device)
+        nxt = feats[:, 1:].reshape(-1, spec.obs_dim)[idx].to(device)
+        td = td.clone()
+        if spec.action == "offset":
+            td.set("action", td.get("action") - x_meas[:, :-1].reshape(-1, 3)[idx].to(device))
+        td.set("observation", now)
+        td.set(("next", "observation"), nxt)
+        return td
 
     # ------------------------------------------------------------------ closed loop
     def add_evaluation_arguments(self, group: argparse._ArgumentGroup) -> None:
-        group.add_argument("--duration", type=float, default=None, help="seconds (default: the database's duration)")
-        group.add_argument("--rows", default="heldout", help="heldout | train | all | comma-separated rows")
+        group.add_argument("--trajectories", type=Path, default=None,
+                           help=f"YAML list of {{name, duration, kwargs}} trajectories (default {DEFAULT_TRAJECTORIES.name}: "
+                                "the shipped held-out set)")
+        group.add_argument("--rows", default=None,
+                           help="database rows instead of --trajectories: heldout | train | all | comma-separated rows")
+        group.add_argument("--plant", type=int, default=None,
+                           help="plant seed of the robot (default: the database's robot; another seed: transfer)")
+        group.add_argument("--seeds", type=int, default=1, help="tracker-noise draws per trajectory (pooled)")
+        group.add_argument("--noise-seed", type=int, default=0, help="seed of the tracker noise")
+        group.add_argument("--methods", default=None, help=f"comma-separated subset of {','.join(METHODS)} (default all)")
+        group.add_argument("--duration", type=float, default=None,
+                           help="seconds (default: the longest trajectory's; --rows: the database's duration)")
 
     def evaluate_closed_loop(self, actor, cfg, env, args) -> tuple[str, Any]:
+        """The methods of :mod:`snake_rl.tasks.dataset_closed_loop` on the run's robot (``--conditions`` does not apply)."""
         db = database(cfg.env)
-        build = db.meta["config"]
         train, held = rows(cfg.env, db.n_trajectories)
-        selected = {"heldout": held, "train": train, "all": list(range(db.n_trajectories))}.get(args.rows)
-        if selected is None:
-            try:
-                selected = [int(r) for r in args.rows.split(",")]
-            except ValueError:
-                raise ConfigError(f"--rows must be heldout, train, all or comma-separated row numbers, got {args.rows!r}")
-        if not selected:
-            raise ConfigError(f"--rows {args.rows}: no trajectory selected (the run holds out {held})")
-        dyn = make_arm(build)
-        duration = float(args.duration or build["duration"])
-        trajs, sources = database_trajectories(db, selected, dyn)
-        names = db.trajectory_names
-        conditions = MISMATCH_CONDITIONS if args.conditions == "all" else MISMATCH_CONDITIONS[:1]
-        res = compare_closed_loop(
-            actor, dyn,
-            lambda m: make_controller(build["controller"], m, build["control_dt"], build.get("controller_params"))[0],
-            trajs, duration, build["control_dt"], build["sample_dt"], conditions=conditions,
-            low=env.action_low, high=env.action_high)
-        text = (f"Closed loop, {build['controller']} on rows {selected} ({', '.join(names[r] for r in selected)}; "
-                f"desired path: {', '.join(sources)}), {duration:g} s, corrector from `{args.run_dir}` "
-                f"({args.checkpoint} checkpoint)\n\n" + closed_loop_table(res) + "\n")
-        return text, res
+        if args.rows is not None:
+            selected = {"heldout": held, "train": train, "all": list(range(db.n_trajectories))}.get(args.rows)
+            if selected is None:
+                try:
+                    selected = [int(r) for r in args.rows.split(",")]
+                except ValueError:
+                    raise ConfigError(f"--rows must be heldout, train, all or comma-separated row numbers, got {args.rows!r}") from None
+            if not selected or any(not 0 <= r < db.n_trajectories for r in selected):
+                raise ConfigError(f"--rows {args.rows}: select rows in [0, {db.n_trajectories - 1}] (the run holds out {held})")
+            trs, _ = database_trajectories(db, selected, make_arm(db.meta["config"]))
+            names = db.trajectory_names
+            dur = float(db.meta["config"]["duration"])
+            trajectories = [(f"row {r}: {names[r] if r < len(names) else r}", tr, dur) for r, tr in zip(selected, trs)]
+        else:
+            trajectories = load_trajectory_file(args.trajectories or DEFAULT_TRAJECTORIES)
+        low, high = env.action_low, env.action_high
+        text, res = evaluate_methods(actor, corrector_spec(cfg.env), low, high, db, train, trajectories, args)
+        head = f"Corrector from `{args.run_dir}` ({args.checkpoint} checkpoint). "
+        return head + text, res

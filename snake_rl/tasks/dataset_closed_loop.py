@@ -1,0 +1,112 @@
+"""Closed-loop evaluation of a data-driven run on its own robot: the corrector against the classical fixes.
+
+``python -m snake_rl.evaluation RUN_DIR [--trajectories FILE.yaml] [--plant SEED] [--seeds N]``
+rebuilds the run's robot from its database (``plant`` + ``plant_seed``, :func:`snake_rl.data.build.make_plant`;
+``--plant SEED`` another robot of the same kind: transfer), its controller and nominal arm, then runs in
+ONE batched closed loop (:func:`snake_rl.evaluation.closed_loop.compare_methods`) on every trajectory:
+
+* ``pid``: the database's controller tracking the desired path (the paper's column);
+* ``calibrated``: the same controller with the kinematics identified by least squares from the
+  database's (reading, measured tip) pairs of the train rows (:mod:`snake_rl.controllers.calibration`);
+* ``corrector``: the controller whose set-point is the learned corrector applied to the desired path;
+* ``calibrated+corrector``: the corrector's correction added to the calibrated set-point (the
+  corrector was trained on the plain controller's data, so this is a composition, not a retrained residual).
+
+The trajectories: a YAML list of ``{name: <make_trajectory name>, duration: s, <keyword arguments>}``
+(default :data:`DEFAULT_TRAJECTORIES`), or database rows (``--rows``). ``--seeds N`` repeats every
+trajectory under N tracker-noise draws (pooled).
+"""
+
+from __future__ import annotations
+
+import importlib.resources
+from pathlib import Path
+from typing import Any
+
+import torch
+import yaml
+
+from snake_rl.controllers.calibration import calibrate
+from snake_rl.data.build import make_arm, make_controller, make_plant
+from snake_rl.errors import ConfigError
+from snake_rl.evaluation.closed_loop import calibrated_setpoint, compare_methods, corrector_setpoint, methods_table
+from snake_rl.trajectories import make_trajectory
+
+#: The shipped held-out set (``conf/trajectories/heldout.yaml``, in the package as ``snake_rl.conf``).
+DEFAULT_TRAJECTORIES = Path(str(importlib.resources.files("snake_rl.conf"))) / "trajectories" / "heldout.yaml"
+METHODS = ("pid", "calibrated", "corrector", "calibrated+corrector")
+
+
+def load_trajectory_file(path: Path) -> list[tuple[str, Any, float]]:
+    """``[(name, Trajectory, duration)]`` of a trajectory YAML file (errors name the entry and the field)."""
+    path = Path(path)
+    if not path.is_file():
+        raise ConfigError(f"--trajectories: {path} is not a file")
+    entries = yaml.safe_load(path.read_text())
+    if not isinstance(entries, list) or not entries:
+        raise ConfigError(f"--trajectories: {path} must hold a non-empty YAML list of {{name: ..., duration: ..., ...}}")
+    out = []
+    for i, e in enumerate(entries):
+        if not isinstance(e, dict) or "name" not in e or "duration" not in e:
+            raise ConfigError(f"--trajectories {path}, entry {i}: needs the keys name and duration, got {e!r}")
+        kw = dict(e)
+        name, duration = kw.pop("name"), kw.pop("duration")
+        if not (isinstance(duration, (int, float)) and duration > 0):
+            raise ConfigError(f"--trajectories {path}, entry {i}: duration must be a number > 0 (s), got {duration!r}")
+        try:
+            tr = make_trajectory(name, **kw)
+        except (TypeError, ValueError) as exc:
+            raise ConfigError(f"--trajectories {path}, entry {i} ({name}): {exc}") from exc
+        out.append((f"{i}:{name}", tr, float(duration)))
+    return out
+
+
+def robot_factory(build: dict, seed: int):
+    """``n_rows -> Plant``: the database's robot (``build``'s plant) drawn with ``seed``."""
+    return lambda n: make_plant({**build, "plant_seed": int(seed)})
+
+
+def evaluate_methods(actor, spec, low, high, db, train_rows: list[int], trajectories: list, args) -> tuple[str, dict]:
+    """Every method of :data:`METHODS` (or ``args.methods``) on ``trajectories`` (see the module docstring)."""
+    build = db.meta["config"]
+    dyn = make_arm(build)
+    seed = int(build.get("plant_seed", 0)) if args.plant is None else int(args.plant)
+    n_seeds = int(args.seeds)
+    if n_seeds < 1:
+        raise ConfigError(f"--seeds must be an integer >= 1, got {n_seeds}")
+    names = [n for n, _, _ in trajectories for _ in range(n_seeds)]
+    trs = [t for _, t, _ in trajectories for _ in range(n_seeds)]
+    durs = [d for _, _, d in trajectories for _ in range(n_seeds)]
+    duration = float(args.duration or max(durs))
+    durs = [min(d, duration) for d in durs]
+    chosen = [m.strip() for m in (args.methods or ",".join(METHODS)).split(",")]
+    bad = [m for m in chosen if m not in METHODS]
+    if bad or not chosen:
+        raise ConfigError(f"--methods must be a comma-separated subset of {METHODS}, got {args.methods!r}")
+    s = db.samples[torch.tensor(train_rows)]
+    model = None
+    if any("calibrated" in m for m in chosen):
+        model = calibrate(dyn, s.get("q"), s.get("x_meas"))
+    cal = calibrated_setpoint(model) if model is not None else None
+    sample_dt = float(build["sample_dt"])
+    cor = lambda base=None: corrector_setpoint(actor, spec, trs, duration, sample_dt, low, high, base=base)  # noqa: E731
+    table = {"pid": None, "calibrated": cal, "corrector": cor(), "calibrated+corrector": cor(cal) if cal else None}
+    methods = {m: table[m] for m in chosen}
+    res = compare_methods(methods, dyn, robot_factory(build, seed),
+                          lambda m: make_controller(build["controller"], m, build["control_dt"], build.get("controller_params"))[0],
+                          trs, duration, build["control_dt"], sample_dt, names=names, durations=durs,
+                          generator=torch.Generator().manual_seed(int(args.noise_seed)))
+    res["robot"] = {"plant": dict(build.get("plant") or {}).get("name", "ideal"),
+                    "plant_seed": seed, "database_plant_seed": int(build.get("plant_seed", 0))}
+    res["corrector"] = {"input": spec.inputs, "action": spec.action, "velocity_scale": spec.velocity_scale}
+    if model is not None:
+        res["calibration"] = model.to_dict()
+    text = (f"Closed loop on robot plant_seed={seed} ({res['robot']['plant']} plant; the database's robot is "
+            f"plant_seed={res['robot']['database_plant_seed']}), {build['controller']}, {duration:g} s, "
+            f"{n_seeds} tracker-noise draw(s) per trajectory, corrector input={spec.inputs} action={spec.action}"
+            + (f"; calibration residual {1e3 * model.rms_before:.3f} -> {1e3 * model.rms_after:.3f} mm RMS per axis"
+               if model is not None else "") + "\n\n" + methods_table(res) + "\n")
+    return text, res
+
+
+__all__ = ["DEFAULT_TRAJECTORIES", "METHODS", "load_trajectory_file", "evaluate_methods", "robot_factory"]
