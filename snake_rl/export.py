@@ -31,8 +31,13 @@ from pathlib import Path
 from typing import Optional
 
 import torch
+from tensordict import TensorDict
+from tensordict.nn import TensorDictModule
 from torch import nn
+from torchrl.modules import TanhModule
 
+from snake_rl.agents.networks import ACTION_KEY, ACTION_PARAM_KEY, OBS_KEY
+from snake_rl.cli.runs import load_run
 from snake_rl.deploy import LAYOUT_FILE, LAYOUT_VERSION, MODEL_FILES, Policy
 from snake_rl.errors import UserError
 from snake_rl.training import checkpoint as ckpt
@@ -76,10 +81,6 @@ class DeployableActor(nn.Module):
 def deployable(actor) -> DeployableActor:
     """The plain-torch copy of a :func:`snake_rl.agents.networks.make_actor` actor (network reading
     ``observation``, then ``TanhModule`` writing ``action``); ExportError for any other structure."""
-    from tensordict.nn import TensorDictModule
-    from torchrl.modules import TanhModule
-
-    from snake_rl.agents.networks import ACTION_KEY, ACTION_PARAM_KEY, OBS_KEY
 
     parts = list(getattr(actor, "module", []))
     if len(parts) != 2 or not isinstance(parts[0], TensorDictModule) or not isinstance(parts[1], TanhModule):
@@ -183,8 +184,6 @@ def write_model(module: DeployableActor, fmt: str, path: Path, obs_dim: int) -> 
 @torch.no_grad()
 def verify(actor, policy: Policy, obs_dim: int, dtype: torch.dtype) -> float:
     """Largest |policy - actor| over :data:`VERIFY_SAMPLES` random observations (batch and single)."""
-    from tensordict import TensorDict
-
     obs = torch.randn(VERIFY_SAMPLES, obs_dim, generator=torch.Generator().manual_seed(0), dtype=dtype)
     ref = actor(TensorDict({"observation": obs}, [VERIFY_SAMPLES])).get("action")
     got = torch.as_tensor(policy(obs.numpy()))
@@ -194,8 +193,6 @@ def verify(actor, policy: Policy, obs_dim: int, dtype: torch.dtype) -> float:
 
 def export(run_dir, fmt: str, which: str = "last", out: Optional[Path] = None, force: bool = False) -> Path:
     """Export ``run_dir``'s ``which`` checkpoint (``last``/``best``) as ``fmt`` into ``out``; returns ``out``."""
-    from snake_rl.cli.runs import load_run
-
     run_dir = Path(run_dir)
     if fmt not in FORMATS:
         raise ExportError(f"--format must be one of {FORMATS}, got {fmt!r}")

@@ -31,8 +31,19 @@ from typing import Optional, Sequence
 
 import numpy as np
 import torch
+import wandb
+from PIL import Image
+from torchrl.envs.utils import ExplorationType, set_exploration_type
 
+from snake_rl.cli.runs import load_run
+from snake_rl.controllers import closed_loop
+from snake_rl.data.build import make_arm, make_controller
+from snake_rl.envs.render import ArmRenderer, RenderConfig
 from snake_rl.errors import UserError
+from snake_rl.evaluation.closed_loop import actor_setpoint_fn
+from snake_rl.tasks import eval_seed
+from snake_rl.tasks.dataset_tracking import database, database_trajectories, rows
+from snake_rl.training.logging import group_name, init_wandb
 
 #: Frame rate cap (frames per second) of a model-based animation played in real time.
 MAX_FPS = 30.0
@@ -67,8 +78,6 @@ def _write_mp4(frames: Sequence[np.ndarray], path: Path, fps: float, exe: str) -
 
 
 def _write_gif(frames: Sequence[np.ndarray], path: Path, fps: float) -> None:
-    from PIL import Image
-
     images = [Image.fromarray(f) for f in frames]
     images[0].save(path, format="GIF", save_all=True, append_images=images[1:],
                    duration=max(int(round(1000.0 / fps)), 20), loop=0)
@@ -102,10 +111,6 @@ def write_video(frames: Sequence[np.ndarray], out: Path, fps: float, force: bool
 def model_based_frames(run, seed: int, renderer_config=None) -> tuple[list[np.ndarray], float]:
     """Frames of the greedy actor regulating one arm from the start drawn with ``seed``, and the
     real-time frame rate (1 / dt, at most :data:`MAX_FPS`)."""
-    from torchrl.envs.utils import ExplorationType, set_exploration_type
-
-    from snake_rl.envs.render import ArmRenderer, RenderConfig
-
     cfg = run.cfg
     env = run.task.make_env(cfg.env, 1, seed=int(seed))
     with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
@@ -126,8 +131,6 @@ def model_based_frames(run, seed: int, renderer_config=None) -> tuple[list[np.nd
 
 
 def _trajectory_row(db, cfg_env, trajectory: Optional[str]) -> int:
-    from snake_rl.tasks.dataset_tracking import rows
-
     names = db.trajectory_names
     if trajectory is None:
         train, held = rows(cfg_env, db.n_trajectories)
@@ -142,11 +145,6 @@ def _trajectory_row(db, cfg_env, trajectory: Optional[str]) -> int:
 def data_driven_frames(run, trajectory: Optional[str] = None, duration: Optional[float] = None,
                        renderer_config=None) -> tuple[list[np.ndarray], float]:
     """Frames of closed-loop tracking of one database trajectory with the learned corrector."""
-    from snake_rl.controllers import closed_loop
-    from snake_rl.data.build import make_arm, make_controller
-    from snake_rl.envs.render import ArmRenderer, RenderConfig
-    from snake_rl.evaluation.closed_loop import actor_setpoint_fn
-    from snake_rl.tasks.dataset_tracking import database, database_trajectories
 
     cfg = run.cfg
     db = database(cfg.env)
@@ -181,10 +179,6 @@ def data_driven_frames(run, trajectory: Optional[str] = None, duration: Optional
 # ----------------------------------------------------------------------------- wandb and the CLI
 def log_to_wandb(run_dir: Path, cfg, video: Path) -> Optional[str]:
     """The video in a wandb run (``job_type=render``) of the training run's group; returns its dir."""
-    import wandb
-
-    from snake_rl.training.logging import group_name, init_wandb
-
     info = {}
     summary = run_dir / "summary.json"
     if summary.is_file():
@@ -219,8 +213,6 @@ def parser() -> argparse.ArgumentParser:
 
 
 def render(args: argparse.Namespace) -> Path:
-    from snake_rl.cli.runs import load_run
-    from snake_rl.tasks import eval_seed
 
     if args.fps is not None and not args.fps > 0:
         raise UserError(f"--fps must be > 0, got {args.fps}")

@@ -21,16 +21,19 @@ from __future__ import annotations
 
 import argparse
 import csv
+import json
 import math
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Iterable, Optional, Sequence
 
+import wandb
 import yaml
 
 from snake_rl import atomic
 from snake_rl.errors import UserError, cli
+from snake_rl.training.logging import group_name, init_wandb
 
 #: The paper's Table 2: (column, average error in m, "MSE" in 1e-5 m^2). The table prints the
 #: 12th-episode average as 0.1420 while the text says 0.0142; the text's value is used.
@@ -303,12 +306,6 @@ def log_wandb(path: Path, text: str) -> str:
     """Tables 2 and 3 of the report ``text`` as ``wandb.Table`` s in a wandb run ``job_type=report``
     of the runs' group (their ``summary.json``'s ``logger.group``, else the group the training would
     give ``path``: ``<run_name>-<parent>_<name>``), saved under ``path``; returns the run's dir."""
-    import json
-
-    import wandb
-
-    from snake_rl.training.logging import group_name, init_wandb
-
     path = Path(path)
     runs = find_runs(path)
     infos = []

@@ -16,6 +16,7 @@ perturbation. The table goes to stdout and, with ``--json``, to a file.
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import pprint
 import sys
@@ -25,13 +26,15 @@ from pathlib import Path
 import torch
 
 from snake_rl.controllers.base import ControllerStack
-from snake_rl.controllers.bpnn_pid import BPNNPID
+from snake_rl.controllers.bpnn_pid import BPNNPID, BPNNConfig
 from snake_rl.controllers.computed_torque import ComputedTorque, wrong_model
+from snake_rl.controllers.fwa import fwa_minimize, rastrigin, sphere
 from snake_rl.controllers.pid import PID
 from snake_rl.controllers.simulate import closed_loop, tracking_errors
 from snake_rl.controllers.tuning import TunedBPNN, default_fwa_bpnn_pid, tune_bpnn_pid
 from snake_rl.dynamics import SnakeDynamics, SnakeParams
-from snake_rl.trajectories import make_trajectory
+from snake_rl.kinematics import solve_ik
+from snake_rl.trajectories import Circle, make_trajectory
 
 #: The data-driven part's arm (the paper gives no numbers; project defaults).
 ARM10 = dict(n_links=10, link_length=0.1, link_mass=0.1)
@@ -105,8 +108,6 @@ def _tune(args) -> int:
 
 def _fwa(args) -> int:
     """EFWA / FWA on the 10-D sphere and Rastrigin, shifted and not, against uniform random search."""
-    from snake_rl.controllers.fwa import fwa_minimize, rastrigin, sphere
-
     d = 10
     problems = [("sphere", 0.0, 100.0), ("sphere", 1.7, 100.0), ("rastrigin", 0.0, 5.12), ("rastrigin", 1.3, 5.12)]
     for fname, shift, half in problems:
@@ -127,11 +128,6 @@ def _fwa(args) -> int:
 
 def _stability(args) -> int:
     """Mass-matrix spread of the 10-link arm and discrete (ZOH) stability of the PID designs."""
-    import itertools
-
-    from snake_rl.kinematics import solve_ik
-    from snake_rl.trajectories import Circle
-
     dt = args.control_dt
     dyn = SnakeDynamics(SnakeParams(**ARM10))
     q = solve_ik(dyn, Circle().positions(torch.zeros(1, dtype=torch.float64))).q[0]
@@ -158,8 +154,6 @@ def _stability(args) -> int:
         A[1] = torch.tensor([0.0, 1.0, 0, 0, 0], dtype=torch.float64) + dt * g * cv
         A[2], A[3, 0], A[4, 3] = cv, 1.0, 1.0
         return float(torch.linalg.eigvals(A).abs().max())
-
-    from snake_rl.controllers.bpnn_pid import BPNNConfig
 
     c = BPNNConfig()
     for box in (((c.kp_min, c.kp_max), (c.ki_min, c.ki_max), (c.kd_min, c.kd_max)), ((0.0, 200.0), (0.0, 1000.0), (0.0, 40.0))):

@@ -17,6 +17,7 @@ import dataclasses
 import torch
 
 from snake_rl.controllers.base import DEFAULT_DT, DEFAULT_TAU_MAX, Controller, FloatOrSeq, per_joint
+from snake_rl.dynamics import SnakeDynamics
 
 #: Default gains: critically damped at omega = 10 rad/s (Kp = omega^2, Kd = 2 omega).
 DEFAULT_CT_KP = 100.0
@@ -25,8 +26,6 @@ DEFAULT_CT_KD = 20.0
 
 def wrong_model(params, factor: float = 1.2, dtype=torch.float64, device="cpu", **dyn_kw):
     """A ``SnakeDynamics`` built from ``params`` with every link length and mass multiplied by ``factor``."""
-    from snake_rl.dynamics import SnakeDynamics
-
     if not factor > 0:
         raise ValueError(f"factor must be > 0, got {factor!r}")
     wrong = dataclasses.replace(params, link_length=[a * factor for a in params.lengths],

@@ -39,6 +39,7 @@ from typing import Callable, Optional, Sequence, Union
 
 import torch
 from tensordict import TensorDict
+from tqdm.auto import tqdm
 
 from snake_rl.controllers.plant import Plant
 from snake_rl.kinematics import ReferenceTracker, solve_ik
@@ -101,7 +102,8 @@ def closed_loop(
         trajectories: a Trajectory (a single one is repeated ``batch_size`` times, default 1)
             or a sequence of B of them.
         duration: seconds, a multiple of ``sample_dt``; ``sample_dt`` a multiple of ``control_dt``.
-        q0: (B, 2n) or (2n,) start posture; default the IK solution of each first point.
+        q0: (B, 2n) or (2n,) start posture (what the joint readings say at rest); default the IK solution of
+            each first point.
         sensor_noise: std of the Gaussian noise on ``x_meas`` (metres, >= 0), drawn from ``generator``.
         setpoint_fn: ``f(t, x_meas, x_des) -> x_set`` called at every sample time, or None.
         tau_dist: additive plant torque: (B, 2n) / (2n,) constant or ``f(t, q, qd) -> (B, 2n)``.
@@ -154,8 +156,6 @@ def closed_loop(
     held = torch.zeros(B, 3, **kw)  # offset (or value) of the set-point
     steps = range(n_ctrl + 1)
     if progress:
-        from tqdm.auto import tqdm
-
         steps = tqdm(steps, desc="closed loop", unit="step")
     for k in steps:
         t = float(times[k])

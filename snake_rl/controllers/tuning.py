@@ -28,9 +28,10 @@ from typing import Optional, Union
 import torch
 
 from snake_rl.controllers.base import DEFAULT_DT, DEFAULT_TAU_MAX
-from snake_rl.controllers.bpnn_pid import N_GAINS, N_INPUTS, BPNNConfig, BPNNPID
+from snake_rl.controllers.bpnn_pid import BPNNPID, N_GAINS, N_INPUTS, BPNNConfig
 from snake_rl.controllers.fwa import fwa_minimize
 from snake_rl.controllers.simulate import closed_loop
+from snake_rl.controllers.tuned_default import TUNED
 from snake_rl.trajectories import Circle, Trajectory
 
 #: Search box of the tuned parameters.
@@ -220,8 +221,6 @@ def default_fwa_bpnn_pid(dyn, model=None, dt: float = DEFAULT_DT, tau_max=DEFAUL
     They were tuned on the 10 x 0.1 m x 0.1 kg arm and the paper circle (the module records the
     command); the network is per joint, so they apply to any arm, tuned or not.
     """
-    from snake_rl.controllers.tuned_default import TUNED
-
     tuned = TunedBPNN.from_dict(TUNED, source="snake_rl.controllers.tuned_default")
     model = dyn if model is None else model
     return tuned.controller(dyn.n_dof, model=model, dt=dt, tau_max=tau_max), tuned

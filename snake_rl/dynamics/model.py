@@ -25,17 +25,15 @@ warning, if compilation fails).
 
 from __future__ import annotations
 
-from typing import NamedTuple, Optional
-
 import math
+from typing import NamedTuple, Optional
 
 import torch
 
 from snake_rl.dynamics import numpy_arm
 from snake_rl.dynamics.fast import RigidFastPath
-from snake_rl.dynamics.params import SnakeParams
+from snake_rl.dynamics.params import INTEGRATORS, SnakeParams
 
-INTEGRATORS = ("rk4", "semi_implicit_euler")
 ALGORITHMS = ("auto", "aba", "cholesky", "closed_form")
 
 

@@ -19,7 +19,7 @@ from typing import Callable, NamedTuple, Optional, Sequence
 
 import numpy as np
 
-from snake_rl.dynamics.params import SnakeParams
+from snake_rl.dynamics.params import INTEGRATORS, SnakeParams
 
 N_LINKS = 2  # the closed form is written for two links
 
@@ -301,8 +301,6 @@ class NumpyArm:
     """
 
     def __init__(self, params: SnakeParams, integrator: str = "rk4", substeps: int = 1) -> None:
-        from snake_rl.dynamics.model import INTEGRATORS
-
         if integrator not in INTEGRATORS:
             raise ValueError(f"integrator must be one of {INTEGRATORS}, got {integrator!r}")
         if isinstance(substeps, bool) or not isinstance(substeps, int) or substeps < 1:

@@ -11,6 +11,8 @@ from dataclasses import dataclass, field
 from typing import Sequence, Union
 
 KINEMATICS = ("rigid", "paper")
+#: Integrators of ``SnakeDynamics.step`` (and of the NumPy closed form).
+INTEGRATORS = ("rk4", "semi_implicit_euler")
 
 FloatOrSeq = Union[float, Sequence[float]]
 

@@ -20,8 +20,11 @@ import sys
 from dataclasses import dataclass
 from typing import Optional
 
+import matplotlib.pyplot as plt
 import numpy as np
 import torch
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
 
 #: Plot axes (x, depth, up) as indices of the world's (x, y, z): world y is up.
 PLOT_AXES = (0, 2, 1)
@@ -68,8 +71,6 @@ class ArmRenderer:
     """
 
     def __init__(self, reach: float, config: RenderConfig = RenderConfig(), title: str = "") -> None:
-        from matplotlib.backends.backend_agg import FigureCanvasAgg
-        from matplotlib.figure import Figure
 
         if not reach > 0:
             raise ValueError(f"reach must be > 0 metres, got {reach!r}")
@@ -175,8 +176,6 @@ class HumanViewer:
         if not has_display():
             raise RuntimeError("render_mode='human' needs a display (DISPLAY / WAYLAND_DISPLAY is unset); "
                                "use render_mode='rgb_array' and save the frames instead")
-        import matplotlib.pyplot as plt  # the user's interactive backend
-
         self._plt = plt
         self.fig, self.ax = plt.subplots(num=title)
         self.ax.set_axis_off()

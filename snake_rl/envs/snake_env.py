@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from typing import Optional, Sequence, Union
 
+import numpy as np
 import torch
 from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Binary, Bounded, Composite, Unbounded
@@ -18,6 +19,7 @@ from torchrl.envs import EnvBase
 
 from snake_rl.envs.config import SnakeArmConfig
 from snake_rl.envs.core import SnakeArmCore
+from snake_rl.envs.render import ArmRenderer, RenderConfig, render_frame
 
 INFO_KEYS = ("reward_q", "reward_qd", "reward_tau", "disturbance", "diverged")
 
@@ -182,10 +184,6 @@ class SnakeEnv(EnvBase):
     def render_rows(self, rows: Sequence[int] = (0,), config=None) -> "np.ndarray":
         """Frames ``(len(rows), H, W, 3)`` uint8 of the arms in ``rows``: each at its current
         ``q`` with its target posture, time stamp = step count x dt (:mod:`snake_rl.envs.render`)."""
-        import numpy as np
-
-        from snake_rl.envs.render import ArmRenderer, RenderConfig, render_frame  # matplotlib only when drawing
-
         renderer = ArmRenderer.for_dynamics(self.core.dynamics, config or RenderConfig())
         try:
             return np.stack([render_frame(self.core, int(r), renderer=renderer) for r in rows])

@@ -27,7 +27,9 @@ from typing import Any, Dict, Iterable, Optional
 import numpy as np
 import torch
 import yaml
+from tensordict import TensorDict
 
+from snake_rl.agents.networks import linear_widths
 from snake_rl.errors import UserError
 
 CHECKPOINT_DIR = "checkpoints"
@@ -113,8 +115,6 @@ def config_text(config: dict) -> str:
 def describe_agent(agent) -> dict:
     """The agent's architecture: algorithm, exploration, (in, out) of every Linear of the actor and
     the critic, and the actor's action bounds (what must match for its state dict to load)."""
-    from snake_rl.agents.networks import linear_widths
-
     spec = agent.action_spec
     return {"agent": agent.cfg.name, "exploration": agent.cfg.exploration,
             "actor": [list(w) for w in linear_widths(agent.actor)],
@@ -298,8 +298,6 @@ def buffer_state(rb) -> dict:
 
 def load_buffer_state(rb, state: dict) -> None:
     """Refill an empty replay buffer from :func:`buffer_state` (same contents, cursor, sampler)."""
-    from tensordict import TensorDict
-
     if len(rb):
         raise RuntimeError("load_buffer_state needs an empty replay buffer")
     if state["data"] is not None:
