@@ -123,6 +123,8 @@ def test_build_refuses_overwrite_and_bad_config(small_db):
                           ("duration=long", "duration")):
         with pytest.raises(Exception, match=key):
             compose_cfg(SMALL + ["out=x", override])
+    with pytest.raises(build_mod.BuildConfigError, match=r"plant: no config 'bogus'.*ideal.*realistic"):
+        build_mod.default_config(SMALL + ["out=x", "plant=bogus"])
     # keys appended with + (which Hydra lets through) are refused by the schema in validate_config
     for override, key in (("+trajectories.bogus=1", "bogus"), ("+n_trajectorie=5", "n_trajectorie"),
                           ("+setpoint.sigma=0.1", "sigma"), ("+arm.colour=red", "colour"),
