@@ -51,3 +51,14 @@ def test_wheel_installs_and_trains_from_an_empty_directory(tmp_path):
     where = subprocess.run([str(env / "bin" / "python"), "-c", "import snake_rl, snake_rl.conf; print(snake_rl.__file__)"],
                            cwd=work, env=clean, capture_output=True, text=True, check=True).stdout
     assert str(env) in where  # the installed wheel ran, not the checkout
+
+
+def test_a_users_config_dir_adds_to_the_shipped_configs(tmp_path):
+    """``--config-dir DIR`` puts the user's configs before the package's (pkg://snake_rl.conf)."""
+    (tmp_path / "experiment").mkdir()
+    (tmp_path / "experiment" / "mine.yaml").write_text(
+        "# @package _global_\ndefaults:\n  - model_based\n  - _self_\nrun_name: mine\ntrain:\n  episodes: 7\n")
+    out = subprocess.run([sys.executable, "-m", "snake_rl.train", "--config-dir", str(tmp_path), "+experiment=mine",
+                          "--cfg", "job"], capture_output=True, text=True, cwd=tmp_path, timeout=120)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert "run_name: mine" in out.stdout and "episodes: 7" in out.stdout and "gamma: 0.95" in out.stdout
