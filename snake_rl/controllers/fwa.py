@@ -27,12 +27,8 @@ evaluated in one call. One generation, for n fireworks x_i with fitness y_i
 Known property worth stating: the FWA's Gaussian sparks (x *= g) and modular mapping pull
 candidates towards the origin, which helps on benchmarks whose optimum is at 0 (Rastrigin, sphere)
 and not elsewhere; EFWA removes that bias. The tests use shifted optima for that reason.
-Measured with ``python -m snake_rl.controllers.benchmark fwa --seeds 3`` (D = 10, 20 000
-evaluations, seeds 0-2, defaults; ranges over seeds): on the sphere shifted to 1.7 in [-100, 100]^10
-EFWA reaches 2.7e-5 .. 9.1e-5, the original FWA 0.18 .. 1.7 (but 4e-65 on the unshifted sphere);
-on the Rastrigin shifted to 1.3 in [-5.12, 5.12]^10 EFWA reaches 4.0 .. 9.0 and FWA 3.5 .. 6.1, and
-FWA finds the unshifted Rastrigin's minimum 0 exactly; uniform random search with the same budget:
-4.3e3 .. 5.0e3 (sphere), 46 .. 83 (shifted Rastrigin).
+How the variants compare on shifted and unshifted benchmarks (``python -m snake_rl.controllers.benchmark
+fwa --seeds 3``): ``docs/controllers.md``, "FWA".
 """
 
 from __future__ import annotations

@@ -27,7 +27,7 @@ Scalar = Union[torch.Tensor, float]
 
 #: below this many elements eager CPU sin/cos go through NumPy, which stays on the calling
 #: thread: torch's transcendental kernels open a thread-pool region even for tiny tensors,
-#: and that costs a scheduler time slice (~10 ms, measured here) when the cores are busy.
+#: and that costs a scheduler time slice when the cores are busy (docs/benchmarks.md).
 SERIAL_TRIG_NUMEL = 1 << 16
 
 
