@@ -93,9 +93,10 @@ def test_evaluate_plant_conditions_rows_and_table():
     zero = pd_gravity_policy(cfg, kp=0.0, kd=0.0)  # any TorchRL policy stands in for the actor
     rows = evaluate_plant_conditions(zero, cfg, PLANT_CONDITIONS[:2], n_starts=2)
     assert [(r["condition"], r["controller"]) for r in rows] == [
-        (c, k) for c in ("nominal", "masses +20 %") for k in ("learned", "pd_gravity", "computed_torque")]
+        (c, k) for c in ("nominal", "masses +20 %") for k in ("learned", "pd_gravity", "pid_gravity", "computed_torque")]
     table = plant_conditions_table(rows)
     assert table.count("\n") == 3 and "| masses +20 % |" in table and "episode reward, computed_torque" in table
+    assert "settled, pid_gravity" in table
 
 
 def test_cli_on_a_tiny_model_based_run(tmp_path):
@@ -111,7 +112,7 @@ def test_cli_on_a_tiny_model_based_run(tmp_path):
     text = out.read_text()
     assert "| nominal |" in text and "3 random starts per condition" in text
     rows = json.loads(out.with_suffix(".json").read_text())
-    assert [r["controller"] for r in rows] == ["learned", "pd_gravity", "computed_torque"]
+    assert [r["controller"] for r in rows] == ["learned", "pd_gravity", "pid_gravity", "computed_torque"]
     assert all(r["eval_reward"] < 0 for r in rows)
     # the best evaluation's actor (train.keep_best): the run evaluated only its final actor, so
     # best.pt and last.pt hold the same actor and give the same closed-loop row

@@ -1,6 +1,6 @@
 """Classical set-point regulators of the model-based task, as ``nn.Module`` s on ``(q, qd)``.
 
-Both know only a *nominal* model (``dynamics``: a :class:`~snake_rl.dynamics.SnakeDynamics`) and
+All know only a *nominal* model (``dynamics``: a :class:`~snake_rl.dynamics.SnakeDynamics`) and
 saturate at ``tau_max``. Their default gains are the ones measured best for the geared-joint
 2-link arm of ``conf/env/snake_arm.yaml`` (how: ``docs/evaluation.md``, "Baselines").
 """
@@ -16,6 +16,11 @@ from snake_rl.dynamics import wrap_angle
 PD_KP, PD_KD = 8.0, 1.5
 #: Computed-torque gains (1/s^2, 1/s): critically damped at 5 rad/s, the best of a measured grid.
 CT_KP, CT_KD = 25.0, 10.0
+#: PID + gravity gains (N m / rad, N m s / rad, N m / (rad s)), the best of the grid of
+#: ``scripts/model_based_pid_grid.py`` under the constant 1 N m disturbance (``docs/evaluation.md``).
+PID_KP, PID_KD, PID_KI = 8.0, 1.5, 4.0
+#: Anti-windup: the integral term's bound, as a fraction of ``tau_max``.
+PID_I_LIMIT = 0.5
 
 
 class PDGravity(nn.Module):
@@ -49,4 +54,43 @@ class ComputedTorqueRegulator(PDGravity):
         return self._clip(self.dynamics.inverse_dynamics(q, qd, v))
 
 
-__all__ = ["PDGravity", "ComputedTorqueRegulator", "PD_KP", "PD_KD", "CT_KP", "CT_KD"]
+class PIDGravity(PDGravity):
+    """PD + gravity plus integral action: ``tau = clip(G_nominal(q) - kp e - kd qd - ki z, +-tau_max)``
+    with ``e = wrap(q - q_target)`` and ``z`` the integral of ``e`` (``dt`` per call), which removes the
+    offset a constant disturbance leaves the PD. Stateful: one ``z`` per row, zeroed where ``is_init``
+    (a new episode) is true and whenever the batch shape changes; ``ki z`` is clipped to
+    ``+-i_limit tau_max`` (anti-windup)."""
+
+    def __init__(self, dynamics, q_target, tau_max: torch.Tensor, kp: float = PID_KP, kd: float = PID_KD,
+                 ki: float = PID_KI, dt: float = 0.05, i_limit: float = PID_I_LIMIT) -> None:
+        super().__init__(dynamics, q_target, tau_max, kp, kd)
+        for name, v in (("ki", ki), ("dt", dt), ("i_limit", i_limit)):
+            if not float(v) >= 0 or (name == "dt" and not float(v) > 0):
+                raise ValueError(f"PIDGravity.{name} must be {'> 0' if name == 'dt' else '>= 0'}, got {v!r}")
+        self.ki, self.dt, self.i_limit = float(ki), float(dt), float(i_limit)
+        self.integral: torch.Tensor | None = None
+
+    def reset(self) -> None:
+        """Forget the integral (the next call starts from zero)."""
+        self.integral = None
+
+    def forward(self, q: torch.Tensor, qd: torch.Tensor, is_init: torch.Tensor | None = None) -> torch.Tensor:
+        e = wrap_angle(q - self.q_target)
+        if self.integral is None or self.integral.shape != e.shape:
+            self.integral = torch.zeros_like(e)
+        if is_init is not None:
+            self.integral = torch.where(is_init.reshape(*e.shape[:-1], 1), torch.zeros_like(e), self.integral)
+        bound = self.i_limit * self.tau_max
+        i_term = torch.maximum(torch.minimum(self.ki * self.integral, bound), -bound)
+        tau = self._clip(self.dynamics.gravity(q) - self.kp * e - self.kd * qd - i_term)
+        # the error integrated after use (the torque of step k uses the errors up to k-1), clamped
+        # so that ki z stays within its bound (anti-windup)
+        new = self.integral + e * self.dt
+        if self.ki > 0:
+            new = torch.clamp(new, -bound / self.ki, bound / self.ki)
+        self.integral = new
+        return tau
+
+
+__all__ = ["PDGravity", "ComputedTorqueRegulator", "PIDGravity", "PD_KP", "PD_KD", "CT_KP", "CT_KD",
+           "PID_KP", "PID_KD", "PID_KI", "PID_I_LIMIT"]

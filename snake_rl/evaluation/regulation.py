@@ -95,13 +95,14 @@ def plant_conditions(disturbance: str) -> tuple[PlantCondition, ...]:
 
 def plant_conditions_table(rows: Sequence[dict]) -> str:
     """A Markdown table of ``{"condition", "controller", **metrics}`` rows: one line per condition,
-    the learned controller beside the baselines (episode reward, final |q| and |qd|)."""
+    the learned controller beside the baselines (episode reward, final |q| and |qd|, the fraction of
+    starts settled within ``train.settle_tol``)."""
     by: dict = {}
     for r in rows:
         by.setdefault(r["condition"], {})[r["controller"]] = r
     ctrls = list(dict.fromkeys(r["controller"] for r in rows))
     cols = [("eval_reward", "episode reward", "{:.1f}"), ("final_q", "final abs(q) (rad)", "{:.3f}"),
-            ("final_qd", "final abs(qd) (rad/s)", "{:.3f}")]
+            ("final_qd", "final abs(qd) (rad/s)", "{:.3f}"), ("settled_frac", "settled", "{:.2f}")]
     head = ["condition"] + [f"{label}, {c}" for c in ctrls for _, label, _ in cols]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for cond, v in by.items():

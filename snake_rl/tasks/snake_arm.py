@@ -4,7 +4,7 @@ Its env config is :class:`~snake_rl.envs.SnakeArmConfig` itself: the Hydra schem
 :data:`SnakeArmEnvSchema` is derived from that dataclass's fields and defaults (plus ``kind`` and
 ``dtype``), so an option and its default are written once. Evaluation: greedy rollouts from
 ``train.eval_envs`` random starts (:func:`~snake_rl.evaluation.regulation.regulation_metrics`);
-baselines: PD + gravity and computed torque on the nominal model
+baselines: PD + gravity, PID + gravity and computed torque on the nominal model
 (:mod:`snake_rl.controllers.regulators`); closed loop: plant conditions beyond training.
 """
 
@@ -17,14 +17,25 @@ from typing import Any, Optional, Sequence
 import torch
 from omegaconf import DictConfig, OmegaConf
 from tensordict.nn import TensorDictModule
+from torchrl.envs import InitTracker, TransformedEnv
 
 from snake_rl.checks import choice, need
-from snake_rl.controllers.regulators import CT_KD, CT_KP, PD_KD, PD_KP, ComputedTorqueRegulator, PDGravity
+from snake_rl.controllers.regulators import (
+    CT_KD,
+    CT_KP,
+    PD_KD,
+    PD_KP,
+    PID_KD,
+    PID_KI,
+    PID_KP,
+    ComputedTorqueRegulator,
+    PDGravity,
+    PIDGravity,
+)
 from snake_rl.dtypes import FLOAT_DTYPES, float_dtype
 from snake_rl.envs import SnakeArmConfig, SnakeEnv
 from snake_rl.errors import ConfigError
-from snake_rl.evaluation.regulation import (PlantCondition, plant_conditions, plant_conditions_table,
-                                            regulation_metrics)
+from snake_rl.evaluation.regulation import PlantCondition, plant_conditions, plant_conditions_table, regulation_metrics
 from snake_rl.evaluation.rollouts import greedy_rollout
 from snake_rl.tasks.base import EVAL_SEED_OFFSET, EnvConfig, Task
 
@@ -57,14 +68,16 @@ def env_options(env_cfg) -> dict:
     return d
 
 
-def _baseline_policy(cls, cfg, kp: float, kd: float) -> TensorDictModule:
-    """A regulator on the *nominal* model of ``cfg.env`` as a TorchRL policy (fixed ``q_target``)."""
+def _baseline_policy(cls, cfg, kp: float, kd: float, **extra) -> TensorDictModule:
+    """A regulator on the *nominal* model of ``cfg.env`` as a TorchRL policy (fixed ``q_target``);
+    a stateful one (``extra`` given: PID) also reads ``is_init`` to restart its state per episode."""
     if cfg.env.get("q_target_range") is not None:
         raise ConfigError(f"config field env.q_target_range must be null for the {cls.__name__} baseline "
                           "(it regulates to a fixed env.q_target)")
     env = SnakeArmTask().make_env(PlantCondition("nominal").apply(cfg).env, 1, seed=0)
-    module = cls(env.core.base_dynamics, cfg.env.q_target, env.action_spec_unbatched.high, kp, kd)
-    return TensorDictModule(module, in_keys=["q", "qd"], out_keys=["action"])
+    module = cls(env.core.base_dynamics, cfg.env.q_target, env.action_spec_unbatched.high, kp, kd, **extra)
+    in_keys = ["q", "qd", "is_init"] if extra else ["q", "qd"]
+    return TensorDictModule(module, in_keys=in_keys, out_keys=["action"])
 
 
 def pd_gravity_policy(cfg, kp: float = PD_KP, kd: float = PD_KD) -> TensorDictModule:
@@ -75,6 +88,12 @@ def pd_gravity_policy(cfg, kp: float = PD_KP, kd: float = PD_KD) -> TensorDictMo
 def computed_torque_policy(cfg, kp: float = CT_KP, kd: float = CT_KD) -> TensorDictModule:
     """Computed torque (:class:`ComputedTorqueRegulator`) for the env of ``cfg``."""
     return _baseline_policy(ComputedTorqueRegulator, cfg, kp, kd)
+
+
+def pid_gravity_policy(cfg, kp: float = PID_KP, kd: float = PID_KD, ki: float = PID_KI) -> TensorDictModule:
+    """PID + gravity compensation (:class:`PIDGravity`, integral action) for the env of ``cfg``;
+    needs the ``is_init`` key (the task's :meth:`SnakeArmTask.evaluate` env has it)."""
+    return _baseline_policy(PIDGravity, cfg, kp, kd, ki=ki, dt=float(cfg.env.dt))
 
 
 class SnakeArmTask(Task):
@@ -103,7 +122,8 @@ class SnakeArmTask(Task):
         return float(env_cfg.dt)
 
     def evaluate(self, actor, cfg, device, seed, episode=None, run_dir=None) -> dict[str, float]:
-        env = self.make_env(cfg.env, cfg.train.eval_envs, device, seed)
+        # is_init marks each episode's first step (a stateful baseline, PID, restarts there)
+        env = TransformedEnv(self.make_env(cfg.env, cfg.train.eval_envs, device, seed), InitTracker())
         td = greedy_rollout(env, actor, self.episode_steps(cfg.env))
         env.close()
         return regulation_metrics(td, float(cfg.env.dt), float(cfg.train.settle_tol))
@@ -116,15 +136,16 @@ class SnakeArmTask(Task):
                                   n_starts: Optional[int] = None, baseline: bool = True,
                                   device: torch.device | str = "cpu", start_seed: Optional[int] = None) -> list[dict]:
         """One row per (condition, controller): ``{"condition", "controller", **metrics}``; controllers:
-        ``learned`` (the greedy ``actor``), ``pd_gravity`` and ``computed_torque`` (nominal model;
-        ``baseline=False`` leaves them out). ``conditions`` default to :func:`plant_conditions` of the
+        ``learned`` (the greedy ``actor``), ``pd_gravity``, ``pid_gravity`` and ``computed_torque``
+        (nominal model; ``baseline=False`` leaves them out). ``conditions`` default to :func:`plant_conditions` of the
         run's disturbance. Every controller sees the same ``n_starts`` (default ``train.eval_envs``)
         random starts, drawn with seed ``start_seed`` (default: the run's evaluation seed), so runs of
         different seeds can be compared on the same starts."""
         conditions = plant_conditions(cfg.env.disturbance) if conditions is None else conditions
         controllers = [("learned", actor)]
         if baseline:
-            controllers += [("pd_gravity", pd_gravity_policy(cfg)), ("computed_torque", computed_torque_policy(cfg))]
+            controllers += [("pd_gravity", pd_gravity_policy(cfg)), ("pid_gravity", pid_gravity_policy(cfg)),
+                            ("computed_torque", computed_torque_policy(cfg))]
         rows = []
         for cond in conditions:
             c = cond.apply(cfg)
