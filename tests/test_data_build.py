@@ -25,7 +25,7 @@ from snake_rl.controllers.plant import Plant
 from snake_rl.data import build as build_mod
 from snake_rl.data import load_database, make_replay_buffer
 from snake_rl.data import storage as storage_mod
-from snake_rl.data.report import write_report
+from snake_rl.data.database_report import write_report
 from snake_rl.data.trajectory_set import make_trajectory_set
 from snake_rl.data import build_config
 from snake_rl.dynamics import SnakeDynamics, SnakeParams

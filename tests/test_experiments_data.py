@@ -9,7 +9,7 @@ import pytest
 import torch
 import yaml
 
-from snake_rl import report
+from snake_rl.cli import paper_tables as report
 from snake_rl.config import compose
 from snake_rl.data import load_database
 from tests.dataset_db import write_synthetic_database

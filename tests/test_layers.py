@@ -19,6 +19,7 @@ LAYERS = [
     ("snake_rl.training", 6), ("snake_rl.config", 6),
     ("snake_rl.train", 7), ("snake_rl.cli", 7), ("snake_rl.report", 7), ("snake_rl.render", 7),
     ("snake_rl.export", 7), ("snake_rl.evaluation.__main__", 7), ("snake_rl.data.report", 7),
+    ("snake_rl.data.database_report", 7),
     ("snake_rl.data.build", 3),
 ]
 # imports forbidden although the layer order allows them (same layer)

@@ -8,7 +8,7 @@ import pytest
 from snake_rl.errors import UserError
 import yaml
 
-from snake_rl import report
+from snake_rl.cli import paper_tables as report
 
 
 def make_run(root, name, seed, samples, extra, rows):

@@ -151,7 +151,7 @@ def test_sweep_runs_share_a_group_with_step_metric_images_and_artifact(tmp_path,
 
 
 def test_report_wandb_logs_tables_in_the_sweep_group(tmp_path, wandb_offline):
-    from snake_rl import report
+    from snake_rl.cli import paper_tables as report
     from tests.dataset_db import write_synthetic_database
 
     db = write_synthetic_database(tmp_path / "db", n_traj=3, n_samples=21, samples_per_episode=10)
