@@ -35,6 +35,7 @@ import gymnasium as gym
 import numpy as np
 import torch
 
+from snake_rl.dtypes import float_dtype
 from snake_rl.dynamics import SnakeDynamics
 from snake_rl.dynamics.numpy_arm import N_LINKS as NUMPY_N_LINKS
 from snake_rl.envs.config import SnakeArmConfig
@@ -88,11 +89,8 @@ class SnakeArmEnv(gym.Env):
             self.task = NumpyArmTask(self.config)
             self.core = None
         else:
-            dtypes = {"float32": torch.float32, "float64": torch.float64}
-            dtype = "float32" if dtype is None else dtype
-            if dtype not in dtypes:
-                raise ValueError(f"dtype must be one of {tuple(dtypes)}, got {dtype!r}")
-            self.core = SnakeArmCore(self.config, 1, device="cpu", dtype=dtypes[dtype], seed=0)
+            torch_dtype = float_dtype("float32" if dtype is None else dtype)
+            self.core = SnakeArmCore(self.config, 1, device="cpu", dtype=torch_dtype, seed=0)
             self.task = None
         self._core_seeded = False
         obs_dim = sum(self.config.obs_sizes().values())

@@ -47,10 +47,10 @@ from snake_rl.data import build_config, schema
 from snake_rl.data.build_config import CONTROLLERS, BuildConfigError
 from snake_rl.data.storage import write_database
 from snake_rl.data.trajectory_set import TrajectorySetConfig, make_trajectory_set
+from snake_rl.dtypes import float_dtype
 from snake_rl.dynamics import SnakeDynamics, SnakeParams
 from snake_rl.errors import UserError, debug_requested, report_and_exit
 
-DTYPES = {"float32": torch.float32, "float64": torch.float64}
 #: Keys of :func:`closed_loop`'s result stored in the database's ``samples``.
 RECORDED = tuple(schema.SAMPLE_VECTORS) + schema.SAMPLE_SCALARS
 
@@ -284,7 +284,7 @@ def _simulate(c: dict) -> tuple[TensorDict, list[str], list[dict], dict]:
                      generator=gen, progress=bool(c.get("progress", True)), setpoint_hold=sp.get("hold", "offset"),
                      reach_margin=tcfg.reach_margin, plant=plant)
     t_end = time.perf_counter()
-    dtype = DTYPES[c["dtype"]]
+    dtype = float_dtype(c["dtype"])
     missing = [k for k in RECORDED if k not in td.keys()]
     if missing:
         raise KeyError(f"closed_loop result lacks keys {missing}; it has {sorted(td.keys())}")

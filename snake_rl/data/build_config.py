@@ -21,11 +21,12 @@ from omegaconf.errors import OmegaConfBaseException
 from snake_rl.controllers.plant import PlantConfig
 from snake_rl.data import schema
 from snake_rl.data.trajectory_set import TrajectorySetConfig
+from snake_rl.dtypes import FLOAT_DTYPES
 from snake_rl.dynamics import INTEGRATORS, KINEMATICS, SnakeParams
 from snake_rl.errors import ConfigError
 
 CONTROLLERS = ("fwa_bpnn_pid", "pid", "computed_torque")
-DTYPES = ("float32", "float64")
+DTYPES = tuple(FLOAT_DTYPES)
 FAILURE_POLICIES = ("drop", "error")
 SETPOINT_HOLDS = ("offset", "value")
 

@@ -40,6 +40,7 @@ import torch
 from tensordict import TensorDict, TensorDictBase
 
 from snake_rl.data import schema
+from snake_rl.dtypes import FLOAT_DTYPES as _FLOAT_DTYPES
 from snake_rl.errors import UserError
 
 FORMAT = "snake_rl.trajectory_database"
@@ -51,7 +52,7 @@ VERSION_PACKAGES = ("snake_rl", "torch", "tensordict", "torchrl", "numpy", "hydr
 #: Bytes read at a time when hashing an array file.
 HASH_CHUNK = 1 << 20
 _DTYPES = {str(d).removeprefix("torch."): d for d in (torch.float32, torch.float64, torch.int64, torch.bool)}
-FLOAT_DTYPES = ("float32", "float64")
+FLOAT_DTYPES = tuple(_FLOAT_DTYPES)
 
 
 class DatabaseError(UserError):

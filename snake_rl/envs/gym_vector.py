@@ -25,6 +25,7 @@ from gymnasium import spaces
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
+from snake_rl.dtypes import float_dtype
 from snake_rl.envs.config import SnakeArmConfig
 from snake_rl.envs.core import SnakeArmCore
 
@@ -61,14 +62,12 @@ class SnakeArmVectorEnv(VectorEnv):
         except ValueError:
             raise ValueError(f"autoreset_mode must be one of {[m.value for m in AutoresetMode]}, "
                              f"got {autoreset_mode!r}") from None
-        dtypes = {"float32": torch.float32, "float64": torch.float64}
-        if dtype not in dtypes:
-            raise ValueError(f"dtype must be one of {tuple(dtypes)}, got {dtype!r}")
+        torch_dtype = float_dtype(dtype)
         self.metadata = {**self.metadata, "autoreset_mode": self.autoreset_mode}
         self.config = SnakeArmConfig(max_steps=max_episode_steps, **options)
         self.num_envs = num_envs
         self.render_mode = None
-        self.core = SnakeArmCore(self.config, num_envs, device=device, dtype=dtypes[dtype], seed=0)
+        self.core = SnakeArmCore(self.config, num_envs, device=device, dtype=torch_dtype, seed=0)
         self._core_seeded = False
         obs_dim = sum(self.config.obs_sizes().values())
         tau = np.asarray(self.config.tau_max, dtype=np.float32)
