@@ -49,6 +49,7 @@ from snake_rl.data.storage import write_database
 from snake_rl.data.trajectory_set import TrajectorySetConfig, make_trajectory_set
 from snake_rl.dtypes import float_dtype
 from snake_rl.dynamics import SnakeDynamics, SnakeParams
+from snake_rl.dynamics.model import step_isolating_failures
 from snake_rl.errors import UserError, debug_requested, report_and_exit
 
 #: Keys of :func:`closed_loop`'s result stored in the database's ``samples``.
@@ -150,16 +151,7 @@ class GuardedDynamics:
         return getattr(self._dyn, name)
 
     def _step_rows(self, q, qd, tau, dt):
-        try:
-            return self._dyn.step(q, qd, tau, dt)
-        except RuntimeError:  # e.g. a Cholesky failure of one row (paper kinematics): step the rows one by one
-            q_new, qd_new = torch.full_like(q, math.nan), torch.full_like(qd, math.nan)
-            for i in range(q.shape[0]):
-                try:
-                    q_new[i : i + 1], qd_new[i : i + 1] = self._dyn.step(q[i : i + 1], qd[i : i + 1], tau[i : i + 1], dt)
-                except RuntimeError:
-                    pass  # stays NaN: flagged by step()
-            return q_new, qd_new
+        return step_isolating_failures(lambda a, b, c: self._dyn.step(a, b, c, dt), q, qd, tau, errors=(RuntimeError,))
 
     def step(self, q, qd, tau, dt):
         tau = torch.nan_to_num(tau, nan=0.0, posinf=0.0, neginf=0.0)

@@ -26,7 +26,7 @@ warning, if compilation fails).
 from __future__ import annotations
 
 import math
-from typing import NamedTuple, Optional
+from typing import Callable, NamedTuple, Optional
 
 import torch
 
@@ -341,3 +341,25 @@ class SnakeDynamics:
         q = q + (h / 6.0) * (k1v + 2 * k2v + 2 * k3v + k4v)
         qd = qd + (h / 6.0) * (k1a + 2 * k2a + 2 * k3a + k4a)
         return q, qd
+
+
+def step_isolating_failures(step: Callable, q: torch.Tensor, qd: torch.Tensor, tau: torch.Tensor,
+                            row_step: Optional[Callable] = None,
+                            errors: tuple = (torch.linalg.LinAlgError,)) -> tuple[torch.Tensor, torch.Tensor]:
+    """``step(q, qd, tau)`` of a batch; when it raises one of ``errors`` (e.g. a Cholesky failure of
+    one row whose stage went non-finite), every row is stepped alone with ``row_step(i, q_i, qd_i,
+    tau_i)`` (default: ``step`` on the one-row slices) and the rows that fail again come back NaN,
+    so the caller flags them while the other rows run on."""
+    try:
+        return step(q, qd, tau)
+    except errors:
+        pass
+    row_step = row_step or (lambda i, qi, qdi, ti: step(qi, qdi, ti))
+    q_out, qd_out = torch.full_like(q, float("nan")), torch.full_like(qd, float("nan"))
+    for i in range(q.shape[0]):
+        try:
+            qi, qdi = row_step(i, q[i : i + 1], qd[i : i + 1], tau[i : i + 1])
+        except errors:
+            continue
+        q_out[i], qd_out[i] = qi[0], qdi[0]
+    return q_out, qd_out

@@ -13,6 +13,7 @@ from typing import Optional
 import torch
 
 from snake_rl.dynamics import SnakeDynamics, wrap_angle
+from snake_rl.dynamics.model import step_isolating_failures
 from snake_rl.envs.config import SnakeArmConfig
 
 
@@ -186,22 +187,14 @@ class SnakeArmCore:
 
     def _integrate(self, q, qd, tau):
         dt = self.config.dt
-        try:
-            return self.dynamics.step(q, qd, tau, dt)
-        except torch.linalg.LinAlgError:
-            pass  # a row blew up inside the step (non-PD mass matrix from a non-finite stage)
-        # Rare path: isolate the failing rows; they come back non-finite and are flagged diverged.
-        q_out, qd_out = torch.full_like(q, float("nan")), torch.full_like(qd, float("nan"))
-        for i in range(self.batch):
+
+        def row_step(i, qi, qdi, ti):  # a row alone, with its own model when models are randomised
             dyn = self.dynamics
             if self.config.randomizes_model:
                 dyn = self.base_dynamics.scaled(self.length_scale[i : i + 1], self.mass_scale[i : i + 1])
-            try:
-                qi, qdi = dyn.step(q[i : i + 1], qd[i : i + 1], tau[i : i + 1], dt)
-            except torch.linalg.LinAlgError:
-                continue
-            q_out[i], qd_out[i] = qi[0], qdi[0]
-        return q_out, qd_out
+            return dyn.step(qi, qdi, ti, dt)
+
+        return step_isolating_failures(lambda a, b, c: self.dynamics.step(a, b, c, dt), q, qd, tau, row_step)
 
     def clip_action(self, action: torch.Tensor) -> torch.Tensor:
         """The applied torque: NaN -> 0, then clipped to [-tau_max, tau_max]."""
