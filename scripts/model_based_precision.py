@@ -1,0 +1,98 @@
+"""Why a model-based DDPG actor ends off the target: its closed-loop end state and what its critic says there.
+
+    python scripts/model_based_precision.py RUN_DIR [--starts 256] [--start-seed 7] [--steps 400]
+
+Runs the run's greedy actor (``last`` checkpoint) for ``--steps`` steps (twice the episode, so the
+end state is the closed loop's rest point, not a transient) from the comparison starts, and prints:
+
+* the end state: mean |q|, mean |qd|, the fraction within ``train.settle_tol``;
+* chatter: mean |a_t - a_{t-1}| over the last 40 steps and the fraction of those steps where
+  every coordinate's action change flips sign (a period-2 oscillation);
+* holding torque: |mu(s*) - G(q*)| at the end state s* (the nominal model's gravity torque, the
+  torque that holds the arm still there), and |mu(0) - G(0)| at the target;
+* the critic there (reward units): Q(s*, mu(s*)) - Q(0, mu(0)) against the true cost of holding
+  the offset, -w_q |q*|^2 / (1 - gamma) (the target's value is 0); and |dQ/da| at s* (near 0: the
+  actor sits at the critic's maximum, so the critic, not the actor step, keeps the offset).
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import torch
+from omegaconf import OmegaConf
+from tensordict import TensorDict
+
+from snake_rl.agents import Agent
+from snake_rl.agents.agent import VALUE_KEY
+from snake_rl.cli.runs import checkpoint_file
+from snake_rl.evaluation.rollouts import greedy_rollout
+from snake_rl.tasks import get_task
+from snake_rl.training import checkpoint as ckpt
+
+CHATTER_STEPS = 40  # the window at the end of the rollout where chatter is measured
+
+
+def load_agent(run_dir: Path) -> tuple[Agent, object]:
+    path = checkpoint_file(run_dir, "last")
+    payload = ckpt.load(str(path), kind="last")
+    cfg = OmegaConf.create(ckpt.config_of(payload))
+    env = get_task(cfg.env.kind).make_env(cfg.env, 1, seed=0)
+    agent = Agent(cfg, int(env.observation_spec["observation"].shape[-1]), env.action_spec_unbatched)
+    ckpt.load_agent(agent, payload, str(path))
+    return agent, cfg
+
+
+def critic_q(agent: Agent, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+    """Q(s, a) of the (first) critic in reward units."""
+    td = TensorDict({"observation": obs, "action": action}, batch_size=obs.shape[:1])
+    return agent.critic(td).get(VALUE_KEY).squeeze(-1) / float(agent.cfg.reward_scale)
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("run_dir", type=Path)
+    p.add_argument("--starts", type=int, default=256)
+    p.add_argument("--start-seed", type=int, default=7)
+    p.add_argument("--steps", type=int, default=400)
+    a = p.parse_args()
+    torch.set_num_threads(1)
+    agent, cfg = load_agent(a.run_dir)
+    if not agent.is_ddpg:
+        raise SystemExit("model_based_precision: the critic probe reads a DDPG critic")
+    task = get_task(cfg.env.kind)
+    cfg.env.max_steps = a.steps
+    env = task.make_env(cfg.env, a.starts, seed=a.start_seed)
+    td = greedy_rollout(env, agent.actor, a.steps)
+    q_end, qd_end = td["next", "q"][:, -1], td["next", "qd"][:, -1]
+    act = td["action"][:, -CHATTER_STEPS:]
+    da = act.diff(dim=1)
+    flips = (da[:, 1:] * da[:, :-1] < 0).all(-1).to(torch.float64).mean()
+    dyn = env.core.base_dynamics
+    obs_end = td["next", "observation"][:, -1]
+    zero = torch.zeros_like(obs_end)
+    with torch.no_grad():
+        mu_end = agent.actor(TensorDict({"observation": obs_end}, batch_size=[a.starts]))["action"]
+        mu_0 = agent.actor(TensorDict({"observation": zero}, batch_size=[a.starts]))["action"]
+        hold_end = (mu_end - dyn.gravity(q_end)).norm(dim=-1)
+        hold_0 = (mu_0 - dyn.gravity(torch.zeros_like(q_end))).norm(dim=-1)
+        dq_critic = critic_q(agent, obs_end, mu_end) - critic_q(agent, zero, mu_0)
+    gamma, w_q = float(cfg.agent.gamma), float(cfg.env.w_q)
+    dq_true = -w_q * q_end.norm(dim=-1) ** 2 / (1 - gamma)
+    a_req = mu_end.clone().requires_grad_(True)
+    critic_q(agent, obs_end, a_req).sum().backward()
+    grad = a_req.grad.norm(dim=-1)
+    tol = float(cfg.train.settle_tol)
+    print(f"run {a.run_dir}: {a.starts} starts (seed {a.start_seed}), {a.steps} greedy steps")
+    print(f"end state: mean |q| {q_end.norm(dim=-1).mean():.4f} rad, mean |qd| {qd_end.norm(dim=-1).mean():.4f} rad/s, "
+          f"within {tol} rad: {(q_end.norm(dim=-1) <= tol).double().mean():.2f}")
+    print(f"chatter (last {CHATTER_STEPS} steps): mean |a_t - a_t-1| {da.norm(dim=-1).mean():.4f} N m, "
+          f"period-2 steps {float(flips):.2f}")
+    print(f"holding torque error: |mu(s*) - G(q*)| {hold_end.mean():.4f} N m, |mu(0) - G(0)| {hold_0.mean():.4f} N m")
+    print(f"critic: Q(s*, mu) - Q(0, mu) = {dq_critic.mean():.2f} (true cost of holding the offset "
+          f"{dq_true.mean():.2f}), |dQ/da| at s* {grad.mean():.3f} (reward units per N m)")
+
+
+if __name__ == "__main__":
+    main()

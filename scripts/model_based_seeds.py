@@ -1,0 +1,80 @@
+"""Aggregate model-based runs over seeds: the issue-10 targets, mean +- std.
+
+    python scripts/model_based_seeds.py RUN_DIR [RUN_DIR ...] [--last 300]
+
+Reads each run's ``closed_loop.json`` (written by ``python -m snake_rl.evaluation RUN_DIR
+--conditions nominal --starts 256 --start-seed 7``), ``eval.csv`` and ``metrics.csv``, and prints
+one row per run and a mean +- std row (population std over the runs):
+
+* on the 256 comparison starts: the greedy episode reward, mean final |q|, the settled fraction
+  (within ``train.settle_tol``), and the same for PD + gravity and PID + gravity;
+* the swing of the greedy reward over the evaluations of the last ``--last`` episodes,
+  (max - min) / |mean| (the target: at most 10 %);
+* time to PD level: the training wall time (``metrics.csv``) at the first evaluation whose greedy
+  reward reaches the PD + gravity baseline's on the same evaluation starts (``eval.csv``'s starts,
+  the run's evaluation seed), or "never".
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+from pathlib import Path
+
+import numpy as np
+import torch
+from omegaconf import OmegaConf
+
+from snake_rl.tasks import eval_seed, get_task
+from snake_rl.tasks.snake_arm import pd_gravity_policy
+
+
+def read_csv(path: Path) -> list[dict]:
+    with open(path) as f:
+        return [{k: float(v) for k, v in r.items() if v != ""} for r in csv.DictReader(f)]
+
+
+def run_row(run: Path, last: int) -> dict:
+    rows = {r["controller"]: r for r in json.loads((run / "closed_loop.json").read_text())}
+    evals, metrics = read_csv(run / "eval.csv"), read_csv(run / "metrics.csv")
+    cfg = OmegaConf.load(run / ".hydra" / "config.yaml")
+    end = max(e["episode"] for e in evals)
+    tail = [e["eval_reward"] for e in evals if e["episode"] >= end - last]
+    swing = (max(tail) - min(tail)) / abs(float(np.mean(tail)))
+    task = get_task(cfg.env.kind)
+    pd = task.evaluate(pd_gravity_policy(cfg), cfg, torch.device("cpu"), eval_seed(cfg))["eval_reward"]
+    hit = next((e["episode"] for e in evals if e["eval_reward"] >= pd), None)
+    wall = {int(m["episode"]): m["wall_time"] for m in metrics}
+    t_pd = wall.get(int(hit)) if hit is not None else None
+    return {"run": run.name, "reward": rows["learned"]["eval_reward"], "final_q": rows["learned"]["final_q"],
+            "settled": rows["learned"]["settled_frac"], "pd": rows["pd_gravity"]["eval_reward"],
+            "pid": rows["pid_gravity"]["eval_reward"], "swing": swing, "pd_episode": hit, "t_pd": t_pd,
+            "wall": metrics[-1]["wall_time"]}
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("runs", nargs="+", type=Path)
+    p.add_argument("--last", type=int, default=300)
+    a = p.parse_args()
+    torch.set_num_threads(1)
+    rows = [run_row(r, a.last) for r in a.runs]
+    print("| run | greedy reward | final abs(q) (rad) | settled | PD + gravity | PID + gravity "
+          f"| swing, last {a.last} ep. | PD level at episode (wall s) | run wall s |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    for r in rows:
+        t = "never" if r["pd_episode"] is None else f"{int(r['pd_episode'])} ({r['t_pd']:.0f})"
+        print(f"| {r['run']} | {r['reward']:.1f} | {r['final_q']:.3f} | {r['settled']:.2f} | {r['pd']:.1f} "
+              f"| {r['pid']:.1f} | {100 * r['swing']:.0f} % | {t} | {r['wall']:.0f} |")
+    if len(rows) > 1:
+        ms = {k: (np.mean([r[k] for r in rows]), np.std([r[k] for r in rows]))
+              for k in ("reward", "final_q", "settled", "pd", "pid", "swing", "wall")}
+        f = lambda k, fmt: f"{ms[k][0]:{fmt}} ± {ms[k][1]:{fmt}}"  # noqa: E731
+        print(f"| mean ± std | {f('reward', '.1f')} | {f('final_q', '.3f')} | {f('settled', '.2f')} | "
+              f"{f('pd', '.1f')} | {f('pid', '.1f')} | {100 * ms['swing'][0]:.0f} ± {100 * ms['swing'][1]:.0f} % "
+              f"| | {f('wall', '.0f')} |")
+
+
+if __name__ == "__main__":
+    main()
