@@ -25,7 +25,8 @@ SB3: ``TD3.train``, policy delay 2, target noise 0.2 clipped at 0.5). The fast p
 its hand-written backward (the default) and with autograd on the same tensors
 (``Agent(fast_backward="autograd")``); ``--ref GITREF`` also times ``snake_rl/agents`` as it was at
 that git revision (extracted with ``git archive`` into a temporary package), so a change of the
-update path is measured before/after in one process. Prints one line per measurement and the
+update path is measured before/after in one process, and checks that both end a few updates
+with the same bits (``same_bits_as``). Prints one line per measurement and the
 ratio of the two columns (best of ``--rounds`` interleaved rounds), then the paired comparisons
 (manual / autograd backward; this tree / ``--ref``) as the median, min and max over
 ``--pair-rounds`` rounds of one ratio each, timed a, b, b, a. Timings are wall-clock on a shared
@@ -63,6 +64,59 @@ def ref_agent_class(ref: str):
         f.write_text(f.read_text().replace("snake_rl.agents", pkg))
     sys.path.insert(0, str(root))
     return importlib.import_module(pkg).Agent
+
+
+SAME_BITS_CONFIGS = ([], ["agent.reward_scale=0.1", "agent.grad_clip=0.5", "network.actor_extra_hidden=[16]"],
+                     ["agent.loss_function=smooth_l1", "agent.policy_delay=2"], ["agent=td3"],
+                     ["agent=td3", "agent.grad_clip=0.3", "agent.loss_function=l1", "agent.reward_scale=0.5"],
+                     ["agent=td3bc"])
+
+
+def same_bits_as(ref_cls) -> list[str]:
+    """The configurations (``SAME_BITS_CONFIGS`` x fast / TorchRL path x fused / foreach / loop Adam)
+    in which today's ``Agent`` and ``ref_cls``, from the same seed, end 3 ``update`` and 2
+    ``update_from`` calls (9 updates, chunks of 3 and of 1) on one replay buffer with different
+    parameters, targets, optimiser state or losses (``torch.equal``); empty: all identical."""
+    from tensordict import TensorDict
+    from torchrl.data import Bounded, LazyTensorStorage, TensorDictReplayBuffer
+
+    from snake_rl.agents import Agent
+    from snake_rl.config import compose
+
+    spec = Bounded(torch.tensor([-1.0, 0.0, -3.0, -5.0]), torch.tensor([1.0, 2.0, 3.0, 5.0]), shape=(4,))
+    g = torch.Generator().manual_seed(3)
+    n = 500
+    data = TensorDict({"observation": torch.randn(n, 8, generator=g), "action": torch.rand(n, 4, generator=g) * 4 - 2,
+                       "next": {"observation": torch.randn(n, 8, generator=g),
+                                "reward": -torch.rand(n, 1, generator=g) * 5,
+                                "done": torch.rand(n, 1, generator=g) < 0.1}}, [n])
+    data["next", "terminated"] = data["next", "done"].clone()
+
+    def final_state(cls, cfg, fast, adam):
+        torch.manual_seed(4)
+        agent = cls(cfg, 8, spec, dt=0.05, fast_update=fast, adam_impl=adam)
+        rb = TensorDictReplayBuffer(storage=LazyTensorStorage(n), batch_size=32)
+        rb.extend(data)
+        torch.manual_seed(9)
+        for _ in range(3):
+            agent.update(rb.sample())
+        agent.update_from(rb, 7, chunk=3)
+        agent.update_from(rb, 2, chunk=1)
+        sd = agent.state_dict()
+        tensors = list(sd["loss"].values())
+        for opt in ("actor_opt", "critic_opt"):
+            tensors += [st[k] for st in sd[opt]["state"].values() for k in sorted(st)]
+        return tensors, sd["last_losses"], sd["n_updates"]
+
+    differ = []
+    for over in SAME_BITS_CONFIGS:
+        cfg = compose([*over, "agent.batch_size=32"])
+        for fast in (True, False):
+            for adam in ("fused", "foreach", "loop"):
+                (a, la, na), (b, lb, nb) = (final_state(cls, cfg, fast, adam) for cls in (Agent, ref_cls))
+                if not (len(a) == len(b) and all(torch.equal(x, y) for x, y in zip(a, b)) and la == lb and na == nb):
+                    differ.append(f"{over} fast_update={fast} adam_impl={adam}")
+    return differ
 
 
 def ours_updater(cfg, fast_update: bool, adam_impl: str, warmup: int = 50, chunked: bool = True, agent_name: str = "ddpg",
@@ -223,6 +277,7 @@ def main(argv=None) -> None:
     p.add_argument("--skip-loop", action="store_true", help="skip the (slow) online-loop comparison")
     p.add_argument("--ref", default=None, help="also time snake_rl/agents at this git revision (before/after)")
     p.add_argument("--pair-rounds", type=int, default=9, help="rounds of the paired (a, b, b, a) comparisons")
+    p.add_argument("--same-bits-only", action="store_true", help="with --ref: only the same-bits check, no timings")
     args = p.parse_args(argv)
     torch.set_num_threads(args.threads)
     os.environ.setdefault("WANDB_MODE", "disabled")
@@ -234,6 +289,14 @@ def main(argv=None) -> None:
     print(f"# torch threads {torch.get_num_threads()} (both sides), batch size {bs}, networks actor "
           f"{list(cfg.network.actor_layers)}, critic {list(cfg.network.critic_obs_layers)}/{cfg.network.critic_action_layer}, "
           f"load average {os.getloadavg()[0]:.1f} at start, best of {args.rounds} interleaved rounds of {args.updates}")
+    if args.ref:
+        ref_cls = ref_agent_class(args.ref)
+        differ = same_bits_as(ref_cls)
+        print(f"# same bits as {args.ref}: {3 * 2 * len(SAME_BITS_CONFIGS) - len(differ)} of "
+              f"{3 * 2 * len(SAME_BITS_CONFIGS)} configurations (parameters, targets, Adam state, losses)"
+              + "".join(f"\n#   differs: {d}" for d in differ), flush=True)
+        if args.same_bits_only:
+            return
     print(f"{'measurement':<62}  {'snake_rl':>10}  {'SB3':>10}  {'ratio':>6}")
 
     def row(name, a, b):
@@ -252,7 +315,6 @@ def main(argv=None) -> None:
         "sb3_td3": sb3_updater(bs, algo="td3"),
     }
     if args.ref:
-        ref_cls = ref_agent_class(args.ref)
         for name, fast, agent_name in (("fast", True, "ddpg"), ("torchrl", False, "ddpg"), ("td3_fast", True, "td3"),
                                        ("td3_torchrl", False, "td3")):
             runners[f"ref_{name}"] = ours_updater(cfg, fast, "fused", agent_name=agent_name, agent_cls=ref_cls)

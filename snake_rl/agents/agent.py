@@ -19,10 +19,9 @@ TorchRL loss calls.
 
 from __future__ import annotations
 
-from typing import Optional
-
 import warnings
 from types import SimpleNamespace
+from typing import Optional
 
 import torch
 from omegaconf import DictConfig, OmegaConf
