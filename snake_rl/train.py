@@ -12,11 +12,14 @@ See ``docs/training.md`` for the config groups, outputs and resume rules.
 
 from __future__ import annotations
 
+import sys
+
 import hydra
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig
 
-from snake_rl.config import register_configs, validate
+from snake_rl.composition import check_composes
+from snake_rl.config import CONF_MODULE, register_configs, validate
 from snake_rl.errors import UserError, debug_requested, report_and_exit
 from snake_rl.training import train
 
@@ -34,8 +37,10 @@ def _run(cfg: DictConfig) -> float:
 
 
 def main() -> None:
-    """``python -m snake_rl.train`` / ``snake-rl-train``: register the config schema, then run Hydra."""
+    """``python -m snake_rl.train`` / ``snake-rl-train``: register the config schema, refuse a config
+    that does not compose (one line, exit 2), then run Hydra."""
     register_configs()
+    check_composes("snake_rl.train", CONF_MODULE, "config", sys.argv[1:])
     _run()
 
 

@@ -239,11 +239,24 @@ BUILD_CASES = {
 }
 
 
-def test_build_and_train_report_hydra_composition_errors_without_traceback(tmp_path):
-    out = run_build([f"out={tmp_path / 'db'}", *BUILD_SMALL, "plant=unobtainium", f"hydra.run.dir={tmp_path / 'h'}"],
-                    tmp_path)
-    check_refused(out.returncode, out.stderr, ["plant/unobtainium", "realistic"], {}, [], hydra=True)
-    out = run_train([*TINY, "env.nonsense=1", f"hydra.run.dir={tmp_path / 'r'}"], tmp_path)
+COMPOSITION_CASES = {
+    "unknown group option": (run_build, ["plant=unobtainium"], ["plant/unobtainium"]),
+    "unknown key": (run_train, ["env.nonsense=1"], ["env.nonsense"]),
+    "wrong type": (run_train, ["train.episodes=many"], ["train.episodes", "many"]),
+    "unknown experiment": (run_train, ["+experiment=nope"], ["experiment/nope"]),
+}
+
+
+@pytest.mark.parametrize("case", sorted(COMPOSITION_CASES))
+def test_composition_errors_are_one_line_and_exit_2(case, tmp_path):
+    runner, overrides, names = COMPOSITION_CASES[case]
+    base = [f"out={tmp_path / 'db'}", *BUILD_SMALL] if runner is run_build else TINY
+    out = runner([*base, *overrides, f"hydra.run.dir={tmp_path / 'h'}"], tmp_path)
+    check_refused(out.returncode, out.stderr, names, {}, [])
+
+
+def test_sweeps_and_hydra_flags_are_left_to_hydra(tmp_path):
+    out = run_train(["-m", *TINY, "env.nonsense=1", "seed=0,1", f"hydra.sweep.dir={tmp_path / 's'}"], tmp_path)
     check_refused(out.returncode, out.stderr, ["env.nonsense"], {}, [], hydra=True)
 
 

@@ -10,7 +10,7 @@ PKG = Path(__file__).resolve().parents[1] / "snake_rl"
 
 # (prefix, layer); the longest matching prefix decides
 LAYERS = [
-    ("snake_rl", 0), ("snake_rl.errors", 0), ("snake_rl.checks", 0), ("snake_rl.dtypes", 0), ("snake_rl.atomic", 0), ("snake_rl.deploy", 0),
+    ("snake_rl", 0), ("snake_rl.errors", 0), ("snake_rl.checks", 0), ("snake_rl.dtypes", 0), ("snake_rl.atomic", 0), ("snake_rl.composition", 0), ("snake_rl.deploy", 0),
     ("snake_rl.dynamics", 1), ("snake_rl.kinematics", 1), ("snake_rl.trajectories", 1),
     ("snake_rl.controllers", 2), ("snake_rl.envs", 2), ("snake_rl.gym_env", 2),
     ("snake_rl.data", 3), ("snake_rl.agents", 3),

@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import importlib.resources
 import math
+import sys
 import time
 import warnings
 from pathlib import Path
@@ -43,6 +44,7 @@ import snake_rl.controllers as ctl
 from snake_rl.controllers import closed_loop
 from snake_rl.controllers.plant import Plant
 from snake_rl.controllers.tuning import fwa_bpnn_pid
+from snake_rl.composition import check_composes
 from snake_rl.data import build_config, schema
 from snake_rl.data.build_config import CONTROLLERS, BuildConfigError
 from snake_rl.data.storage import write_database
@@ -331,6 +333,7 @@ def _run(cfg) -> None:
 def main() -> None:
     """``python -m snake_rl.data.build`` / ``snake-rl-build-db``: register the schema, then run Hydra."""
     build_config.register_configs()
+    check_composes("snake_rl.data.build", "snake_rl.conf", "data_build", sys.argv[1:])
     _run()
 
 
