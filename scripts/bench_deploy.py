@@ -28,8 +28,17 @@ from pathlib import Path
 import numpy as np
 import torch
 
-RUN = ["+experiment=model_based", "train.episodes=1", "train.num_envs=1", "env.max_steps=8", "train.eval_at=[]",
-       "train.warmup_frames=100000", "train.progress=false", "train.plots=false", "train.keep_best=false"]
+RUN = [
+    "+experiment=model_based",
+    "train.episodes=1",
+    "train.num_envs=1",
+    "env.max_steps=8",
+    "train.eval_at=[]",
+    "train.warmup_frames=100000",
+    "train.progress=false",
+    "train.plots=false",
+    "train.keep_best=false",
+]
 
 
 def _timed(fn, calls: int) -> float:
@@ -91,8 +100,11 @@ def _bench(args, tmp: Path, load_before) -> str:
         with torch.no_grad():
             return eager(x)
 
-    fns = {"torchrl actor (TensorDict)": torchrl_actor, "torch eager (nn.Module, tensor)": torch_eager,
-           **{f"deploy {k} (Policy, NumPy)": (lambda pol=pol: pol(obs)) for k, pol in policies.items()}}
+    fns = {
+        "torchrl actor (TensorDict)": torchrl_actor,
+        "torch eager (nn.Module, tensor)": torch_eager,
+        **{f"deploy {k} (Policy, NumPy)": (lambda pol=pol: pol(obs)) for k, pol in policies.items()},
+    }
     for fn in fns.values():  # warm-up (TorchScript profiles its first calls)
         _timed(fn, max(args.calls // 10, 10))
     times = {k: [] for k in fns}
@@ -100,15 +112,19 @@ def _bench(args, tmp: Path, load_before) -> str:
         for k, fn in fns.items():
             times[k].append(_timed(fn, args.calls))
     peer = statistics.median(times["torchrl actor (TensorDict)"])
-    rows = ["| runtime | us/action (median of rounds) | best round | speed-up over the torchrl actor |",
-            "|---|---:|---:|---:|"]
+    rows = [
+        "| runtime | us/action (median of rounds) | best round | speed-up over the torchrl actor |",
+        "|---|---:|---:|---:|",
+    ]
     for k, ts in times.items():
         med = statistics.median(ts)
         rows.append(f"| {k} | {med:.1f} | {min(ts):.1f} | {peer / med:.2f}x |")
     load_after = os.getloadavg()
-    text = "\n".join(rows) + (f"\n\nobs_dim {n}, batch 1, 1 thread on cpu {args.cpu}, {args.rounds} rounds x "
-                              f"{args.calls} calls; load average (1 min) {load_before[0]:.2f} before, "
-                              f"{load_after[0]:.2f} after; torch {torch.__version__}")
+    text = "\n".join(rows) + (
+        f"\n\nobs_dim {n}, batch 1, 1 thread on cpu {args.cpu}, {args.rounds} rounds x "
+        f"{args.calls} calls; load average (1 min) {load_before[0]:.2f} before, "
+        f"{load_after[0]:.2f} after; torch {torch.__version__}"
+    )
     print(text)
     return text
 

@@ -57,23 +57,41 @@ def parse_args(argv=None) -> argparse.Namespace:
     ap.add_argument("--threads", type=int, default=2, help="torch and MuJoCo threads (default 2)")
     ap.add_argument("--repeats", type=int, default=5, help="best of this many interleaved tries (default 5)")
     ap.add_argument("--env-steps", type=int, default=20000, help="batch x steps per timed try (default 20000)")
-    ap.add_argument("--compile", action="store_true",
-                    help="add the SnakeDynamics(compile=True) column (a cold inductor compile takes minutes)")
+    ap.add_argument(
+        "--compile",
+        action="store_true",
+        help="add the SnakeDynamics(compile=True) column (a cold inductor compile takes minutes)",
+    )
     ap.add_argument("--no-compile", action="store_true", help="no compiled column (the default; overrides --compile)")
-    ap.add_argument("--compile-n-links", type=int, nargs="+", default=None,
-                    help="only these n_links get the compiled column (default: all); a cold compile takes minutes")
-    ap.add_argument("--compile-dtype", choices=sorted(DTYPES), nargs="+", default=None,
-                    help="only these dtypes get the compiled column (default: all)")
-    ap.add_argument("--env-compile", action="store_true",
-                    help="add an env.step column with SnakeEnv(compile_dynamics=True)")
+    ap.add_argument(
+        "--compile-n-links",
+        type=int,
+        nargs="+",
+        default=None,
+        help="only these n_links get the compiled column (default: all); a cold compile takes minutes",
+    )
+    ap.add_argument(
+        "--compile-dtype",
+        choices=sorted(DTYPES),
+        nargs="+",
+        default=None,
+        help="only these dtypes get the compiled column (default: all)",
+    )
+    ap.add_argument(
+        "--env-compile", action="store_true", help="add an env.step column with SnakeEnv(compile_dynamics=True)"
+    )
     ap.add_argument("--no-env", action="store_true", help="skip the SnakeEnv columns")
     ap.add_argument("--no-mujoco", action="store_true", help="skip MuJoCo")
     ap.add_argument("--quick", action="store_true", help="n_links 10, batch 64 and 4096, float32, 3 repeats")
     ap.add_argument("--markdown", type=str, default=None, help="also write the table to this markdown file")
     ap.add_argument("--gym", action="store_true", help="only the Gymnasium rows (one thread)")
     ap.add_argument("--gym-steps", type=int, default=20000, help="steps per timed try of the fast gym rows")
-    ap.add_argument("--gym-peers", nargs="*", default=["InvertedDoublePendulum-v5", "Reacher-v5"],
-                    help="Gymnasium MuJoCo ids timed beside SnakeArm-v0 (need gymnasium[mujoco])")
+    ap.add_argument(
+        "--gym-peers",
+        nargs="*",
+        default=["InvertedDoublePendulum-v5", "Reacher-v5"],
+        help="Gymnasium MuJoCo ids timed beside SnakeArm-v0 (need gymnasium[mujoco])",
+    )
     ap.add_argument("--small-batch", action="store_true", help="only the small-batch SnakeEnv rows (one thread)")
     ap.add_argument("--small-batch-size", type=int, default=8)
     args = ap.parse_args(argv)
@@ -118,8 +136,16 @@ def ours_fn(params, batch, dtype, dt, integrator, steps, compile_) -> tuple[Call
 def env_fns(n, batch, dtype, dt, integrator, steps, compile_=False):
     from snake_rl.envs import SnakeEnv
 
-    env = SnakeEnv(n_links=n, batch_size=[batch], dtype=dtype, dt=dt, substeps=1, integrator=integrator, seed=0,
-                   compile_dynamics=compile_)
+    env = SnakeEnv(
+        n_links=n,
+        batch_size=[batch],
+        dtype=dtype,
+        dt=dt,
+        substeps=1,
+        integrator=integrator,
+        seed=0,
+        compile_dynamics=compile_,
+    )
     td0 = env.reset()
     action = env.full_action_spec["action"].rand() * 0.01
 
@@ -155,7 +181,9 @@ def mujoco_fn(params, batch, dt, steps, threads) -> Callable[[], None]:
     sensordata = np.zeros((batch, steps, 0))
 
     def run():
-        rollout.rollout(model, datas, init, control, nstep=steps, state=state, sensordata=sensordata, persistent_pool=True)
+        rollout.rollout(
+            model, datas, init, control, nstep=steps, state=state, sensordata=sensordata, persistent_pool=True
+        )
 
     run()
     if not np.isfinite(state).all():
@@ -228,7 +256,7 @@ def small_batch_main(args) -> int:
     fns = {}
     for alg in ("auto", "closed_form"):
         env = SnakeEnv(batch_size=[B], seed=0, dynamics_algorithm=alg)
-        core = env.core
+        core, cfg = env.core, env.config
         td0 = env.reset()
         action = env.full_action_spec["action"].rand()
 
@@ -250,8 +278,10 @@ def small_batch_main(args) -> int:
             fn()
             fns[(name, alg)] = fn
     best = best_of(fns, args.repeats)
-    print(f"SnakeEnv batch {B} (defaults: substeps {cfg.substeps}, {cfg.integrator}), 1 thread, best of {args.repeats};"
-          " ms per call")
+    print(
+        f"SnakeEnv batch {B} (defaults: substeps {cfg.substeps}, {cfg.integrator}), 1 thread, best of {args.repeats};"
+        " ms per call"
+    )
     lines = ["| call | auto (default) | closed_form | x |", "|---|---|---|---|"]
     for name in ("env.step", "core.step", "dynamics.step"):
         a, c = best[(name, "auto")] / steps * 1e3, best[(name, "closed_form")] / steps * 1e3
@@ -282,8 +312,10 @@ def main(argv=None) -> int:
         except ImportError as exc:
             print(f"SnakeEnv not importable ({exc}); skipping env columns", file=sys.stderr)
             use_env = False
-    print(f"torch {torch.__version__}, {args.threads} threads, dt {args.dt}, integrator {args.integrator}, "
-          f"best of {args.repeats}; env steps/s = batch x steps / wall time")
+    print(
+        f"torch {torch.__version__}, {args.threads} threads, dt {args.dt}, integrator {args.integrator}, "
+        f"best of {args.repeats}; env steps/s = batch x steps / wall time"
+    )
     cols = ["n_links", "batch", "dtype", "step", "step+c", "env.step", "env.rollout"]
     cols += ["env.step+c"] if args.env_compile else []
     cols += ["mujoco", "x step", "x step+c"]
@@ -296,7 +328,12 @@ def main(argv=None) -> int:
         steps = max(3, min(200, args.env_steps // batch))
         fns = {}
         fns["step"], _ = ours_fn(params, batch, dtype, args.dt, args.integrator, steps, False)
-        compiled = args.compile and not args.no_compile and n in (args.compile_n_links or [n]) and dname in (args.compile_dtype or [dname])
+        compiled = (
+            args.compile
+            and not args.no_compile
+            and n in (args.compile_n_links or [n])
+            and dname in (args.compile_dtype or [dname])
+        )
         if compiled:
             fns["step+c"], warm = ours_fn(params, batch, dtype, args.dt, args.integrator, steps, True)
             warmups.append((n, batch, dname, warm))
@@ -321,8 +358,10 @@ def main(argv=None) -> int:
     table = "\n".join(lines)
     print(table)
     if warmups:
-        print("torch.compile warm-up (first step call, s): "
-              + ", ".join(f"n={n} B={b} {d}: {w:.1f}" for n, b, d, w in warmups))
+        print(
+            "torch.compile warm-up (first step call, s): "
+            + ", ".join(f"n={n} B={b} {d}: {w:.1f}" for n, b, d, w in warmups)
+        )
     if args.markdown:
         with open(args.markdown, "w") as fh:
             fh.write(table + "\n")

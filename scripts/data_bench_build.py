@@ -24,8 +24,9 @@ def run(rows: int, seconds: float, controller: str, links: int) -> tuple[float, 
 
     cfg = default_config(["out=unused", f"arm.n_links={links}", f"arm.link_length={1.0 / links}"])
     dyn = make_arm(cfg)
-    trajs, _, _ = make_trajectory_set(rows - 1, dyn.params.reach, cfg["duration"], 0,
-                                      TrajectorySetConfig.from_dict(cfg["trajectories"]))
+    trajs, _, _ = make_trajectory_set(
+        rows - 1, dyn.params.reach, cfg["duration"], 0, TrajectorySetConfig.from_dict(cfg["trajectories"])
+    )
     ctrl, _ = make_controller(controller, dyn, cfg["control_dt"], {})
     steps = round(seconds / cfg["control_dt"])
     cpu, wall = time.process_time(), time.perf_counter()
@@ -46,8 +47,10 @@ def main() -> None:
     print(f"{args.links}-link arm, {args.controller}, {args.seconds} s simulated")
     print(f"B = 1:    {one[0] * 1e3:.1f} ms CPU per control step ({one[1] * 1e3:.1f} ms wall)")
     print(f"B = {args.rows}:  {many[0] * 1e3:.1f} ms CPU per control step ({many[1] * 1e3:.1f} ms wall)")
-    print(f"ratio B={args.rows} / B=1: {many[0] / one[0]:.2f} (CPU), i.e. {args.rows * one[0] / many[0]:.1f}x the "
-          "throughput of one-row runs")
+    print(
+        f"ratio B={args.rows} / B=1: {many[0] / one[0]:.2f} (CPU), i.e. {args.rows * one[0] / many[0]:.1f}x the "
+        "throughput of one-row runs"
+    )
 
 
 if __name__ == "__main__":

@@ -30,8 +30,10 @@ def torque_margins() -> None:
         cfg = SnakeArmConfig(n_links=n)
         bound = gravity_torque_bound(cfg.params())
         worst = max(bound)
-        print(f"n_links={n}: max gravity torque {worst:.3f} N m (per coordinate {[round(b, 3) for b in bound]}); "
-              f"+ 1 N m disturbance = {worst + 1:.3f} vs tau_max {cfg.tau_max[0]}")
+        print(
+            f"n_links={n}: max gravity torque {worst:.3f} N m (per coordinate {[round(b, 3) for b in bound]}); "
+            f"+ 1 N m disturbance = {worst + 1:.3f} vs tau_max {cfg.tau_max[0]}"
+        )
 
 
 def substep_accuracy(batch: int) -> None:
@@ -47,8 +49,10 @@ def substep_accuracy(batch: int) -> None:
             q1, qd1 = SnakeDynamics(p, dtype=torch.float32, substeps=s).step(q.float(), qd.float(), tau.float(), 0.05)
             eq = (q1.double() - ref_q).abs().amax(-1)
             eqd = (qd1.double() - ref_qd).abs().amax(-1)
-            print(f"  |qd0| <= {vmax:4.1f}, |tau| <= 5, substeps {s:2d}: q err median {eq.median():.1e} p99 "
-                  f"{eq.quantile(0.99):.1e} rad; qd err median {eqd.median():.1e} p99 {eqd.quantile(0.99):.1e} rad/s")
+            print(
+                f"  |qd0| <= {vmax:4.1f}, |tau| <= 5, substeps {s:2d}: q err median {eq.median():.1e} p99 "
+                f"{eq.quantile(0.99):.1e} rad; qd err median {eqd.median():.1e} p99 {eqd.quantile(0.99):.1e} rad/s"
+            )
 
 
 def speeds(batch: int, damping: float) -> None:
@@ -68,10 +72,16 @@ def speeds(batch: int, damping: float) -> None:
             self.x = self.x - self.theta * self.x * self.dt + self.sigma * self.dt**0.5 * torch.randn_like(self.x)
             return td.set("action", self.x.clamp(-5, 5))
 
-    print(f"max |qd| reached in 200 steps (default 2-link env, damping {damping}, qd_max lifted to 1e6, "
-          f"{batch} episodes):")
-    policies = (("zero action", lambda: zero), ("OU(0.15, 0.3, 0.05) noise", OU),
-                ("gaussian 0.5 N m noise", lambda: gaussian), ("uniform random action", lambda: None))
+    print(
+        f"max |qd| reached in 200 steps (default 2-link env, damping {damping}, qd_max lifted to 1e6, "
+        f"{batch} episodes):"
+    )
+    policies = (
+        ("zero action", lambda: zero),
+        ("OU(0.15, 0.3, 0.05) noise", OU),
+        ("gaussian 0.5 N m noise", lambda: gaussian),
+        ("uniform random action", lambda: None),
+    )
     for name, make_policy in policies:
         for dist in ("none", "constant"):
             env = SnakeEnv(batch_size=[batch], seed=0, qd_max=1e6, disturbance=dist, damping=damping)
@@ -81,14 +91,17 @@ def speeds(batch: int, damping: float) -> None:
             over = {th: (m > th).any(-1).float().mean().item() for th in (50, 100, 1000)}
             hit = (m > 100).any(-1)
             first = (m > 100).float().argmax(-1)[hit].float().median().item() + 1 if hit.any() else float("nan")
-            print(f"  {name:26s} disturbance={dist:8s}: episodes over 50 / 100 / 1000 rad/s: "
-                  f"{over[50]:.2f} / {over[100]:.2f} / {over[1000]:.2f}; median step of the first |qd| > 100: {first:.0f}")
+            print(
+                f"  {name:26s} disturbance={dist:8s}: episodes over 50 / 100 / 1000 rad/s: "
+                f"{over[50]:.2f} / {over[100]:.2f} / {over[1000]:.2f}; median step of the first |qd| > 100: {first:.0f}"
+            )
 
 
 def energy_drift() -> None:
     for g in (0.0, 9.81):
-        env = SnakeEnv(batch_size=[4], seed=3, gravity=g, init_qd_range=(-2.0, 2.0), max_steps=None,
-                       dtype=torch.float64)
+        env = SnakeEnv(
+            batch_size=[4], seed=3, gravity=g, init_qd_range=(-2.0, 2.0), max_steps=None, dtype=torch.float64
+        )
         td = env.reset()
         e0 = env.dynamics.energy(td["q"], td["qd"])
         scale = e0.abs() + env.dynamics.energy(td["q"], torch.zeros_like(td["qd"])).abs() + 1e-3

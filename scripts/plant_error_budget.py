@@ -43,23 +43,35 @@ def main(argv=None) -> None:
     plant = Plant([r[1] for r in rows], nominal, [r[2] for r in rows])
     controller, _ = default_fwa_bpnn_pid(dyn, dt=args.control_dt)
     t0 = time.perf_counter()
-    td = closed_loop(dyn, controller, paper_circle(), args.duration, control_dt=args.control_dt,
-                     sample_dt=args.sample_dt, batch_size=len(rows), plant=plant,
-                     generator=torch.Generator().manual_seed(0))
+    td = closed_loop(
+        dyn,
+        controller,
+        paper_circle(),
+        args.duration,
+        control_dt=args.control_dt,
+        sample_dt=args.sample_dt,
+        batch_size=len(rows),
+        plant=plant,
+        generator=torch.Generator().manual_seed(0),
+    )
     wall = time.perf_counter() - t0
     true_err = (td["x_tip"] - td["x_des"]).norm(dim=-1) * 1e3  # mm
     meas_err = (td["x_meas"] - td["x_des"]).norm(dim=-1) * 1e3
     n = len(args.seeds)
     seeds_mean = true_err[:n].mean(-1)
     print(f"paper circle, {args.duration:g} s, FWA-BPNN-PID, {len(rows)} robots in one batch, {wall:.0f} s wall\n")
-    print(f"realistic plant over seeds {args.seeds}: mean tip error {float(seeds_mean.mean()):.2f} mm "
-          f"(std {float(seeds_mean.std()) if n > 1 else 0.0:.2f}, min {float(seeds_mean.min()):.2f}, "
-          f"max {float(seeds_mean.max()):.2f})\n")
+    print(
+        f"realistic plant over seeds {args.seeds}: mean tip error {float(seeds_mean.mean()):.2f} mm "
+        f"(std {float(seeds_mean.std()) if n > 1 else 0.0:.2f}, min {float(seeds_mean.min()):.2f}, "
+        f"max {float(seeds_mean.max()):.2f})\n"
+    )
     print("| plant | mean tip error (mm) | max (mm) | mean x_meas error (mm) |")
     print("| --- | ---: | ---: | ---: |")
     for i, (name, _, _) in enumerate(rows):
-        print(f"| {name} | {float(true_err[i].mean()):.3f} | {float(true_err[i].max()):.3f} | "
-              f"{float(meas_err[i].mean()):.3f} |")
+        print(
+            f"| {name} | {float(true_err[i].mean()):.3f} | {float(true_err[i].max()):.3f} | "
+            f"{float(meas_err[i].mean()):.3f} |"
+        )
 
 
 if __name__ == "__main__":

@@ -60,9 +60,20 @@ def main() -> None:
     p.add_argument("--out", default="/tmp/pendulum_sanity")
     a = p.parse_args()
     TASKS[KIND] = PendulumTask()  # a task outside the package, for this script only
-    base = compose([f"seed={a.seed}", f"train.num_envs={a.num_envs}", f"train.episodes={a.iterations * a.num_envs}",
-                    f"train.updates_per_batch={a.updates}", "train.warmup_frames=1000", "train.eval_at=[0]",
-                    "train.eval_envs=8", "train.checkpoint_every=0", "train.progress=false", "run_name=pendulum"])
+    base = compose(
+        [
+            f"seed={a.seed}",
+            f"train.num_envs={a.num_envs}",
+            f"train.episodes={a.iterations * a.num_envs}",
+            f"train.updates_per_batch={a.updates}",
+            "train.warmup_frames=1000",
+            "train.eval_at=[0]",
+            "train.eval_envs=8",
+            "train.checkpoint_every=0",
+            "train.progress=false",
+            "run_name=pendulum",
+        ]
+    )
     cfg = OmegaConf.create(to_container(base))  # untyped copy: the env node gets another kind
     cfg.env = {"kind": KIND, "max_steps": 200, "dt": 0.05}
     summary = Trainer(cfg, a.out).run()

@@ -8,8 +8,12 @@ def _register_gym_envs() -> None:
     from gymnasium.envs.registration import register, registry
 
     if "snake_rl/SnakeArm-v0" not in registry:
-        register(id="snake_rl/SnakeArm-v0", entry_point="snake_rl.gym_env:SnakeArmEnv", max_episode_steps=200,
-                 vector_entry_point="snake_rl.envs.gym_vector:SnakeArmVectorEnv")
+        register(
+            id="snake_rl/SnakeArm-v0",
+            entry_point="snake_rl.gym_env:SnakeArmEnv",
+            max_episode_steps=200,
+            vector_entry_point="snake_rl.envs.gym_vector:SnakeArmVectorEnv",
+        )
 
 
 _register_gym_envs()

@@ -24,8 +24,9 @@ def pos_int(cfg: Any, prefix: str, key: str, minimum: int = 1) -> None:
     need(is_int(v) and v >= minimum, f"{prefix}.{key}", f"an integer >= {minimum}", v)
 
 
-def float_range(cfg: Any, prefix: str, key: str, lo: float, hi: float, *, lo_open: bool = False,
-                hi_open: bool = False) -> None:
+def float_range(
+    cfg: Any, prefix: str, key: str, lo: float, hi: float, *, lo_open: bool = False, hi_open: bool = False
+) -> None:
     v = cfg[key]
     ok = isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
     ok = ok and (v > lo if lo_open else v >= lo) and (v < hi if hi_open else v <= hi)

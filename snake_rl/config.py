@@ -216,8 +216,10 @@ def _check_device_available(dev: str) -> None:
     if dev.startswith("cuda"):
         n = torch.cuda.device_count() if torch.cuda.is_available() else 0
         if n == 0:
-            raise ConfigError(f"config field device must be cpu here: {dev!r} was asked for, but this torch "
-                              f"build or machine has no CUDA device (torch {torch.__version__})")
+            raise ConfigError(
+                f"config field device must be cpu here: {dev!r} was asked for, but this torch "
+                f"build or machine has no CUDA device (torch {torch.__version__})"
+            )
         index = dev.partition(":")[2]
         need(index == "" or (index.isdigit() and int(index) < n), "device", f"cuda or cuda:N with 0 <= N < {n}", dev)
     elif dev == "mps" and not torch.backends.mps.is_available():
@@ -247,7 +249,12 @@ def validate(cfg: DictConfig) -> DictConfig:
     _check_schema(cfg, "")
     need(isinstance(cfg.seed, int) and 0 <= cfg.seed < 2**32, "seed", "an integer in [0, 2**32)", cfg.seed)
     dev = str(cfg.device)
-    need(dev == "cpu" or dev == "cuda" or dev.startswith("cuda:") or dev == "mps", "device", "cpu, cuda, cuda:N or mps", dev)
+    need(
+        dev == "cpu" or dev == "cuda" or dev.startswith("cuda:") or dev == "mps",
+        "device",
+        "cpu, cuda, cuda:N or mps",
+        dev,
+    )
     _check_device_available(dev)
     need(cfg.num_threads >= 0, "num_threads", "an integer >= 0", cfg.num_threads)
 
@@ -267,12 +274,25 @@ def validate(cfg: DictConfig) -> DictConfig:
     pos_int(a, "agent", "num_qvalue_nets")
     if a.grad_clip is not None:
         float_range(a, "agent", "grad_clip", 0.0, math.inf, lo_open=True, hi_open=True)
-    for key in ("ou_theta", "ou_sigma", "ou_eps_init", "ou_eps_end", "gauss_sigma_init", "gauss_sigma_end",
-                "policy_noise", "noise_clip", "bc_alpha"):
+    for key in (
+        "ou_theta",
+        "ou_sigma",
+        "ou_eps_init",
+        "ou_eps_end",
+        "gauss_sigma_init",
+        "gauss_sigma_end",
+        "policy_noise",
+        "noise_clip",
+        "bc_alpha",
+    ):
         float_range(a, "agent", key, 0.0, math.inf, hi_open=True)
     need(a.ou_eps_end <= a.ou_eps_init, "agent.ou_eps_end", f"<= agent.ou_eps_init ({a.ou_eps_init})", a.ou_eps_end)
-    need(a.gauss_sigma_end <= a.gauss_sigma_init, "agent.gauss_sigma_end",
-          f"<= agent.gauss_sigma_init ({a.gauss_sigma_init})", a.gauss_sigma_end)
+    need(
+        a.gauss_sigma_end <= a.gauss_sigma_init,
+        "agent.gauss_sigma_end",
+        f"<= agent.gauss_sigma_init ({a.gauss_sigma_init})",
+        a.gauss_sigma_end,
+    )
 
     n = cfg.network
     layers(n, "network", "critic_obs_layers", allow_empty=False)
@@ -280,9 +300,12 @@ def validate(cfg: DictConfig) -> DictConfig:
     layers(n, "network", "actor_extra_hidden", allow_empty=True)
     need(n.actor_out_init >= 0, "network.actor_out_init", "a float >= 0", n.actor_out_init)
     pos_int(n, "network", "critic_action_layer")
-    need(n.critic_action_layer == n.critic_obs_layers[-1], "network.critic_action_layer",
-          f"equal to the last critic_obs_layers width ({n.critic_obs_layers[-1]}) so the paths can be added",
-          n.critic_action_layer)
+    need(
+        n.critic_action_layer == n.critic_obs_layers[-1],
+        "network.critic_action_layer",
+        f"equal to the last critic_obs_layers width ({n.critic_obs_layers[-1]}) so the paths can be added",
+        n.critic_action_layer,
+    )
 
     pos_int(cfg.buffer, "buffer", "capacity")
     choice(cfg.buffer, "buffer", "storage", STORAGES)
@@ -294,11 +317,19 @@ def validate(cfg: DictConfig) -> DictConfig:
         pos_int(t, "train", key)
     for key in ("updates_per_batch", "warmup_frames", "checkpoint_every"):
         pos_int(t, "train", key, 0)
-    need(all(isinstance(e, int) and 0 <= e <= t.episodes for e in t.eval_at), "train.eval_at",
-          f"a list of episode counts in [0, train.episodes={t.episodes}]", list(t.eval_at))
+    need(
+        all(isinstance(e, int) and 0 <= e <= t.episodes for e in t.eval_at),
+        "train.eval_at",
+        f"a list of episode counts in [0, train.episodes={t.episodes}]",
+        list(t.eval_at),
+    )
     if t.stop_after_episodes is not None:
-        need(1 <= t.stop_after_episodes < t.episodes, "train.stop_after_episodes",
-              f"an integer in [1, train.episodes={t.episodes})", t.stop_after_episodes)
+        need(
+            1 <= t.stop_after_episodes < t.episodes,
+            "train.stop_after_episodes",
+            f"an integer in [1, train.episodes={t.episodes})",
+            t.stop_after_episodes,
+        )
     if t.stop_reward is not None:
         float_range(t, "train", "stop_reward", -math.inf, math.inf, lo_open=True, hi_open=True)
     float_range(t, "train", "settle_tol", 0.0, math.inf, lo_open=True, hi_open=True)

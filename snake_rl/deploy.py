@@ -91,8 +91,10 @@ class Policy:
                 warnings.filterwarnings("ignore", message=r".*torch\.jit\.\w+` is deprecated")
                 module = torch.jit.load(str(self.file), map_location="cpu").eval()
         except Exception as exc:  # not a TorchScript archive (a torch.save pickle, a damaged file, ...)
-            raise DeployError(f"{self.file}: not a TorchScript policy ({type(exc).__name__}: "
-                              f"{str(exc).splitlines()[0] if str(exc) else ''}); export the run again") from exc
+            raise DeployError(
+                f"{self.file}: not a TorchScript policy ({type(exc).__name__}: "
+                f"{str(exc).splitlines()[0] if str(exc) else ''}); export the run again"
+            ) from exc
 
         def run(x: np.ndarray) -> np.ndarray:
             with torch.no_grad():
@@ -112,7 +114,9 @@ class Policy:
         try:
             session = ort.InferenceSession(str(self.file), options, providers=["CPUExecutionProvider"])
         except Exception as exc:
-            raise DeployError(f"{self.file}: not an ONNX policy ({type(exc).__name__}: {exc}); export the run again") from exc
+            raise DeployError(
+                f"{self.file}: not an ONNX policy ({type(exc).__name__}: {exc}); export the run again"
+            ) from exc
         name = session.get_inputs()[0].name
 
         def run(x: np.ndarray) -> np.ndarray:
@@ -125,8 +129,10 @@ class Policy:
         ``(B, obs_dim)`` -> ``(B, action_dim)``, in the model's dtype."""
         x = np.asarray(observation)
         if x.ndim not in (1, 2) or x.shape[-1] != self.obs_dim:
-            raise DeployError(f"observation has shape {x.shape}; this policy takes ({self.obs_dim},) or "
-                              f"(B, {self.obs_dim}) (layout: {[f['name'] for f in self.layout['observation']['fields']]})")
+            raise DeployError(
+                f"observation has shape {x.shape}; this policy takes ({self.obs_dim},) or "
+                f"(B, {self.obs_dim}) (layout: {[f['name'] for f in self.layout['observation']['fields']]})"
+            )
         x = np.ascontiguousarray(x, dtype=self.dtype)
         if x.ndim == 1:
             return self._run(x[None])[0]

@@ -52,11 +52,24 @@ ONNX_EXAMPLE_BATCH = 2
 EXPORT_DIR = "export"
 
 #: Units and component names of the snake arm's observation keys (``SnakeArmConfig.extra_obs``).
-SNAKE_ARM_OBS_UNITS = {"q": "rad", "qd": "rad/s", "q_target": "rad", "tip": "m", "tip_target": "m",
-                       "mass_scale": "1", "length_scale": "1"}
-SNAKE_ARM_OBS_DOC = {"q": "joint angles", "qd": "joint velocities", "q_target": "target joint angles",
-                     "tip": "tip position (world frame, y up)", "tip_target": "tip position at q_target",
-                     "mass_scale": "link mass scale", "length_scale": "link length scale"}
+SNAKE_ARM_OBS_UNITS = {
+    "q": "rad",
+    "qd": "rad/s",
+    "q_target": "rad",
+    "tip": "m",
+    "tip_target": "m",
+    "mass_scale": "1",
+    "length_scale": "1",
+}
+SNAKE_ARM_OBS_DOC = {
+    "q": "joint angles",
+    "qd": "joint velocities",
+    "q_target": "target joint angles",
+    "tip": "tip position (world frame, y up)",
+    "tip_target": "tip position at q_target",
+    "mass_scale": "link mass scale",
+    "length_scale": "link length scale",
+}
 
 
 class ExportError(UserError):
@@ -84,13 +97,17 @@ def deployable(actor) -> DeployableActor:
 
     parts = list(getattr(actor, "module", []))
     if len(parts) != 2 or not isinstance(parts[0], TensorDictModule) or not isinstance(parts[1], TanhModule):
-        raise ExportError(f"export knows actors made of a network and a TanhModule; this one has "
-                          f"{[type(p).__name__ for p in parts]}: add its modules to snake_rl.export.deployable")
+        raise ExportError(
+            f"export knows actors made of a network and a TanhModule; this one has "
+            f"{[type(p).__name__ for p in parts]}: add its modules to snake_rl.export.deployable"
+        )
     body, tanh = parts
     keys = (list(body.in_keys), list(body.out_keys), list(tanh.in_keys), list(tanh.out_keys))
     if keys != ([OBS_KEY], [ACTION_PARAM_KEY], [ACTION_PARAM_KEY], [ACTION_KEY]) or tanh.clamp:
-        raise ExportError(f"actor keys {keys} (clamp {tanh.clamp}) differ from observation -> {ACTION_PARAM_KEY} "
-                          f"-> action: add the case to snake_rl.export.deployable")
+        raise ExportError(
+            f"actor keys {keys} (clamp {tanh.clamp}) differ from observation -> {ACTION_PARAM_KEY} "
+            f"-> action: add the case to snake_rl.export.deployable"
+        )
     low, high = getattr(tanh, f"{ACTION_KEY}_low"), getattr(tanh, f"{ACTION_KEY}_high")
     return DeployableActor(copy.deepcopy(body.module).cpu(), low.cpu(), high.cpu()).eval()
 
@@ -105,28 +122,63 @@ def observation_fields(cfg, env) -> list[dict]:
     kind = cfg.env.kind
     if kind == "snake_arm":
         n = int(env.config.n_links)
-        comps = {"q": _joint_names(n), "qd": [f"{j}_rate" for j in _joint_names(n)], "q_target": _joint_names(n),
-                 "tip": ["x", "y", "z"], "tip_target": ["x", "y", "z"],
-                 "mass_scale": [f"link_{i}" for i in range(1, n + 1)],
-                 "length_scale": [f"link_{i}" for i in range(1, n + 1)]}
-        return [{"name": k, "size": int(s), "unit": SNAKE_ARM_OBS_UNITS[k], "description": SNAKE_ARM_OBS_DOC[k],
-                 "components": comps[k]} for k, s in env.config.obs_sizes().items()]
+        comps = {
+            "q": _joint_names(n),
+            "qd": [f"{j}_rate" for j in _joint_names(n)],
+            "q_target": _joint_names(n),
+            "tip": ["x", "y", "z"],
+            "tip_target": ["x", "y", "z"],
+            "mass_scale": [f"link_{i}" for i in range(1, n + 1)],
+            "length_scale": [f"link_{i}" for i in range(1, n + 1)],
+        }
+        return [
+            {
+                "name": k,
+                "size": int(s),
+                "unit": SNAKE_ARM_OBS_UNITS[k],
+                "description": SNAKE_ARM_OBS_DOC[k],
+                "components": comps[k],
+            }
+            for k, s in env.config.obs_sizes().items()
+        ]
     if kind == "dataset_tracking":
-        return [{"name": "tip_measured", "size": 3, "unit": "m", "components": ["x", "y", "z"],
-                 "description": "measured tip position under the classical controller (world frame, y up)"}]
-    raise ExportError(f"env.kind {kind!r}: export knows the observation layout of 'snake_arm' and "
-                      f"'dataset_tracking'; add it to snake_rl.export.observation_fields")
+        return [
+            {
+                "name": "tip_measured",
+                "size": 3,
+                "unit": "m",
+                "components": ["x", "y", "z"],
+                "description": "measured tip position under the classical controller (world frame, y up)",
+            }
+        ]
+    raise ExportError(
+        f"env.kind {kind!r}: export knows the observation layout of 'snake_arm' and "
+        f"'dataset_tracking'; add it to snake_rl.export.observation_fields"
+    )
 
 
 def action_field(cfg, env, module: DeployableActor) -> dict:
     """The action: name, unit, component names and the bounds of the tanh map."""
     low, high = module.low.flatten().tolist(), module.high.flatten().tolist()
     if cfg.env.kind == "snake_arm":
-        return {"name": "tau", "size": len(low), "unit": "N m", "description": "joint torques, in q's order",
-                "components": _joint_names(int(env.config.n_links)), "low": low, "high": high}
-    return {"name": "tip_setpoint", "size": len(low), "unit": "m", "components": ["x", "y", "z"],
-            "description": "corrected tip position given to the classical controller as its set-point",
-            "low": low, "high": high}
+        return {
+            "name": "tau",
+            "size": len(low),
+            "unit": "N m",
+            "description": "joint torques, in q's order",
+            "components": _joint_names(int(env.config.n_links)),
+            "low": low,
+            "high": high,
+        }
+    return {
+        "name": "tip_setpoint",
+        "size": len(low),
+        "unit": "m",
+        "components": ["x", "y", "z"],
+        "description": "corrected tip position given to the classical controller as its set-point",
+        "low": low,
+        "high": high,
+    }
 
 
 def _sha256(path: str) -> str:
@@ -146,13 +198,22 @@ def layout(cfg, env, module: DeployableActor, fmt: str, run_dir: Path, which: st
         raise ExportError(f"observation layout has {size} values, the actor reads {first.in_features}")
     episode = payload["episode"] if payload["kind"] == "best" else payload["loop"]["episodes"]
     return {
-        "layout_version": LAYOUT_VERSION, "format": fmt, "file": MODEL_FILES[fmt],
+        "layout_version": LAYOUT_VERSION,
+        "format": fmt,
+        "file": MODEL_FILES[fmt],
         "dtype": str(first.weight.dtype).removeprefix("torch."),
         "observation": {"size": size, "fields": fields},
         "action": action_field(cfg, env, module),
-        "source": {"run_dir": str(run_dir.resolve()), "checkpoint": which, "checkpoint_file": str(Path(path).resolve()),
-                   "checkpoint_sha256": _sha256(path), "episode": int(episode), "env_kind": cfg.env.kind,
-                   "agent": payload["arch"]["agent"], "checkpoint_format": payload["format_version"]},
+        "source": {
+            "run_dir": str(run_dir.resolve()),
+            "checkpoint": which,
+            "checkpoint_file": str(Path(path).resolve()),
+            "checkpoint_sha256": _sha256(path),
+            "episode": int(episode),
+            "env_kind": cfg.env.kind,
+            "agent": payload["arch"]["agent"],
+            "checkpoint_format": payload["format_version"],
+        },
     }
 
 
@@ -174,9 +235,17 @@ def write_model(module: DeployableActor, fmt: str, path: Path, obs_dim: int) -> 
         level = onnx_log.level
         onnx_log.setLevel(logging.ERROR)
         try:
-            torch.onnx.export(module, (example,), str(path), input_names=["observation"], output_names=["action"],
-                              dynamic_shapes={"observation": {0: torch.export.Dim("batch")}}, dynamo=True,
-                              external_data=False, verbose=False)
+            torch.onnx.export(
+                module,
+                (example,),
+                str(path),
+                input_names=["observation"],
+                output_names=["action"],
+                dynamic_shapes={"observation": {0: torch.export.Dim("batch")}},
+                dynamo=True,
+                external_data=False,
+                verbose=False,
+            )
         finally:
             onnx_log.setLevel(level)
 
@@ -219,8 +288,10 @@ def export(run_dir, fmt: str, which: str = "last", out: Optional[Path] = None, f
         (tmp / LAYOUT_FILE).write_text(json.dumps(info, indent=2) + "\n")
         err = verify(actor, Policy(tmp), info["observation"]["size"], dtype)
         if not err <= VERIFY_ATOL:
-            raise ExportError(f"the exported policy differs from the checkpoint's actor by {err:.3g} "
-                              f"(allowed {VERIFY_ATOL:g}): nothing was written")
+            raise ExportError(
+                f"the exported policy differs from the checkpoint's actor by {err:.3g} "
+                f"(allowed {VERIFY_ATOL:g}): nothing was written"
+            )
         old = out.parent / f".{out.name}.old.{os.getpid()}"
         if out.exists():
             os.rename(out, old)
@@ -235,9 +306,15 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="python -m snake_rl.export", description=__doc__.split("\n\n")[0])
     p.add_argument("run_dir", type=Path)
     p.add_argument("--format", required=True, choices=FORMATS)
-    p.add_argument("--checkpoint", default="last", choices=["last", "best"],
-                   help="checkpoints/last.pt (default) or best.pt (train.keep_best)")
-    p.add_argument("--out", type=Path, default=None, help="output folder (default RUN_DIR/export/<format>-<checkpoint>)")
+    p.add_argument(
+        "--checkpoint",
+        default="last",
+        choices=["last", "best"],
+        help="checkpoints/last.pt (default) or best.pt (train.keep_best)",
+    )
+    p.add_argument(
+        "--out", type=Path, default=None, help="output folder (default RUN_DIR/export/<format>-<checkpoint>)"
+    )
     p.add_argument("--force", action="store_true", help="replace an existing output folder")
     p.add_argument("--debug", action="store_true", help="show the traceback of an error")
     args = p.parse_args(argv)

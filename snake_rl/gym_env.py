@@ -65,14 +65,13 @@ class SnakeArmEnv(gym.Env):
     # "human" only where a window can open (gymnasium's check_env makes an env of every listed mode)
     metadata = {"render_modes": [m for m in RENDER_MODES if m != "human" or has_display()], "render_fps": 20}
 
-    def __init__(self, render_mode: Optional[str] = None, backend: str = "auto", dtype: Optional[str] = None,
-                 **options: Any) -> None:
+    def __init__(
+        self, render_mode: Optional[str] = None, backend: str = "auto", dtype: Optional[str] = None, **options: Any
+    ) -> None:
         if render_mode is not None and render_mode not in RENDER_MODES:
             raise ValueError(f"render_mode must be None or one of {RENDER_MODES}, got {render_mode!r}")
         if "max_steps" in options:
-            raise ValueError(
-                "max_steps is not an option of SnakeArm-v0: use gym.make(..., max_episode_steps=N)"
-            )
+            raise ValueError("max_steps is not an option of SnakeArm-v0: use gym.make(..., max_episode_steps=N)")
         if backend not in BACKENDS:
             raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
         self.config = SnakeArmConfig(max_steps=None, **options)
@@ -145,19 +144,26 @@ class SnakeArmEnv(gym.Env):
         """``(q, q_target, length_scale, step_count)`` of the arm, whichever backend runs it."""
         if self.task is not None:
             t = self.task
-            return (torch.tensor([t.q], dtype=torch.float64), torch.tensor([t.q_target], dtype=torch.float64),
-                    list(t.length_scale), int(t.step_count))
+            return (
+                torch.tensor([t.q], dtype=torch.float64),
+                torch.tensor([t.q_target], dtype=torch.float64),
+                list(t.length_scale),
+                int(t.step_count),
+            )
         c = self.core
         return c.q[:1].double(), c.q_target[:1].double(), c.length_scale[0].tolist(), int(c.step_count[0])
 
     def render(self) -> Optional[np.ndarray]:
         """The arm at its current pose (``render_mode="rgb_array"``: returned; ``"human"``: shown)."""
         if self.render_mode is None:
-            gym.logger.warn("SnakeArm-v0.render() called without a render_mode (gym.make(..., render_mode='rgb_array'))")
+            gym.logger.warn(
+                "SnakeArm-v0.render() called without a render_mode (gym.make(..., render_mode='rgb_array'))"
+            )
             return None
         q, q_target, length_scale, steps = self._state()
         dyn = SnakeDynamics(self.config.params(), dtype=torch.float64).scaled(
-            length_scale=torch.tensor(length_scale, dtype=torch.float64))
+            length_scale=torch.tensor(length_scale, dtype=torch.float64)
+        )
         if self._renderer is None:
             self._renderer = ArmRenderer.for_dynamics(dyn)
         with torch.no_grad():

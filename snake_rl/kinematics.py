@@ -167,9 +167,17 @@ class ReferenceTracker:
         max_step: radians per DLS iteration.
     """
 
-    def __init__(self, dyn, dt: float, iters: int = DEFAULT_TRACK_ITERS, damping: float = DEFAULT_DAMPING,
-                 null_rate: float = DEFAULT_NULL_RATE, q_rest: Optional[torch.Tensor] = None, joint_limits=None,
-                 max_step: float = DEFAULT_MAX_STEP) -> None:
+    def __init__(
+        self,
+        dyn,
+        dt: float,
+        iters: int = DEFAULT_TRACK_ITERS,
+        damping: float = DEFAULT_DAMPING,
+        null_rate: float = DEFAULT_NULL_RATE,
+        q_rest: Optional[torch.Tensor] = None,
+        joint_limits=None,
+        max_step: float = DEFAULT_MAX_STEP,
+    ) -> None:
         if not dt > 0:
             raise ValueError(f"dt must be > 0, got {dt!r}")
         if iters < 1:
@@ -177,14 +185,23 @@ class ReferenceTracker:
         if not null_rate >= 0 or null_rate * dt > 1:
             raise ValueError(f"null_rate must be >= 0 with null_rate * dt <= 1, got {null_rate!r} (dt={dt})")
         self.dyn, self.dt, self.iters, self.damping = dyn, float(dt), int(iters), float(damping)
-        self.null_rate, self.q_rest_arg, self.joint_limits, self.max_step = float(null_rate), q_rest, joint_limits, max_step
+        self.null_rate, self.q_rest_arg, self.joint_limits, self.max_step = (
+            float(null_rate),
+            q_rest,
+            joint_limits,
+            max_step,
+        )
         self.q = self.qd = self.q_rest = None
 
     def reset(self, q0: torch.Tensor) -> None:
         """Start from posture ``q0`` (..., 2n) (e.g. an IK solution of the first reference point)."""
         self.q = q0.clone()
         self.qd = None
-        self.q_rest = q0.clone() if self.q_rest_arg is None else torch.as_tensor(self.q_rest_arg, dtype=q0.dtype, device=q0.device).expand_as(q0)
+        self.q_rest = (
+            q0.clone()
+            if self.q_rest_arg is None
+            else torch.as_tensor(self.q_rest_arg, dtype=q0.dtype, device=q0.device).expand_as(q0)
+        )
 
     def update(self, x: torch.Tensor, xd: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """(q_ref, qd_ref, qdd_ref), each (..., 2n), for the reference tip position ``x`` and velocity ``xd`` (..., 3)."""
@@ -227,7 +244,9 @@ def joint_references(
     positions = torch.as_tensor(positions, dtype=dyn.dtype, device=dyn.device)
     velocities = torch.as_tensor(velocities, dtype=dyn.dtype, device=dyn.device)
     if positions.shape != velocities.shape or positions.shape[-1:] != (3,) or positions.dim() < 2:
-        raise ValueError(f"positions and velocities must both have shape (..., T, 3), got {tuple(positions.shape)}, {tuple(velocities.shape)}")
+        raise ValueError(
+            f"positions and velocities must both have shape (..., T, 3), got {tuple(positions.shape)}, {tuple(velocities.shape)}"
+        )
     first = solve_ik(dyn, positions[..., 0, :], q0, joint_limits=tracker_kw.get("joint_limits"))
     tracker = ReferenceTracker(dyn, dt, **tracker_kw)
     tracker.reset(first.q)
@@ -237,6 +256,15 @@ def joint_references(
 
 
 __all__ = [
-    "IKResult", "damped_pinv", "null_projector", "dls_step", "solve_ik", "ReferenceTracker", "joint_references",
-    "DEFAULT_DAMPING", "DEFAULT_TOL", "DEFAULT_NULL_RATE", "DEFAULT_TRACK_ITERS",
+    "IKResult",
+    "damped_pinv",
+    "null_projector",
+    "dls_step",
+    "solve_ik",
+    "ReferenceTracker",
+    "joint_references",
+    "DEFAULT_DAMPING",
+    "DEFAULT_TOL",
+    "DEFAULT_NULL_RATE",
+    "DEFAULT_TRACK_ITERS",
 ]

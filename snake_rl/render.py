@@ -68,19 +68,41 @@ def ffmpeg_exe() -> Optional[str]:
 
 def _write_mp4(frames: Sequence[np.ndarray], path: Path, fps: float, exe: str) -> None:
     h, w = frames[0].shape[:2]
-    cmd = [exe, "-y", "-loglevel", "error", "-f", "rawvideo", "-pix_fmt", "rgb24", "-s", f"{w}x{h}",
-           "-r", f"{fps:g}", "-i", "-", "-vf", "pad=ceil(iw/2)*2:ceil(ih/2)*2", "-c:v", "libx264",
-           "-pix_fmt", "yuv420p", "-f", "mp4", str(path)]
-    proc = subprocess.run(cmd, input=b"".join(np.ascontiguousarray(f).tobytes() for f in frames),
-                          capture_output=True)
+    cmd = [
+        exe,
+        "-y",
+        "-loglevel",
+        "error",
+        "-f",
+        "rawvideo",
+        "-pix_fmt",
+        "rgb24",
+        "-s",
+        f"{w}x{h}",
+        "-r",
+        f"{fps:g}",
+        "-i",
+        "-",
+        "-vf",
+        "pad=ceil(iw/2)*2:ceil(ih/2)*2",
+        "-c:v",
+        "libx264",
+        "-pix_fmt",
+        "yuv420p",
+        "-f",
+        "mp4",
+        str(path),
+    ]
+    proc = subprocess.run(cmd, input=b"".join(np.ascontiguousarray(f).tobytes() for f in frames), capture_output=True)
     if proc.returncode != 0:
         raise RuntimeError(f"ffmpeg ({exe}) failed: {proc.stderr.decode(errors='replace')[-500:]}")
 
 
 def _write_gif(frames: Sequence[np.ndarray], path: Path, fps: float) -> None:
     images = [Image.fromarray(f) for f in frames]
-    images[0].save(path, format="GIF", save_all=True, append_images=images[1:],
-                   duration=max(int(round(1000.0 / fps)), 20), loop=0)
+    images[0].save(
+        path, format="GIF", save_all=True, append_images=images[1:], duration=max(int(round(1000.0 / fps)), 20), loop=0
+    )
 
 
 def write_video(frames: Sequence[np.ndarray], out: Path, fps: float, force: bool = False) -> Path:
@@ -121,10 +143,20 @@ def model_based_frames(run, seed: int, renderer_config=None) -> tuple[list[np.nd
         target = dyn.forward_kinematics(core.q_target)[0]
     rewards = torch.cat([torch.zeros(1), td["next", "reward"].reshape(-1).double().cumsum(0)]).tolist()
     dt = float(cfg.env.dt)
-    renderer = ArmRenderer.for_dynamics(dyn, renderer_config or RenderConfig(),
-                                        title=f"{cfg.run_name}: greedy actor, model-based regulation")
-    frames = [renderer.frame(joints[k], target_joints=target, target_tip=target[-1], measured_path=joints[: k + 1, -1],
-                             t=k * dt, text=f"reward so far {rewards[k]:9.2f}") for k in range(len(qs))]
+    renderer = ArmRenderer.for_dynamics(
+        dyn, renderer_config or RenderConfig(), title=f"{cfg.run_name}: greedy actor, model-based regulation"
+    )
+    frames = [
+        renderer.frame(
+            joints[k],
+            target_joints=target,
+            target_tip=target[-1],
+            measured_path=joints[: k + 1, -1],
+            t=k * dt,
+            text=f"reward so far {rewards[k]:9.2f}",
+        )
+        for k in range(len(qs))
+    ]
     renderer.close()
     env.close()
     return frames, min(1.0 / dt, MAX_FPS)
@@ -142,24 +174,34 @@ def _trajectory_row(db, cfg_env, trajectory: Optional[str]) -> int:
     raise UserError(f"--trajectory must be a row in [0, {db.n_trajectories - 1}] or one of {names}, got {trajectory!r}")
 
 
-def data_driven_frames(run, trajectory: Optional[str] = None, duration: Optional[float] = None,
-                       renderer_config=None) -> tuple[list[np.ndarray], float]:
+def data_driven_frames(
+    run, trajectory: Optional[str] = None, duration: Optional[float] = None, renderer_config=None
+) -> tuple[list[np.ndarray], float]:
     """Frames of closed-loop tracking of one database trajectory with the learned corrector."""
 
     cfg = run.cfg
     db = database(cfg.env)
     build = db.meta.get("config") or {}
     if "controller" not in build:
-        raise UserError(f"{cfg.env.database}: the database has no build config (not made by snake_rl.data.build), "
-                        "so its controller cannot be rebuilt")
+        raise UserError(
+            f"{cfg.env.database}: the database has no build config (not made by snake_rl.data.build), "
+            "so its controller cannot be rebuilt"
+        )
     row = _trajectory_row(db, cfg.env, trajectory)
     dyn = make_arm(build)
     (traj,), (source,) = database_trajectories(db, [row], dyn)
     controller = make_controller(build["controller"], dyn, build["control_dt"], build.get("controller_params"))[0]
     duration = float(duration or build["duration"])
     try:
-        td = closed_loop(dyn, controller, [traj], duration, control_dt=build["control_dt"], sample_dt=build["sample_dt"],
-                         setpoint_fn=actor_setpoint_fn(run.actor, run.env.action_low, run.env.action_high))[0]
+        td = closed_loop(
+            dyn,
+            controller,
+            [traj],
+            duration,
+            control_dt=build["control_dt"],
+            sample_dt=build["sample_dt"],
+            setpoint_fn=actor_setpoint_fn(run.actor, run.env.action_low, run.env.action_high),
+        )[0]
     except ValueError as exc:  # --duration not a multiple of the sample time, a path out of reach
         raise UserError(f"--duration {duration:g}: {exc}") from None
     with torch.no_grad():
@@ -167,11 +209,22 @@ def data_driven_frames(run, trajectory: Optional[str] = None, duration: Optional
     desired = traj.positions(torch.linspace(0.0, duration, PATH_POINTS, dtype=torch.float64))
     err = (td["x_tip"] - td["x_des"]).norm(dim=-1)
     name = db.trajectory_names[row]
-    renderer = ArmRenderer.for_dynamics(dyn, renderer_config or RenderConfig(),
-                                        title=f"{cfg.run_name}: {build['controller']} + learned corrector, {name}")
-    frames = [renderer.frame(joints[k], desired_path=desired, measured_path=td["x_tip"][: k + 1],
-                             target_tip=td["x_des"][k], t=float(td["t"][k]),
-                             text=f"tip error {1e3 * float(err[k]):7.2f} mm ({source})") for k in range(len(joints))]
+    renderer = ArmRenderer.for_dynamics(
+        dyn,
+        renderer_config or RenderConfig(),
+        title=f"{cfg.run_name}: {build['controller']} + learned corrector, {name}",
+    )
+    frames = [
+        renderer.frame(
+            joints[k],
+            desired_path=desired,
+            measured_path=td["x_tip"][: k + 1],
+            target_tip=td["x_des"][k],
+            t=float(td["t"][k]),
+            text=f"tip error {1e3 * float(err[k]):7.2f} mm ({source})",
+        )
+        for k in range(len(joints))
+    ]
     renderer.close()
     return frames, TRACKING_FPS
 
@@ -184,9 +237,15 @@ def log_to_wandb(run_dir: Path, cfg, video: Path) -> Optional[str]:
     if summary.is_file():
         info = json.loads(summary.read_text()).get("logger") or {}
     group = info.get("group") or cfg.logger.group or group_name(cfg.run_name, run_dir)
-    wrun = init_wandb(project=info.get("project") or cfg.logger.project, group=group, job_type="render",
-                      name=f"{cfg.run_name}-seed{cfg.seed}-render", save_dir=str(run_dir),
-                      offline=bool(cfg.logger.offline), entity=cfg.logger.entity)
+    wrun = init_wandb(
+        project=info.get("project") or cfg.logger.project,
+        group=group,
+        job_type="render",
+        name=f"{cfg.run_name}-seed{cfg.seed}-render",
+        save_dir=str(run_dir),
+        offline=bool(cfg.logger.offline),
+        entity=cfg.logger.entity,
+    )
     try:
         wrun.log({"render/video": wandb.Video(str(video))})
         return getattr(wrun, "dir", None)
@@ -198,15 +257,27 @@ def parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m snake_rl.render", description=__doc__.split("\n\n")[0])
     p.add_argument("run_dir", type=Path)
     p.add_argument("--checkpoint", default="last", choices=["last", "best"])
-    p.add_argument("--out", type=Path, default=None, help="FILE.mp4 or FILE.gif (default RUN_DIR/render.mp4, "
-                                                          "or render.gif without ffmpeg)")
+    p.add_argument(
+        "--out",
+        type=Path,
+        default=None,
+        help="FILE.mp4 or FILE.gif (default RUN_DIR/render.mp4, or render.gif without ffmpeg)",
+    )
     p.add_argument("--force", action="store_true", help="overwrite an existing --out")
     p.add_argument("--trajectory", default=None, help="data-driven runs: a database trajectory name or row")
     p.add_argument("--duration", type=float, default=None, help="data-driven runs: seconds (default the database's)")
-    p.add_argument("--start-seed", type=int, default=None,
-                   help="model-based runs: seed of the start (default the run's evaluation seed)")
-    p.add_argument("--fps", type=float, default=None, help="frames per second (default: real time, "
-                                                          f"at most {MAX_FPS:g}; data-driven {TRACKING_FPS:g})")
+    p.add_argument(
+        "--start-seed",
+        type=int,
+        default=None,
+        help="model-based runs: seed of the start (default the run's evaluation seed)",
+    )
+    p.add_argument(
+        "--fps",
+        type=float,
+        default=None,
+        help=f"frames per second (default: real time, at most {MAX_FPS:g}; data-driven {TRACKING_FPS:g})",
+    )
     p.add_argument("--no-wandb", action="store_true", help="do not log the video to wandb")
     p.add_argument("--threads", type=int, default=1)
     return p

@@ -31,5 +31,12 @@ def synthetic_samples(n_traj: int = 4, n_samples: int = 21, n_dof: int = 4, lag:
 def write_synthetic_database(path, n_traj: int = 4, n_samples: int = 21, samples_per_episode: int = 10, **kw):
     samples = synthetic_samples(n_traj, n_samples, **kw)
     names = ["paper_circle"] + [f"circle_{i}" for i in range(1, n_traj)]
-    return write_database(samples, path, samples_per_episode=samples_per_episode, sample_dt=1.0,
-                          trajectory_names=names, config={"synthetic": True}, seed=0)
+    return write_database(
+        samples,
+        path,
+        samples_per_episode=samples_per_episode,
+        sample_dt=1.0,
+        trajectory_names=names,
+        config={"synthetic": True},
+        seed=0,
+    )

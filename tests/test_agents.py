@@ -69,11 +69,17 @@ def test_critic_structure_matches_paper():
 
 def _batch(n=32, obs=8, act=4):
     g = torch.Generator().manual_seed(3)
-    return TensorDict({
-        "observation": torch.randn(n, obs, generator=g), "action": 5 * torch.rand(n, act, generator=g) - 2.5,
-        ("next", "observation"): torch.randn(n, obs, generator=g), ("next", "reward"): -torch.rand(n, 1, generator=g),
-        ("next", "done"): torch.zeros(n, 1, dtype=torch.bool), ("next", "terminated"): torch.zeros(n, 1, dtype=torch.bool),
-    }, [n])
+    return TensorDict(
+        {
+            "observation": torch.randn(n, obs, generator=g),
+            "action": 5 * torch.rand(n, act, generator=g) - 2.5,
+            ("next", "observation"): torch.randn(n, obs, generator=g),
+            ("next", "reward"): -torch.rand(n, 1, generator=g),
+            ("next", "done"): torch.zeros(n, 1, dtype=torch.bool),
+            ("next", "terminated"): torch.zeros(n, 1, dtype=torch.bool),
+        },
+        [n],
+    )
 
 
 def test_ddpg_soft_update_follows_tau():
@@ -160,7 +166,7 @@ def test_ou_noise_resets_at_each_episode_start():
     assert td["_ou_steps"][0].tolist() == [1, 2, 3, 1, 2, 3, 1, 2]
     prev = torch.zeros(B, 4)
     for t in range(8):
-        prev = torch.where(is_init[:, t:t + 1], torch.zeros_like(prev), prev)
+        prev = torch.where(is_init[:, t : t + 1], torch.zeros_like(prev), prev)
         expected = prev + theta * (0.0 - prev) * dt + sigma * math.sqrt(dt) * z[t]
         assert torch.allclose(td["_ou_prev_noise"][:, t], expected, atol=1e-6)
         prev = expected
@@ -190,17 +196,24 @@ def test_reward_scale_is_a_rescaled_reward():
 
 def _all_tensors(agent):
     """Online and target actor/critic tensors of the loss module, flattened into one vector."""
-    tds = (agent.loss.actor_network_params, agent.loss.value_network_params,
-           agent.loss.target_actor_network_params, agent.loss.target_value_network_params)
+    tds = (
+        agent.loss.actor_network_params,
+        agent.loss.value_network_params,
+        agent.loss.target_actor_network_params,
+        agent.loss.target_value_network_params,
+    )
     return torch.cat([t.detach().flatten() for td in tds for t in td.values(True, True)])
 
 
 @pytest.mark.parametrize("backward", ["manual", "autograd"])
-@pytest.mark.parametrize("overrides", [
-    [],
-    ["agent.reward_scale=0.1", "agent.policy_delay=2", "network.actor_extra_hidden=[16]", "agent.tau=0.3"],
-    ["agent.loss_function=smooth_l1", "agent.grad_clip=0.5"],
-])
+@pytest.mark.parametrize(
+    "overrides",
+    [
+        [],
+        ["agent.reward_scale=0.1", "agent.policy_delay=2", "network.actor_extra_hidden=[16]", "agent.tau=0.3"],
+        ["agent.loss_function=smooth_l1", "agent.grad_clip=0.5"],
+    ],
+)
 def test_fast_ddpg_update_matches_the_torchrl_loss_path(overrides, backward):
     """The plain-torch DDPG update (agent.fast_update), with the hand-written backward or autograd,
     gives the TorchRL DDPGLoss + SoftUpdate path's parameters, targets and losses after several
@@ -255,13 +268,16 @@ def test_fast_update_hand_written_gradients_match_autograd(loss_function):
     tensors (its backward="autograd" form), including the actor's tanh-scale onto asymmetric bounds."""
     torch.manual_seed(6)
     cfg = validate(compose([f"agent.loss_function={loss_function}", "network.actor_extra_hidden=[16]"]))
-    agent = Agent(cfg, 8, Bounded(torch.tensor([-1.0, 0.0, -3.0, -5.0]), torch.tensor([1.0, 2.0, 3.0, 5.0]),
-                                  shape=(4,)), dt=0.05)
+    agent = Agent(
+        cfg, 8, Bounded(torch.tensor([-1.0, 0.0, -3.0, -5.0]), torch.tensor([1.0, 2.0, 3.0, 5.0]), shape=(4,)), dt=0.05
+    )
     f = agent.impl
     b = f.prepare(_batch())
     args = (*b[:2], b[2] * 5, *b[3:])  # |TD error| on both sides of smooth_l1's beta
-    for params, manual, auto in ((f.critic_params, f.manual_critic_grads(*args), f.autograd_critic_grads(*args)),
-                                 (f.actor_params, f.manual_actor_grads(args[0]), f.autograd_actor_grads(args[0]))):
+    for params, manual, auto in (
+        (f.critic_params, f.manual_critic_grads(*args), f.autograd_critic_grads(*args)),
+        (f.actor_params, f.manual_actor_grads(args[0]), f.autograd_actor_grads(args[0])),
+    ):
         (loss, grads), (loss_auto, expected) = manual, auto
         assert torch.allclose(loss, loss_auto, rtol=1e-6, atol=1e-7)
         assert len(grads) == len(expected) == len(params)

@@ -20,11 +20,25 @@ from snake_rl.training import train
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
-TINY = ["+experiment=model_based", "env.max_steps=8", "env.tau_max=0.5", "env.init_q_range=[-0.2,0.2]",
-        "train.num_envs=2", "train.updates_per_batch=3", "train.warmup_frames=8", "agent.batch_size=8",
-        "buffer.capacity=512", "train.eval_envs=2", "train.progress=false", "network.critic_obs_layers=[16,24]",
-        "network.critic_action_layer=24", "network.actor_layers=[16,24]", "train.plots=false",
-        "train.episodes=3", "train.eval_at=[0]"]
+TINY = [
+    "+experiment=model_based",
+    "env.max_steps=8",
+    "env.tau_max=0.5",
+    "env.init_q_range=[-0.2,0.2]",
+    "train.num_envs=2",
+    "train.updates_per_batch=3",
+    "train.warmup_frames=8",
+    "agent.batch_size=8",
+    "buffer.capacity=512",
+    "train.eval_envs=2",
+    "train.progress=false",
+    "network.critic_obs_layers=[16,24]",
+    "network.critic_action_layer=24",
+    "network.actor_layers=[16,24]",
+    "train.plots=false",
+    "train.episodes=3",
+    "train.eval_at=[0]",
+]
 
 
 class Payload:
@@ -86,9 +100,10 @@ def test_planted_payload_is_refused_by_load_resume_evaluation_and_render(copy, t
         with pytest.raises(ckpt.CheckpointError, match=f"{which}.pt: contains objects other than"):
             load_actor(copy, which)
     for which in ("last", "best"):  # python -m snake_rl.evaluation and snake_rl.render: one line, exit 2
-        for tool in (lambda: evaluation_main([str(copy), "--conditions", "nominal", "--checkpoint", which]),
-                     lambda: render_main([str(copy), "--checkpoint", which, "--out", str(tmp_path / "r.gif"),
-                                          "--no-wandb"])):
+        for tool in (
+            lambda: evaluation_main([str(copy), "--conditions", "nominal", "--checkpoint", which]),
+            lambda: render_main([str(copy), "--checkpoint", which, "--out", str(tmp_path / "r.gif"), "--no-wandb"]),
+        ):
             with pytest.raises(SystemExit) as exc:
                 tool()
             err = capsys.readouterr().err.strip().splitlines()
@@ -105,13 +120,16 @@ def test_plain_pickle_file_is_refused_without_unpickling(tmp_path):
     assert not marker.exists()
 
 
-@pytest.mark.parametrize("damage, message", [
-    (lambda b: b[: len(b) // 2], "not a complete torch checkpoint"),
-    (lambda b: b[:10], "not a complete torch checkpoint"),
-    (lambda b: b"", "not a complete torch checkpoint"),
-    (lambda b: np.random.default_rng(0).bytes(len(b)), "not a complete torch checkpoint"),
-    (lambda b: b[:3000] + bytes(x ^ 0xFF for x in b[3000:3100]) + b[3100:], "corrupted"),
-])
+@pytest.mark.parametrize(
+    "damage, message",
+    [
+        (lambda b: b[: len(b) // 2], "not a complete torch checkpoint"),
+        (lambda b: b[:10], "not a complete torch checkpoint"),
+        (lambda b: b"", "not a complete torch checkpoint"),
+        (lambda b: np.random.default_rng(0).bytes(len(b)), "not a complete torch checkpoint"),
+        (lambda b: b[:3000] + bytes(x ^ 0xFF for x in b[3000:3100]) + b[3100:], "corrupted"),
+    ],
+)
 def test_damaged_file_names_the_file_and_the_fix(copy, damage, message):
     path = copy / "checkpoints" / "last.pt"
     path.write_bytes(damage(path.read_bytes()))
@@ -161,8 +179,11 @@ def test_check_agent_lists_architecture_differences(run):
 
     env = make_base_env(cfg, 1, seed=0)
     agent = Agent(cfg, int(env.observation_spec["observation"].shape[-1]), env.action_spec_unbatched)
-    with pytest.raises(ckpt.CheckpointError, match=r"another agent \(actor: \[\[8, 16\], \[16, 24\], \[24, 4\]\] -> "
-                                                   r"\[\[8, 16\], \[16, 32\], \[32, 4\]\]"):
+    with pytest.raises(
+        ckpt.CheckpointError,
+        match=r"another agent \(actor: \[\[8, 16\], \[16, 24\], \[24, 4\]\] -> "
+        r"\[\[8, 16\], \[16, 32\], \[32, 4\]\]",
+    ):
         ckpt.load_agent(agent, payload, "last.pt")
 
 
@@ -176,8 +197,14 @@ def test_to_plain_converts_numpy_and_rejects_objects():
 
 
 def _draw(g):
-    return (torch.rand(3).tolist(), np.random.rand(2).tolist(), np.random.randn(), random.random(), random.gauss(0, 1),
-            torch.rand(2, generator=g).tolist())
+    return (
+        torch.rand(3).tolist(),
+        np.random.rand(2).tolist(),
+        np.random.randn(),
+        random.random(),
+        random.gauss(0, 1),
+        torch.rand(2, generator=g).tolist(),
+    )
 
 
 def test_rng_state_round_trips_through_a_file(tmp_path):

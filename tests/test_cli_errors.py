@@ -15,9 +15,19 @@ from snake_rl.training import train
 from tests.dataset_db import write_synthetic_database
 
 REPO = Path(__file__).resolve().parents[1]
-TINY = ["env.max_steps=5", "train.episodes=2", "train.num_envs=2", "train.updates_per_batch=2",
-        "train.warmup_frames=4", "agent.batch_size=4", "train.eval_at=[]", "train.progress=false",
-        "train.plots=false", "train.eval_envs=2", "train.checkpoint_every=0"]
+TINY = [
+    "env.max_steps=5",
+    "train.episodes=2",
+    "train.num_envs=2",
+    "train.updates_per_batch=2",
+    "train.warmup_frames=4",
+    "agent.batch_size=4",
+    "train.eval_at=[]",
+    "train.progress=false",
+    "train.plots=false",
+    "train.eval_envs=2",
+    "train.checkpoint_every=0",
+]
 
 
 def snapshot(*roots) -> dict:
@@ -44,8 +54,9 @@ def check_refused(result, stderr: str, names: list[str], before: dict, roots, hy
 
 def run_train(args, cwd) -> subprocess.CompletedProcess:
     env = {k: v for k, v in os.environ.items() if k != "HYDRA_FULL_ERROR"}
-    return subprocess.run([sys.executable, "-m", "snake_rl.train", *args], cwd=cwd, env=env, capture_output=True,
-                          text=True, timeout=300)
+    return subprocess.run(
+        [sys.executable, "-m", "snake_rl.train", *args], cwd=cwd, env=env, capture_output=True, text=True, timeout=300
+    )
 
 
 @pytest.fixture(scope="module")
@@ -72,8 +83,10 @@ DATA_TINY = TINY[1:]  # the data-driven env has no max_steps
 
 
 def test_train_refuses_a_missing_database(tmp_path):
-    out = run_train(["+experiment=data_driven", "env.database=/nonexistent/db", *DATA_TINY,
-                     f"hydra.run.dir={tmp_path / 'run'}"], tmp_path)
+    out = run_train(
+        ["+experiment=data_driven", "env.database=/nonexistent/db", *DATA_TINY, f"hydra.run.dir={tmp_path / 'run'}"],
+        tmp_path,
+    )
     check_refused(out.returncode, out.stderr, ["env.database", "/nonexistent/db", "does not exist"], {}, [])
 
 
@@ -89,11 +102,20 @@ def test_train_refuses_a_file_as_database_and_an_episode_longer_than_the_data(tm
     f = tmp_path / "file.txt"
     f.write_text("not a database")
     before = snapshot(f, db)
-    out = run_train(["+experiment=data_driven", f"env.database={f}", *DATA_TINY, f"hydra.run.dir={tmp_path / 'r1'}"],
-                    tmp_path)
+    out = run_train(
+        ["+experiment=data_driven", f"env.database={f}", *DATA_TINY, f"hydra.run.dir={tmp_path / 'r1'}"], tmp_path
+    )
     check_refused(out.returncode, out.stderr, ["env.database", str(f), "is a file"], before, [f, db])
-    out = run_train(["+experiment=data_driven", f"env.database={db}", "env.samples_per_episode=50", *DATA_TINY,
-                     f"hydra.run.dir={tmp_path / 'r2'}"], tmp_path)
+    out = run_train(
+        [
+            "+experiment=data_driven",
+            f"env.database={db}",
+            "env.samples_per_episode=50",
+            *DATA_TINY,
+            f"hydra.run.dir={tmp_path / 'r2'}",
+        ],
+        tmp_path,
+    )
     check_refused(out.returncode, out.stderr, ["env.samples_per_episode", "[1, 20]"], before, [f, db])
 
 
@@ -107,13 +129,15 @@ def test_train_refuses_a_broken_database(tmp_path, db):
     array = sorted((broken / "arrays").rglob("*.memmap"))[0]
     array.write_bytes(array.read_bytes()[: len(array.read_bytes()) // 2])  # truncated
     before = snapshot(broken)
-    out = run_train(["+experiment=data_driven", f"env.database={broken}", *DATA_TINY, f"hydra.run.dir={tmp_path / 'r'}"],
-                    tmp_path)
+    out = run_train(
+        ["+experiment=data_driven", f"env.database={broken}", *DATA_TINY, f"hydra.run.dir={tmp_path / 'r'}"], tmp_path
+    )
     check_refused(out.returncode, out.stderr, [str(broken)], before, [broken])
     (broken / "database.json").write_text("{ not json")
     before = snapshot(broken)
-    out = run_train(["+experiment=data_driven", f"env.database={broken}", *DATA_TINY, f"hydra.run.dir={tmp_path / 'r'}"],
-                    tmp_path)
+    out = run_train(
+        ["+experiment=data_driven", f"env.database={broken}", *DATA_TINY, f"hydra.run.dir={tmp_path / 'r'}"], tmp_path
+    )
     check_refused(out.returncode, out.stderr, ["database.json"], before, [broken])
 
 
@@ -124,14 +148,21 @@ def test_resume_without_checkpoint_refuses_and_keeps_the_run(tmp_path):
     (run / "summary.json").write_text("{}")
     before = snapshot(run)
     out = run_train([*TINY, f"hydra.run.dir={run}", "resume=true"], tmp_path)
-    check_refused(out.returncode, out.stderr, ["resume=true", "last.pt"], before, [run / "metrics.csv", run / "summary.json"])
+    check_refused(
+        out.returncode, out.stderr, ["resume=true", "last.pt"], before, [run / "metrics.csv", run / "summary.json"]
+    )
 
 
 def test_a_new_run_never_overwrites_an_old_one(tmp_path, arm_run):
     before = snapshot(arm_run / "metrics.csv", arm_run / "checkpoints")
     out = run_train(["+experiment=model_based", *TINY, f"hydra.run.dir={arm_run}"], tmp_path)
-    check_refused(out.returncode, out.stderr, [str(arm_run), "resume=true"], before,
-                  [arm_run / "metrics.csv", arm_run / "checkpoints"])
+    check_refused(
+        out.returncode,
+        out.stderr,
+        [str(arm_run), "resume=true"],
+        before,
+        [arm_run / "metrics.csv", arm_run / "checkpoints"],
+    )
 
 
 @pytest.mark.parametrize("damage", ["truncated", "random bytes"])
@@ -181,8 +212,12 @@ def test_evaluation_refuses_a_corrupted_checkpoint(tmp_path, capsys, arm_run):
 
 
 def test_evaluation_debug_flag_shows_the_traceback(tmp_path):
-    out = subprocess.run([sys.executable, "-m", "snake_rl.evaluation", str(tmp_path / "nope"), "--debug"],
-                         capture_output=True, text=True, timeout=120)
+    out = subprocess.run(
+        [sys.executable, "-m", "snake_rl.evaluation", str(tmp_path / "nope"), "--debug"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert out.returncode != 0 and "Traceback" in out.stderr
 
 
@@ -222,14 +257,28 @@ def test_database_report_refuses_missing_and_broken_databases(tmp_path, capsys, 
 
 
 # ----------------------------------------------------------------------------- database build
-BUILD_SMALL = ["arm.n_links=3", "arm.link_length=0.35", "control_dt=0.02", "progress=false", "controller=pid",
-               "duration=6", "sample_dt=1.0", "samples_per_episode=3"]
+BUILD_SMALL = [
+    "arm.n_links=3",
+    "arm.link_length=0.35",
+    "control_dt=0.02",
+    "progress=false",
+    "controller=pid",
+    "duration=6",
+    "sample_dt=1.0",
+    "samples_per_episode=3",
+]
 
 
 def run_build(args, cwd) -> subprocess.CompletedProcess:
     env = {k: v for k, v in os.environ.items() if k != "HYDRA_FULL_ERROR"}
-    return subprocess.run([sys.executable, "-m", "snake_rl.data.build", *args], cwd=cwd, env=env,
-                          capture_output=True, text=True, timeout=300)
+    return subprocess.run(
+        [sys.executable, "-m", "snake_rl.data.build", *args],
+        cwd=cwd,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
 
 
 BUILD_CASES = {
@@ -280,8 +329,15 @@ def test_a_killed_build_leaves_no_database_and_a_rerun_completes_it(tmp_path):
     from snake_rl.data.storage import is_database_dir
 
     out = tmp_path / "db"
-    cmd = [sys.executable, "-m", "snake_rl.data.build", f"out={out}", *BUILD_SMALL, "n_trajectories=1",
-           f"hydra.run.dir={tmp_path / 'h'}"]
+    cmd = [
+        sys.executable,
+        "-m",
+        "snake_rl.data.build",
+        f"out={out}",
+        *BUILD_SMALL,
+        "n_trajectories=1",
+        f"hydra.run.dir={tmp_path / 'h'}",
+    ]
     for delay in (0.5, 2.0, 4.0):  # during start-up, simulation and writing
         proc = subprocess.Popen(cmd, cwd=tmp_path, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         try:

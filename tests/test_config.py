@@ -16,8 +16,12 @@ REPO = os.path.dirname(CONF_DIR)
 
 @pytest.mark.parametrize(
     "override, field",
-    [("agent.actor_lr=abc", "agent.actor_lr"), ("train.episodes=1.5", "train.episodes"),
-     ("env.n_links=two", "env.n_links"), ("logger.offline=maybe", "logger.offline")],
+    [
+        ("agent.actor_lr=abc", "agent.actor_lr"),
+        ("train.episodes=1.5", "train.episodes"),
+        ("env.n_links=two", "env.n_links"),
+        ("logger.offline=maybe", "logger.offline"),
+    ],
 )
 def test_wrong_type_names_field(override, field):
     with pytest.raises(ConfigCompositionException) as err:
@@ -32,8 +36,15 @@ def test_unknown_key_names_field(override, field):
     assert field in str(err.value) + str(err.value.__cause__)
 
 
-@pytest.mark.parametrize("override, field", [("+train.foo=1", "train.foo"), ("+env.bar=1", "env.bar"),
-                                             ("+agent.lr=1", "agent.lr"), ("+extra_top=1", "extra_top")])
+@pytest.mark.parametrize(
+    "override, field",
+    [
+        ("+train.foo=1", "train.foo"),
+        ("+env.bar=1", "env.bar"),
+        ("+agent.lr=1", "agent.lr"),
+        ("+extra_top=1", "extra_top"),
+    ],
+)
 def test_appended_unknown_key_refused_by_validate(override, field):
     cfg = compose([override])  # Hydra's "+" opens the struct flag ...
     with pytest.raises(ConfigError, match=rf"config field {field} must be a field of"):
@@ -42,13 +53,24 @@ def test_appended_unknown_key_refused_by_validate(override, field):
 
 @pytest.mark.parametrize(
     "override, field",
-    [("agent.gamma=1.5", "agent.gamma"), ("agent.tau=0", "agent.tau"), ("agent.actor_lr=-1", "agent.actor_lr"),
-     ("agent.name=sac", "agent.name"), ("env.tau_max=-1", "env.tau_max"), ("env.max_steps=0", "env.max_steps"),
-     ("env.disturbance=wind", "env.disturbance"), ("env.init_q_range=[1,0]", "env.init_q_range"),
-     ("train.num_envs=0", "train.num_envs"), ("train.eval_at=[5,100]", "train.eval_at"),
-     ("network.actor_extra_hidden=[0]", "network.actor_extra_hidden"),
-     ("network.critic_action_layer=100", "network.critic_action_layer"), ("seed=-1", "seed"),
-     ("device=tpu", "device"), ("train.offline=true", "train.offline"), ("buffer.capacity=0", "buffer.capacity")],
+    [
+        ("agent.gamma=1.5", "agent.gamma"),
+        ("agent.tau=0", "agent.tau"),
+        ("agent.actor_lr=-1", "agent.actor_lr"),
+        ("agent.name=sac", "agent.name"),
+        ("env.tau_max=-1", "env.tau_max"),
+        ("env.max_steps=0", "env.max_steps"),
+        ("env.disturbance=wind", "env.disturbance"),
+        ("env.init_q_range=[1,0]", "env.init_q_range"),
+        ("train.num_envs=0", "train.num_envs"),
+        ("train.eval_at=[5,100]", "train.eval_at"),
+        ("network.actor_extra_hidden=[0]", "network.actor_extra_hidden"),
+        ("network.critic_action_layer=100", "network.critic_action_layer"),
+        ("seed=-1", "seed"),
+        ("device=tpu", "device"),
+        ("train.offline=true", "train.offline"),
+        ("buffer.capacity=0", "buffer.capacity"),
+    ],
 )
 def test_out_of_range_names_field(override, field):
     cfg = compose([override, "train.episodes=40"])
@@ -74,7 +96,10 @@ def test_cli_rejects_before_any_work(tmp_path):
     run_dir = tmp_path / "run"
     proc = subprocess.run(
         [sys.executable, "-m", "snake_rl.train", "agent.gamma=2", f"hydra.run.dir={run_dir}"],
-        cwd=REPO, capture_output=True, text=True, timeout=120,
+        cwd=REPO,
+        capture_output=True,
+        text=True,
+        timeout=120,
     )
     assert proc.returncode != 0
     assert "agent.gamma" in proc.stderr
@@ -82,7 +107,9 @@ def test_cli_rejects_before_any_work(tmp_path):
 
 
 def _experiments():
-    return sorted(os.path.splitext(os.path.basename(p))[0] for p in glob.glob(os.path.join(CONF_DIR, "experiment", "*.yaml")))
+    return sorted(
+        os.path.splitext(os.path.basename(p))[0] for p in glob.glob(os.path.join(CONF_DIR, "experiment", "*.yaml"))
+    )
 
 
 @pytest.mark.parametrize("name", _experiments())
@@ -93,7 +120,13 @@ def test_each_experiment_composes_and_validates(name):
 
 def test_paper_experiments_settings():
     cfg = validate(compose(["+experiment=model_based"]))
-    assert (cfg.env.kind, cfg.env.n_links, cfg.env.dt, cfg.env.max_steps, cfg.env.tau_max) == ("snake_arm", 2, 0.05, 200, 5.0)
+    assert (cfg.env.kind, cfg.env.n_links, cfg.env.dt, cfg.env.max_steps, cfg.env.tau_max) == (
+        "snake_arm",
+        2,
+        0.05,
+        200,
+        5.0,
+    )
     assert cfg.train.episodes == 1800 and cfg.env.disturbance == "none"
     assert (cfg.agent.name, cfg.agent.actor_lr, cfg.agent.critic_lr, cfg.agent.tau) == ("ddpg", 1e-3, 5e-4, 0.01)
     assert (cfg.agent.ou_theta, cfg.agent.ou_sigma) == (0.15, 0.3)
@@ -112,17 +145,37 @@ def test_each_group_option_composes(group):
 
 
 def test_common_overrides_accepted():
-    cfg = validate(compose(["seed=7", "train.episodes=30", "train.eval_at=[0,12,30]", "logger=wandb",
-                            "device=cpu", "resume=true", "network.actor_extra_hidden=[150]", "agent=td3"]))
-    assert (cfg.seed, cfg.train.episodes, list(cfg.train.eval_at), cfg.logger.backend, cfg.resume) == \
-        (7, 30, [0, 12, 30], "wandb", True)
+    cfg = validate(
+        compose(
+            [
+                "seed=7",
+                "train.episodes=30",
+                "train.eval_at=[0,12,30]",
+                "logger=wandb",
+                "device=cpu",
+                "resume=true",
+                "network.actor_extra_hidden=[150]",
+                "agent=td3",
+            ]
+        )
+    )
+    assert (cfg.seed, cfg.train.episodes, list(cfg.train.eval_at), cfg.logger.backend, cfg.resume) == (
+        7,
+        30,
+        [0, 12, 30],
+        "wandb",
+        True,
+    )
     assert list(cfg.network.actor_extra_hidden) == [150] and cfg.agent.name == "td3"
 
 
-@pytest.mark.parametrize("launcher, target", [("joblib", "JoblibLauncher"), ("submitit_local", "LocalLauncher"),
-                                              ("submitit_slurm", "SlurmLauncher")])
+@pytest.mark.parametrize(
+    "launcher, target",
+    [("joblib", "JoblibLauncher"), ("submitit_local", "LocalLauncher"), ("submitit_slurm", "SlurmLauncher")],
+)
 def test_launchers_compose(launcher, target):
-    from hydra import compose as hydra_compose, initialize_config_dir
+    from hydra import compose as hydra_compose
+    from hydra import initialize_config_dir
     from hydra.core.global_hydra import GlobalHydra
 
     GlobalHydra.instance().clear()
@@ -161,6 +214,11 @@ def test_main_job_preset_composes():
     for key in ("gamma", "reward_scale", "exploration", "gauss_sigma_init", "gauss_sigma_end", "gauss_annealing_steps"):
         assert cfg.agent[key] == mb.agent[key], key
     assert cfg.network.actor_out_init == mb.network.actor_out_init and cfg.env == mb.env
-    assert (cfg.train.episodes, cfg.train.num_envs, cfg.train.updates_per_batch, cfg.run_name) == (192, 8, 1600, "main_job")
+    assert (cfg.train.episodes, cfg.train.num_envs, cfg.train.updates_per_batch, cfg.run_name) == (
+        192,
+        8,
+        1600,
+        "main_job",
+    )
     plain = validate(compose([]))  # without the preset: the groups' defaults (DDPG, the paper's rates)
     assert (plain.agent.name, plain.agent.actor_lr, plain.agent.reward_scale) == ("ddpg", 1e-3, 1.0)

@@ -37,8 +37,9 @@ def test_desired_velocity_is_the_central_difference():
 def test_extended_observation_and_offset_action():
     db = database()
     spec = CorrectorSpec(inputs="extended", action="offset", velocity_scale=5.0)
-    env = DatasetTrackingEnv(db, samples_per_episode=4, num_envs=2, corrector=spec, offset_bound=0.01,
-                             target="x_set", seed=0)
+    env = DatasetTrackingEnv(
+        db, samples_per_episode=4, num_envs=2, corrector=spec, offset_bound=0.01, target="x_set", seed=0
+    )
     assert env.observation_spec["observation"].shape == (2, 6)
     assert torch.allclose(env.action_high, torch.full((3,), 0.01))
     td = env.reset()
@@ -75,8 +76,16 @@ def test_dataset_evaluation_uses_the_layout():
 
 def test_offline_data_in_the_corrector_layout(tmp_path):
     path = write_synthetic_database(tmp_path / "db", n_traj=3, n_samples=21, samples_per_episode=10)
-    cfg = compose(["+experiment=data_driven", f"env.database={path}", "env.samples_per_episode=5",
-                   "env.heldout_trajectories=[-1]", "env.corrector.input=extended", "env.corrector.action=offset"])
+    cfg = compose(
+        [
+            "+experiment=data_driven",
+            f"env.database={path}",
+            "env.samples_per_episode=5",
+            "env.heldout_trajectories=[-1]",
+            "env.corrector.input=extended",
+            "env.corrector.action=offset",
+        ]
+    )
     td = TASKS["dataset_tracking"].offline_data(cfg, torch.device("cpu"))
     assert td["observation"].shape == (40, 6) and td["next", "observation"].shape == (40, 6)
     env = TASKS["dataset_tracking"].make_env(cfg.env, 1, seed=0)
@@ -98,8 +107,17 @@ def test_corrector_deployed_on_the_desired_path():
 
     spec = CorrectorSpec(inputs="extended", action="offset", velocity_scale=1.0)
     methods = {"pid": None, "corrector": corrector_setpoint(actor, spec, tr, 0.4, 0.1)}
-    res = compare_methods(methods, dyn, lambda n: Plant.around(dyn),
-                          lambda m: PID(m.n_dof, model=m, dt=0.01), tr, 0.4, 0.01, 0.1, names=["circle"])
+    res = compare_methods(
+        methods,
+        dyn,
+        lambda n: Plant.around(dyn),
+        lambda m: PID(m.n_dof, model=m, dt=0.01),
+        tr,
+        0.4,
+        0.01,
+        0.1,
+        names=["circle"],
+    )
     t = torch.tensor([0.1, 0.2, 0.3], dtype=torch.float64)
     x, v = tr[0].positions(t), (tr[0].positions(t + 0.1) - tr[0].positions(t - 0.1)) / 0.2
     got = torch.cat(seen[1:4])

@@ -16,18 +16,17 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
-from tensordict import TensorDict
 from hydra import compose, initialize_config_dir
 from hydra.core.global_hydra import GlobalHydra
 from omegaconf import OmegaConf
+from tensordict import TensorDict
 
 from snake_rl.controllers.plant import Plant
 from snake_rl.data import build as build_mod
-from snake_rl.data import load_database, make_replay_buffer
+from snake_rl.data import build_config, load_database, make_replay_buffer
 from snake_rl.data import storage as storage_mod
 from snake_rl.data.database_report import write_report
 from snake_rl.data.trajectory_set import make_trajectory_set
-from snake_rl.data import build_config
 from snake_rl.dynamics import SnakeDynamics, SnakeParams
 from snake_rl.trajectories import paper_circle
 
@@ -45,8 +44,19 @@ def compose_cfg(overrides):
 @pytest.fixture(scope="module")
 def small_db(tmp_path_factory):
     out = tmp_path_factory.mktemp("build") / "db"
-    cfg = compose_cfg(SMALL + [f"out={out}", "n_trajectories=2", "duration=6", "samples_per_episode=3",
-                               "sensor_noise=0.001", "setpoint.noise=0.01", "setpoint.correlation=0.5", "seed=3"])
+    cfg = compose_cfg(
+        SMALL
+        + [
+            f"out={out}",
+            "n_trajectories=2",
+            "duration=6",
+            "samples_per_episode=3",
+            "sensor_noise=0.001",
+            "setpoint.noise=0.01",
+            "setpoint.correlation=0.5",
+            "seed=3",
+        ]
+    )
     return build_mod.build_database(cfg), cfg
 
 
@@ -61,8 +71,9 @@ def test_build_records_the_closed_loop(small_db):
     assert torch.equal(t, torch.arange(7, dtype=torch.float64))
     torch.testing.assert_close(s["x_des"][0].to(torch.float64), paper_circle().positions(t), atol=1e-6, rtol=0)
     dyn = SnakeDynamics(SnakeParams(n_links=3, link_length=0.35, link_mass=0.1))
-    torch.testing.assert_close(dyn.tip_position(s["q"].to(torch.float64)), s["x_tip"].to(torch.float64), atol=1e-5,
-                               rtol=0)
+    torch.testing.assert_close(
+        dyn.tip_position(s["q"].to(torch.float64)), s["x_tip"].to(torch.float64), atol=1e-5, rtol=0
+    )
     noise = (s["x_meas"] - s["x_tip"]).to(torch.float64)
     assert 0.0005 < float(noise.std()) < 0.002  # sensor_noise = 0.001 m
     # the circle is never perturbed; the varied trajectories are
@@ -83,13 +94,14 @@ def test_report_numbers_and_figures(small_db, tmp_path):
     path, _ = small_db
     stats = write_report(path, tmp_path / "report")
     db = load_database(path)
-    err = np.linalg.norm(db.samples["x_meas"][0].numpy().astype(np.float64)
-                         - db.samples["x_des"][0].numpy().astype(np.float64), axis=-1)
+    err = np.linalg.norm(
+        db.samples["x_meas"][0].numpy().astype(np.float64) - db.samples["x_des"][0].numpy().astype(np.float64), axis=-1
+    )
     rt = stats["report_trajectory"]
     assert rt["name"] == "paper_circle"
     assert rt["measured"]["mean_error"] == pytest.approx(err.mean(), rel=1e-9)
     assert rt["measured"]["error_var"] == pytest.approx(err.var(), rel=1e-6)
-    assert rt["measured"]["mse"] == pytest.approx((err ** 2).mean(), rel=1e-9)
+    assert rt["measured"]["mse"] == pytest.approx((err**2).mean(), rel=1e-9)
     saved = json.loads((tmp_path / "report" / "report.json").read_text())
     assert saved["report_trajectory"]["measured"]["mean_error"] == pytest.approx(err.mean(), rel=1e-9)
     assert "0.0119" in (tmp_path / "report" / "report.md").read_text()
@@ -104,35 +116,47 @@ def test_build_refuses_overwrite_and_bad_config(small_db):
     with pytest.raises(FileExistsError, match="overwrite=true"):
         build_mod.build_database(cfg)
     assert (path / "database.json").read_text() == before
-    for override, match in (("controller=foo", "controller must be one of"),
-                            ("duration=6.5", "multiple of sample_dt"),
-                            ("sample_dt=0.015", "multiple of control_dt"),
-                            ("setpoint.correlation=1.0", r"setpoint.correlation must be a number in \[0, 1\)"),
-                            ("n_trajectories=-1", "n_trajectories must be an integer >= 0"),
-                            ("failures.policy=keep", "failures.policy must be one of"),
-                            ("arm.n_links=0", "arm: n_links must be an integer >= 1"),
-                            ("plant.tracker_noise=-0.1", r"plant.tracker_noise must be a finite number >= 0"),
-                            ("plant.velocity=estimated", "plant.velocity must be one of"),
-                            ("plant=realistic plant.link_mass_error=1.5", r"plant.link_mass_error must be in \[0, 1\)")):
+    for override, match in (
+        ("controller=foo", "controller must be one of"),
+        ("duration=6.5", "multiple of sample_dt"),
+        ("sample_dt=0.015", "multiple of control_dt"),
+        ("setpoint.correlation=1.0", r"setpoint.correlation must be a number in \[0, 1\)"),
+        ("n_trajectories=-1", "n_trajectories must be an integer >= 0"),
+        ("failures.policy=keep", "failures.policy must be one of"),
+        ("arm.n_links=0", "arm: n_links must be an integer >= 1"),
+        ("plant.tracker_noise=-0.1", r"plant.tracker_noise must be a finite number >= 0"),
+        ("plant.velocity=estimated", "plant.velocity must be one of"),
+        ("plant=realistic plant.link_mass_error=1.5", r"plant.link_mass_error must be in \[0, 1\)"),
+    ):
         with pytest.raises(ValueError, match=match):
             build_mod.validate_config(compose_cfg(SMALL + ["out=x", *override.split()]))
         with pytest.raises(ValueError, match=match):  # the same check on the Hydra-free path
             build_mod.validate_config(build_mod.default_config(SMALL + ["out=x", *override.split()]))
     # wrong types and unknown group options: refused by the schema at composition, naming the key
-    for override, key in (("plant.control_delay=0.5", "plant.control_delay"), ("plant=bogus", "plant/bogus"),
-                          ("duration=long", "duration")):
+    for override, key in (
+        ("plant.control_delay=0.5", "plant.control_delay"),
+        ("plant=bogus", "plant/bogus"),
+        ("duration=long", "duration"),
+    ):
         with pytest.raises(Exception, match=key):
             compose_cfg(SMALL + ["out=x", override])
     with pytest.raises(build_mod.BuildConfigError, match=r"plant: no config 'bogus'.*ideal.*realistic"):
         build_mod.default_config(SMALL + ["out=x", "plant=bogus"])
     # keys appended with + (which Hydra lets through) are refused by the schema in validate_config
-    for override, key in (("+trajectories.bogus=1", "bogus"), ("+n_trajectorie=5", "n_trajectorie"),
-                          ("+setpoint.sigma=0.1", "sigma"), ("+arm.colour=red", "colour"),
-                          ("+plant.gear_ratio=100", "gear_ratio")):
+    for override, key in (
+        ("+trajectories.bogus=1", "bogus"),
+        ("+n_trajectorie=5", "n_trajectorie"),
+        ("+setpoint.sigma=0.1", "sigma"),
+        ("+arm.colour=red", "colour"),
+        ("+plant.gear_ratio=100", "gear_ratio"),
+    ):
         with pytest.raises(build_mod.BuildConfigError, match=key):
             build_mod.validate_config(compose_cfg(SMALL + ["out=x", override]))
-    for bad, key in (({"n_trajectorie": 5}, "n_trajectorie"), ({"plant": {"gear_ratio": 100}}, "gear_ratio"),
-                     ({"setpoint": {"sigma": 0.1}}, "sigma")):
+    for bad, key in (
+        ({"n_trajectorie": 5}, "n_trajectorie"),
+        ({"plant": {"gear_ratio": 100}}, "gear_ratio"),
+        ({"setpoint": {"sigma": 0.1}}, "sigma"),
+    ):
         with pytest.raises(build_mod.BuildConfigError, match=key):
             build_mod.validate_config({**build_mod.default_config(SMALL + ["out=x"]), **bad})
     # the Hydra-free config helper gives what Hydra composes
@@ -168,10 +192,19 @@ def test_trajectory_set_is_seeded():
 def test_fwa_bpnn_pid_build(tmp_path):
     pytest.importorskip("snake_rl.controllers.tuning")
     out = tmp_path / "db"
-    cfg = compose_cfg([o for o in SMALL if not o.startswith("controller=")] + [
-        f"out={out}", "n_trajectories=0", "duration=2", "controller=fwa_bpnn_pid",
-        "+controller_params.max_evals=4", "+controller_params.duration=0.2", "+controller_params.n_fireworks=2",
-        "+controller_params.n_sparks=2"])
+    cfg = compose_cfg(
+        [o for o in SMALL if not o.startswith("controller=")]
+        + [
+            f"out={out}",
+            "n_trajectories=0",
+            "duration=2",
+            "controller=fwa_bpnn_pid",
+            "+controller_params.max_evals=4",
+            "+controller_params.duration=0.2",
+            "+controller_params.n_fireworks=2",
+            "+controller_params.n_sparks=2",
+        ]
+    )
     assert cfg.controller == "fwa_bpnn_pid"
     db = load_database(build_mod.build_database(cfg))
     assert db.meta["config"]["controller"] == "fwa_bpnn_pid" and db.trajectory_names == ["paper_circle"]
@@ -182,8 +215,18 @@ def test_fwa_bpnn_pid_build(tmp_path):
 def test_hydra_entry_point_subprocess(tmp_path):
     out = tmp_path / "db"
     env = dict(os.environ, OMP_NUM_THREADS="1")
-    cmd = [sys.executable, "-m", "snake_rl.data.build", f"out={out}", "n_trajectories=1", "duration=2",
-           f"hydra.run.dir={tmp_path / 'hydra'}", *SMALL, "plant=realistic", "plant_seed=2"]  # as build_overrides pass it
+    cmd = [
+        sys.executable,
+        "-m",
+        "snake_rl.data.build",
+        f"out={out}",
+        "n_trajectories=1",
+        "duration=2",
+        f"hydra.run.dir={tmp_path / 'hydra'}",
+        *SMALL,
+        "plant=realistic",
+        "plant_seed=2",
+    ]  # as build_overrides pass it
     res = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=300)
     assert res.returncode == 0, res.stderr[-3000:]
     assert f"wrote {out}" in res.stdout
@@ -196,8 +239,9 @@ def test_hydra_entry_point_subprocess(tmp_path):
 def test_realistic_plant_build_stores_what_rebuilds_the_robot(tmp_path):
     from snake_rl.controllers.plant import PlantConfig
 
-    cfg = compose_cfg(SMALL + [f"out={tmp_path / 'db'}", "n_trajectories=1", "duration=2", "plant=realistic",
-                               "plant_seed=7"])
+    cfg = compose_cfg(
+        SMALL + [f"out={tmp_path / 'db'}", "n_trajectories=1", "duration=2", "plant=realistic", "plant_seed=7"]
+    )
     db = load_database(build_mod.build_database(cfg))
     meta = db.meta["config"]
     assert PlantConfig(**meta["plant"]) == PlantConfig() and meta["plant_seed"] == 7
@@ -250,7 +294,9 @@ class _RaisingDynamics(SnakeDynamics):
 def test_a_raising_row_is_isolated(tmp_path, monkeypatch):
     monkeypatch.setattr(build_mod, "make_plant", lambda c: Plant.around(_RaisingDynamics(SnakeParams(**c["arm"]))))
     with pytest.warns(UserWarning, match="dropped 1 failed closed loop"):
-        path = build_mod.build_database(compose_cfg(SMALL + ["n_trajectories=2", "duration=2", f"out={tmp_path / 'db'}"]))
+        path = build_mod.build_database(
+            compose_cfg(SMALL + ["n_trajectories=2", "duration=2", f"out={tmp_path / 'db'}"])
+        )
     db = load_database(path)
     assert [f["drawn_index"] for f in db.meta["extra"]["build"]["failed"]] == [1]
     assert db.n_trajectories == 2

@@ -47,8 +47,15 @@ def synthetic_samples(n_traj=N_TRAJ, n_samples=T, n_dof=N_DOF, dtype=torch.float
 def write(path, samples=None, **kw):
     samples = synthetic_samples() if samples is None else samples
     kw.setdefault("samples_per_episode", SPE)
-    return write_database(samples, path, sample_dt=1.0, trajectory_names=[f"traj{i}" for i in range(samples.shape[0])],
-                          config={"controller": "synthetic"}, seed=7, **kw)
+    return write_database(
+        samples,
+        path,
+        sample_dt=1.0,
+        trajectory_names=[f"traj{i}" for i in range(samples.shape[0])],
+        config={"controller": "synthetic"},
+        seed=7,
+        **kw,
+    )
 
 
 @pytest.fixture()
@@ -66,7 +73,9 @@ def test_round_trip_values_metadata_and_checksums(built):
         assert isinstance(db.samples.get(key), MemoryMappedTensor)
     meta = json.loads((path / "database.json").read_text())
     assert meta["seed"] == 7 and meta["config"] == {"controller": "synthetic"}
-    assert meta["versions"]["torch"] == torch.__version__.split("+")[0] or meta["versions"]["torch"] == torch.__version__
+    assert (
+        meta["versions"]["torch"] == torch.__version__.split("+")[0] or meta["versions"]["torch"] == torch.__version__
+    )
     entry = meta["arrays"]["samples/x_meas"]
     assert entry["shape"] == [N_TRAJ, T, 3] and entry["dtype"] == "float32"
     assert entry["sha256"] == hashlib.sha256((path / entry["file"]).read_bytes()).hexdigest()
@@ -241,7 +250,9 @@ def test_replay_buffer_layout_values_and_no_copy(built):
     assert torch.equal(batch["next", "observation"], samples["x_meas"][traj, k + 1])
     expected_reward = -(samples["x_set"][traj, k] - samples["x_des"][traj, k]).pow(2).sum(-1).sqrt()
     torch.testing.assert_close(batch["next", "reward"].squeeze(-1), expected_reward)
-    torch.testing.assert_close(batch["next", "reward"], -(batch["action"] - batch["desired"]).norm(dim=-1, keepdim=True))
+    torch.testing.assert_close(
+        batch["next", "reward"], -(batch["action"] - batch["desired"]).norm(dim=-1, keepdim=True)
+    )
     with pytest.raises(RuntimeError, match="doesn't allow writing"):
         rb.extend(batch)
 
@@ -253,7 +264,9 @@ def test_replay_buffer_epochs_ranges_and_reslicing(built):
     seen = torch.cat([b["index"] for b in rb])
     assert sorted(seen.tolist()) == list(range(N_TRAJ * (T - 1)))
     # trajectories 1..2 only, as a view, with episodes of 2 transitions (the ablation's short episodes)
-    rb = make_replay_buffer(db, batch_size=20, sampler="without_replacement", trajectories=(1, 3), samples_per_episode=2)
+    rb = make_replay_buffer(
+        db, batch_size=20, sampler="without_replacement", trajectories=(1, 3), samples_per_episode=2
+    )
     assert _ptr(rb.storage._storage["observation"]) == _ptr(db.transitions["observation"])
     batch = next(iter(rb))
     assert set(batch["trajectory_id"].tolist()) <= {1, 2}
@@ -288,8 +301,9 @@ def test_d4rl_round_trip(built, tmp_path):
         np.testing.assert_array_equal(data["observations"], x_meas[:, :-1].reshape(n, 3))
         np.testing.assert_array_equal(data["next_observations"], x_meas[:, 1:].reshape(n, 3))
         np.testing.assert_array_equal(data["actions"], samples["x_set"].numpy()[:, :-1].reshape(n, 3))
-        np.testing.assert_allclose(data["rewards"], -np.linalg.norm(data["actions"] - data["infos/desired"], axis=-1),
-                                   rtol=1e-6)
+        np.testing.assert_allclose(
+            data["rewards"], -np.linalg.norm(data["actions"] - data["infos/desired"], axis=-1), rtol=1e-6
+        )
         assert data["timeouts"].sum() == N_TRAJ * 3 and not data["terminals"].any()
 
 
@@ -298,15 +312,19 @@ def test_minari_export_is_loadable(built, tmp_path, monkeypatch):
     minari = pytest.importorskip("minari")
     monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path / "minari"))
     path, samples = built
-    export_minari(load_database(path), "snake_rl/test-pid-v0", author_email="snake_rl@example.org",
-                  code_permalink="https://example.org/snake_rl")
+    export_minari(
+        load_database(path),
+        "snake_rl/test-pid-v0",
+        author_email="snake_rl@example.org",
+        code_permalink="https://example.org/snake_rl",
+    )
     ds = minari.load_dataset("snake_rl/test-pid-v0")
     assert ds.total_episodes == N_TRAJ * 3 and ds.total_steps == N_TRAJ * (T - 1)
     episodes = list(ds.iterate_episodes())
     bounds = [(0, 4), (4, 8), (8, 10)]
     for n, ep in enumerate(episodes):
         i, (a, b) = n // 3, bounds[n % 3]
-        np.testing.assert_array_equal(ep.observations, samples["x_meas"][i, a:b + 1].numpy())
+        np.testing.assert_array_equal(ep.observations, samples["x_meas"][i, a : b + 1].numpy())
         np.testing.assert_array_equal(ep.actions, samples["x_set"][i, a:b].numpy())
         assert ep.truncations.tolist() == [False] * (b - a - 1) + [True]
         assert ep.observations.shape[0] == ep.actions.shape[0] + 1

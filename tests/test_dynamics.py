@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
-
 from dynamics_refs import PaperLagrangian, PinRef
+
 from snake_rl.dynamics import SnakeDynamics, SnakeParams
 
 pytest.importorskip("pinocchio")
@@ -282,7 +282,8 @@ def test_invalid_params_raise_value_error_naming_field(kwargs, field):
 
 
 @pytest.mark.parametrize(
-    "kwargs,field", [(dict(integrator="euler"), "integrator"), (dict(substeps=0), "substeps"), (dict(substeps=1.5), "substeps")]
+    "kwargs,field",
+    [(dict(integrator="euler"), "integrator"), (dict(substeps=0), "substeps"), (dict(substeps=1.5), "substeps")],
 )
 def test_invalid_dynamics_options_raise(kwargs, field):
     with pytest.raises(ValueError, match=field):
@@ -310,7 +311,9 @@ def test_auto_algorithm_switches_by_batch_and_both_paths_agree():
         torch.testing.assert_close(a, b, rtol=0, atol=0)
 
 
-@pytest.mark.parametrize("kwargs,field", [(dict(algorithm="lu"), "algorithm"), (dict(aba_min_batch=-1), "aba_min_batch")])
+@pytest.mark.parametrize(
+    "kwargs,field", [(dict(algorithm="lu"), "algorithm"), (dict(aba_min_batch=-1), "aba_min_batch")]
+)
 def test_invalid_algorithm_options_raise(kwargs, field):
     with pytest.raises(ValueError, match=field):
         SnakeDynamics(SnakeParams(), **kwargs)

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
-
 from dynamics_refs import PinRef
+
 from snake_rl.dynamics import SnakeDynamics, SnakeParams
 
 pytest.importorskip("pinocchio")

@@ -2,10 +2,8 @@
 
 import math
 
-import numpy as np
 import pytest
 import torch
-from tensordict import TensorDict
 
 from snake_rl.dynamics import SnakeDynamics, SnakeParams
 from snake_rl.dynamics.numpy_arm import ROW_LOOP_MAX_BATCH
@@ -59,8 +57,9 @@ def test_closed_form_float32_batch_shapes_and_errors():
 def test_snake_env_with_closed_form_dynamics_matches():
     from snake_rl.envs import SnakeEnv
 
-    envs = [SnakeEnv(batch_size=[8], dtype=torch.float64, seed=3, dynamics_algorithm=alg)
-            for alg in ("auto", "closed_form")]
+    envs = [
+        SnakeEnv(batch_size=[8], dtype=torch.float64, seed=3, dynamics_algorithm=alg) for alg in ("auto", "closed_form")
+    ]
     tds = [e.reset() for e in envs]
     torch.testing.assert_close(tds[0]["observation"], tds[1]["observation"], rtol=0, atol=0)
     g = torch.Generator().manual_seed(0)

@@ -105,14 +105,18 @@ def test_truncation_at_max_steps_and_step_counter_resets():
     assert (td["step_count"].squeeze(-1) == torch.tensor([0, 1, 0, 1, 0])).all()
     # staggered episodes (row 1 diverges at once and restarts): StepCounter sends partial masks
     tenv = TransformedEnv(SnakeEnv(batch_size=[2], seed=0, max_steps=None, qd_max=50.0), StepCounter(max_steps=3))
-    start = tenv.reset(TensorDict({"q": torch.zeros(2, 4), "qd": torch.tensor([[0.0, 0, 0, 0], [0, 0, 80, 0]])},
-                                  batch_size=[2]), set_state=True)  # set_state passes the TransformedEnv
+    start = tenv.reset(
+        TensorDict({"q": torch.zeros(2, 4), "qd": torch.tensor([[0.0, 0, 0, 0], [0, 0, 80, 0]])}, batch_size=[2]),
+        set_state=True,
+    )  # set_state passes the TransformedEnv
     assert start["qd"][1, 2] == 80
     td = tenv.rollout(6, _zero_policy, auto_reset=False, tensordict=start, break_when_any_done=False)
     assert td["step_count"].squeeze(-1).tolist() == [[0, 1, 2, 0, 1, 2], [0, 0, 1, 2, 0, 1]]
     assert td["next", "terminated"].squeeze(-1).tolist() == [[False] * 6, [True] + [False] * 5]
-    assert td["next", "truncated"].squeeze(-1).tolist() == [[False, False, True] * 2,
-                                                            [False, False, False, True, False, False]]
+    assert td["next", "truncated"].squeeze(-1).tolist() == [
+        [False, False, True] * 2,
+        [False, False, False, True, False, False],
+    ]
 
 
 # ---------------------------------------------------------------- reward and actions
@@ -182,13 +186,20 @@ def test_gaussian_and_steps_disturbances():
     assert d.mean().abs() < 0.05 and d.std().item() == pytest.approx(0.5, rel=0.05)
     assert (d[:, 1:] != d[:, :-1]).all()
     hold = 3
-    env = SnakeEnv(batch_size=[4], seed=0, disturbance="steps", disturbance_scale=[0.5, 1, 1, 2],
-                   disturbance_hold=hold, max_steps=None, qd_max=1e4)  # no reset inside the 9 steps
+    env = SnakeEnv(
+        batch_size=[4],
+        seed=0,
+        disturbance="steps",
+        disturbance_scale=[0.5, 1, 1, 2],
+        disturbance_hold=hold,
+        max_steps=None,
+        qd_max=1e4,
+    )  # no reset inside the 9 steps
     td = env.rollout(9, _zero_policy, break_when_any_done=False)
     assert not td["next", "done"].any()
     d = td["next", "disturbance"]
     for start in (0, 3, 6):
-        block = d[:, start:start + hold]
+        block = d[:, start : start + hold]
         assert (block == block[:, :1]).all()  # held for `hold` steps
     assert (d[:, 3] != d[:, 2]).all() and (d[:, 6] != d[:, 5]).all()
     assert (d.abs() <= torch.tensor([0.5, 1, 1, 2])).all()
@@ -236,8 +247,13 @@ def test_seeding_reproducible():
 
 
 def test_set_state_and_random_targets():
-    env = SnakeEnv(batch_size=[2], seed=0, q_target_range=(-0.5, [0.0, 0.5, 0.5, 0.5]),
-                   extra_obs=("q_target", "tip", "tip_target"), dtype=torch.float64)
+    env = SnakeEnv(
+        batch_size=[2],
+        seed=0,
+        q_target_range=(-0.5, [0.0, 0.5, 0.5, 0.5]),
+        extra_obs=("q_target", "tip", "tip_target"),
+        dtype=torch.float64,
+    )
     td = env.reset()
     tgt = td["q_target"]
     assert not torch.equal(tgt[0], tgt[1]) and (tgt >= -0.5).all() and (tgt[:, 0] <= 0).all()
@@ -247,8 +263,9 @@ def test_set_state_and_random_targets():
     # rigid chain along x at q = 0: tip at (a1 + a2, 0, 0)
     torch.testing.assert_close(out["tip"][0], torch.tensor([0.6, 0.0, 0.0], dtype=torch.float64))
     torch.testing.assert_close(out["tip_target"], torch.tensor([[0.6, 0.0, 0.0]] * 2, dtype=torch.float64))
-    torch.testing.assert_close(out["observation"], torch.cat([q, torch.zeros_like(q), out["q_target"],
-                                                             out["tip"], out["tip_target"]], -1))
+    torch.testing.assert_close(
+        out["observation"], torch.cat([q, torch.zeros_like(q), out["q_target"], out["tip"], out["tip_target"]], -1)
+    )
     with pytest.raises(ValueError, match="'q' and 'qd'"):
         env.reset(TensorDict({"q": q}, batch_size=[2]), set_state=True)
 
@@ -277,8 +294,7 @@ def test_divergence_flag_and_no_nan():
         torch.testing.assert_close(out["qd"][1], start["qd"][1])
         assert out["reward"][1].item() > -torch.finfo(torch.float32).max
     # a rollout resets the diverged row (a "_reset" mask) and goes on
-    td = env.rollout(3, _zero_policy, break_when_any_done=False, auto_reset=False,
-                     tensordict=_set(env, q + 0.3, qd))
+    td = env.rollout(3, _zero_policy, break_when_any_done=False, auto_reset=False, tensordict=_set(env, q + 0.3, qd))
     assert all(torch.isfinite(v.float()).all() for v in td.values(True, True))
     assert td["next", "diverged"].squeeze(-1).tolist() == [[False] * 3, [True, False, False]]
     assert (td["next", "qd"][1, 1:].abs() < 100).all()
@@ -286,8 +302,9 @@ def test_divergence_flag_and_no_nan():
 
 def test_blow_up_with_paper_kinematics_is_contained():
     """The paper model's Cholesky solve raises on a non-finite stage; the env isolates that row."""
-    env = SnakeEnv(batch_size=[3], seed=0, kinematics="paper", qd_max=1e38, max_steps=None, joints="light",
-                   wrap_angles=False)
+    env = SnakeEnv(
+        batch_size=[3], seed=0, kinematics="paper", qd_max=1e38, max_steps=None, joints="light", wrap_angles=False
+    )
     q = torch.full((3, 4), 0.2)
     qd = torch.tensor([[0.0, 0, 0, 0], [1e30, 1e30, -1e30, 1e30], [0.5, 0, 0, 0]])
     _set(env, q, qd)
@@ -302,8 +319,14 @@ def test_blow_up_with_paper_kinematics_is_contained():
 
 # ---------------------------------------------------------------- physics through the env
 def test_model_scaling_changes_dynamics_per_env():
-    env = SnakeEnv(batch_size=[3], seed=0, mass_scale_range=(0.5, 2.0), length_scale_range=(0.8, 1.25),
-                   extra_obs=("mass_scale", "length_scale", "tip"), dtype=torch.float64)
+    env = SnakeEnv(
+        batch_size=[3],
+        seed=0,
+        mass_scale_range=(0.5, 2.0),
+        length_scale_range=(0.8, 1.25),
+        extra_obs=("mass_scale", "length_scale", "tip"),
+        dtype=torch.float64,
+    )
     env.reset()
     ms, ls = env.core.mass_scale.clone(), env.core.length_scale.clone()
     assert ((ms >= 0.5) & (ms <= 2.0)).all() and ((ls >= 0.8) & (ls <= 1.25)).all()
@@ -317,20 +340,33 @@ def test_model_scaling_changes_dynamics_per_env():
     action = torch.tensor([[1.0, 2.0, -1.0, 0.5]] * 3, dtype=torch.float64)
     out = _step(env, action)
     for b in range(3):
-        params = SnakeParams(n_links=2, link_length=(0.3 * ls[b]).tolist(), link_mass=(0.5 * ms[b]).tolist(),
-                             armature=env.config.armature, damping=env.config.damping)
+        params = SnakeParams(
+            n_links=2,
+            link_length=(0.3 * ls[b]).tolist(),
+            link_mass=(0.5 * ms[b]).tolist(),
+            armature=env.config.armature,
+            damping=env.config.damping,
+        )
         ref = SnakeDynamics(params, dtype=torch.float64, substeps=env.config.substeps)
-        q1, qd1 = ref.step(q0[b:b + 1], qd0[b:b + 1], action[b:b + 1], 0.05)
-        torch.testing.assert_close(out["q"][b:b + 1], q1)
-        torch.testing.assert_close(out["qd"][b:b + 1], qd1)
-        torch.testing.assert_close(out["tip"][b:b + 1], ref.tip_position(q1))
+        q1, qd1 = ref.step(q0[b : b + 1], qd0[b : b + 1], action[b : b + 1], 0.05)
+        torch.testing.assert_close(out["q"][b : b + 1], q1)
+        torch.testing.assert_close(out["qd"][b : b + 1], qd1)
+        torch.testing.assert_close(out["tip"][b : b + 1], ref.tip_position(q1))
     assert not torch.allclose(out["q"][0], out["q"][1])
 
 
 @pytest.mark.parametrize("gravity, tol", [(0.0, 1e-6), (9.81, 1e-3)])  # measured: 1e-9, 1.6e-4
 def test_energy_conserved_without_torque_and_damping(gravity, tol):
-    env = SnakeEnv(batch_size=[4], seed=3, gravity=gravity, init_qd_range=(-2.0, 2.0), max_steps=None,
-                   dtype=torch.float64, joints="light", wrap_angles=False)
+    env = SnakeEnv(
+        batch_size=[4],
+        seed=3,
+        gravity=gravity,
+        init_qd_range=(-2.0, 2.0),
+        max_steps=None,
+        dtype=torch.float64,
+        joints="light",
+        wrap_angles=False,
+    )
     td = env.reset()
     e0 = env.dynamics.energy(td["q"], td["qd"])
     scale = e0.abs() + env.dynamics.energy(td["q"], torch.zeros_like(td["qd"])).abs() + 1e-3
@@ -339,8 +375,17 @@ def test_energy_conserved_without_torque_and_damping(gravity, tol):
     e1 = env.dynamics.energy(out["q"], out["qd"])
     assert (out["qd"] - td["qd"]).abs().max() > 0.1
     assert ((e1 - e0).abs() / scale).max() < tol
-    env = SnakeEnv(batch_size=[4], seed=3, gravity=gravity, init_qd_range=(-2.0, 2.0), damping=0.05,
-                   max_steps=None, dtype=torch.float64, joints="light", wrap_angles=False)
+    env = SnakeEnv(
+        batch_size=[4],
+        seed=3,
+        gravity=gravity,
+        init_qd_range=(-2.0, 2.0),
+        damping=0.05,
+        max_steps=None,
+        dtype=torch.float64,
+        joints="light",
+        wrap_angles=False,
+    )
     td = env.reset()
     for _ in range(5):
         out = _step(env, torch.zeros(4, 4, dtype=torch.float64))
@@ -402,8 +447,9 @@ def test_wrap_angles_same_motion_modulo_two_pi_and_wrapped_reward():
     # follow the same motion (the dynamics are 2 pi periodic), report q in (-pi, pi] and the reward
     # of the wrapped angle error, computed here independently with atan2(sin, cos)
     kw = dict(batch_size=[2], dtype=torch.float64, damping=0.1, armature=0.05)
-    q0 = torch.tensor([[2.9, -1.0, 3.1, 0.4], [2.9 + 2 * math.pi, -1.0 - 2 * math.pi, 3.1, 0.4 + 4 * math.pi]],
-                      dtype=torch.float64)
+    q0 = torch.tensor(
+        [[2.9, -1.0, 3.1, 0.4], [2.9 + 2 * math.pi, -1.0 - 2 * math.pi, 3.1, 0.4 + 4 * math.pi]], dtype=torch.float64
+    )
     qd0 = torch.tensor([[4.0, 1.0, 6.0, -2.0]] * 2, dtype=torch.float64)
     plain = SnakeEnv(seed=0, wrap_angles=False, **kw)
     wrapped = SnakeEnv(seed=0, wrap_angles=True, q_target=[0.2, 0.0, -3.0, 0.0], **kw)

@@ -24,16 +24,42 @@ pytestmark = pytest.mark.usefixtures("one_torch_thread")
 REPO = os.path.dirname(CONF_DIR)
 HAS_ONNX = all(importlib.util.find_spec(m) is not None for m in ("onnx", "onnxscript", "onnxruntime"))
 FORMATS = ["torchscript", pytest.param("onnx", marks=pytest.mark.skipif(not HAS_ONNX, reason="pip install .[deploy]"))]
-MODEL_BASED = ["+experiment=model_based", "env.max_steps=8", "env.tau_max=0.5", "env.init_q_range=[-0.2,0.2]",
-               "train.num_envs=2", "train.updates_per_batch=3", "train.warmup_frames=8", "agent.batch_size=8",
-               "buffer.capacity=512", "train.eval_envs=2", "train.progress=false", "network.critic_obs_layers=[16,24]",
-               "network.critic_action_layer=24", "network.actor_layers=[16,24]", "train.plots=false",
-               "train.episodes=3", "train.eval_at=[0]"]
-DATA_DRIVEN = ["+experiment=data_driven", "env.samples_per_episode=5", "env.heldout_trajectories=[-1]",
-               "train.episodes=2", "train.num_envs=2", "train.eval_at=[]", "train.updates_per_batch=2",
-               "train.warmup_frames=4", "agent.batch_size=4", "train.checkpoint_every=0", "train.progress=false",
-               "train.plots=false", "network.critic_obs_layers=[16,24]", "network.critic_action_layer=24",
-               "network.actor_layers=[16,24]"]
+MODEL_BASED = [
+    "+experiment=model_based",
+    "env.max_steps=8",
+    "env.tau_max=0.5",
+    "env.init_q_range=[-0.2,0.2]",
+    "train.num_envs=2",
+    "train.updates_per_batch=3",
+    "train.warmup_frames=8",
+    "agent.batch_size=8",
+    "buffer.capacity=512",
+    "train.eval_envs=2",
+    "train.progress=false",
+    "network.critic_obs_layers=[16,24]",
+    "network.critic_action_layer=24",
+    "network.actor_layers=[16,24]",
+    "train.plots=false",
+    "train.episodes=3",
+    "train.eval_at=[0]",
+]
+DATA_DRIVEN = [
+    "+experiment=data_driven",
+    "env.samples_per_episode=5",
+    "env.heldout_trajectories=[-1]",
+    "train.episodes=2",
+    "train.num_envs=2",
+    "train.eval_at=[]",
+    "train.updates_per_batch=2",
+    "train.warmup_frames=4",
+    "agent.batch_size=4",
+    "train.checkpoint_every=0",
+    "train.progress=false",
+    "train.plots=false",
+    "network.critic_obs_layers=[16,24]",
+    "network.critic_action_layer=24",
+    "network.actor_layers=[16,24]",
+]
 
 
 @pytest.fixture(scope="module")
@@ -72,15 +98,21 @@ def test_exported_policy_gives_the_checkpoint_actions(runs, tmp_path, fmt, kind,
 def test_layout_json_describes_observation_action_and_source(runs, tmp_path):
     out = export.export(runs["model_based"], "torchscript", which="best", out=tmp_path / "p")
     info = json.loads((out / "policy.json").read_text())
-    assert [(f["name"], f["size"], f["unit"]) for f in info["observation"]["fields"]] == [("q", 4, "rad"),
-                                                                                          ("qd", 4, "rad/s")]
+    assert [(f["name"], f["size"], f["unit"]) for f in info["observation"]["fields"]] == [
+        ("q", 4, "rad"),
+        ("qd", 4, "rad/s"),
+    ]
     assert info["observation"]["fields"][0]["components"] == ["alpha_1", "beta_1", "alpha_2", "beta_2"]
     act = info["action"]
     assert (act["name"], act["unit"], act["low"], act["high"]) == ("tau", "N m", [-0.5] * 4, [0.5] * 4)
     src = info["source"]
     best = torch.load(runs["model_based"] / "checkpoints" / "best.pt", weights_only=True)
-    assert (src["checkpoint"], src["episode"], src["env_kind"], src["agent"]) == ("best", best["episode"],
-                                                                                 "snake_arm", "ddpg")
+    assert (src["checkpoint"], src["episode"], src["env_kind"], src["agent"]) == (
+        "best",
+        best["episode"],
+        "snake_arm",
+        "ddpg",
+    )
     assert info["format"] == "torchscript" and info["file"] == "policy.pt" and info["dtype"] == "float32"
     dd = json.loads((export.export(runs["data_driven"], "torchscript", out=tmp_path / "d") / "policy.json").read_text())
     assert [f["name"] for f in dd["observation"]["fields"]] == ["tip_measured"] and dd["action"]["unit"] == "m"
@@ -93,24 +125,32 @@ def test_layout_json_describes_observation_action_and_source(runs, tmp_path):
 @pytest.mark.parametrize("fmt", FORMATS)
 def test_policy_loads_without_torchrl_or_hydra(runs, tmp_path, fmt):
     out = export.export(runs["model_based"], fmt, out=tmp_path / "p")
-    code = (f"import sys, numpy as np\nfrom snake_rl.deploy import Policy\np = Policy({str(out)!r})\n"
-            "a = p(np.zeros(p.obs_dim, dtype=np.float32))\nassert a.shape == (p.action_dim,)\n"
-            "print(sorted(m for m in ('torchrl', 'tensordict', 'hydra', 'omegaconf', 'torch') if m in sys.modules))")
+    code = (
+        f"import sys, numpy as np\nfrom snake_rl.deploy import Policy\np = Policy({str(out)!r})\n"
+        "a = p(np.zeros(p.obs_dim, dtype=np.float32))\nassert a.shape == (p.action_dim,)\n"
+        "print(sorted(m for m in ('torchrl', 'tensordict', 'hydra', 'omegaconf', 'torch') if m in sys.modules))"
+    )
     proc = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert proc.stdout.split("\n")[-2] == ("['torch']" if fmt == "torchscript" else "[]")
 
 
 def _cli(*args):
-    return subprocess.run([sys.executable, "-m", "snake_rl.export", *map(str, args)], cwd=REPO,
-                          capture_output=True, text=True, timeout=300)
+    return subprocess.run(
+        [sys.executable, "-m", "snake_rl.export", *map(str, args)],
+        cwd=REPO,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
 
 
 def test_cli_errors_are_one_line_with_exit_code_2(runs, tmp_path, capsys):
     proc = _cli(tmp_path / "no_run", "--format", "torchscript")  # the real CLI: exit code, no traceback
     assert proc.returncode == 2 and "Traceback" not in proc.stderr
-    assert proc.stderr.strip().splitlines() == [f"error: run directory {tmp_path / 'no_run'} does not exist "
-                                                "(pass the folder of a training run)"]
+    assert proc.stderr.strip().splitlines() == [
+        f"error: run directory {tmp_path / 'no_run'} does not exist (pass the folder of a training run)"
+    ]
     (tmp_path / "empty").mkdir()
     assert export.main([str(tmp_path / "empty"), "--format", "torchscript", "--checkpoint", "best"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
@@ -131,9 +171,16 @@ def test_existing_export_is_kept_unless_force(runs, tmp_path, capsys):
     (out / "mine.txt").write_text("keep")
     assert export.main([str(runs["model_based"]), "--format", "torchscript", "--out", str(out)]) == 2
     assert "exists; pass --force" in capsys.readouterr().err and (out / "mine.txt").exists()
-    assert export.main([str(runs["model_based"]), "--format", "torchscript", "--out", str(out), "--force",
-                        "--checkpoint", "best"]) == 0
-    assert not (out / "mine.txt").exists() and json.loads((out / "policy.json").read_text())["source"]["checkpoint"] == "best"
+    assert (
+        export.main(
+            [str(runs["model_based"]), "--format", "torchscript", "--out", str(out), "--force", "--checkpoint", "best"]
+        )
+        == 0
+    )
+    assert (
+        not (out / "mine.txt").exists()
+        and json.loads((out / "policy.json").read_text())["source"]["checkpoint"] == "best"
+    )
     assert (out / "policy.pt").stat().st_size == len(before)  # same architecture, a fresh file
 
 

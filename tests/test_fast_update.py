@@ -83,11 +83,18 @@ def test_direct_fused_adam_rejects_what_it_does_not_implement():
 
 def _buffer(n=300, sampler=None, batch_size=16):
     g = torch.Generator().manual_seed(3)
-    td = TensorDict({
-        "observation": torch.randn(n, 8, generator=g), "action": torch.rand(n, 4, generator=g) * 10 - 5,
-        "next": {"observation": torch.randn(n, 8, generator=g), "reward": -torch.rand(n, 1, generator=g) * 5,
-                 "done": torch.rand(n, 1, generator=g) < 0.1},
-    }, [n])
+    td = TensorDict(
+        {
+            "observation": torch.randn(n, 8, generator=g),
+            "action": torch.rand(n, 4, generator=g) * 10 - 5,
+            "next": {
+                "observation": torch.randn(n, 8, generator=g),
+                "reward": -torch.rand(n, 1, generator=g) * 5,
+                "done": torch.rand(n, 1, generator=g) < 0.1,
+            },
+        },
+        [n],
+    )
     td[("next", "terminated")] = td[("next", "done")].clone()
     td[("next", "truncated")] = torch.zeros(n, 1, dtype=torch.bool)
     kw = {} if sampler is None else {"sampler": sampler}
@@ -117,7 +124,7 @@ def test_update_from_chunks_are_one_big_sample_split_in_order(name):
     for k in (3, 3, 1):
         big = rb.sample(k * 16)
         for i in range(k):
-            manual.update(big[i * 16:(i + 1) * 16])
+            manual.update(big[i * 16 : (i + 1) * 16])
     assert chunked.n_updates == manual.n_updates == 7
     assert not torch.equal(_flat(chunked), _flat(Agent(cfg, 8, TORQUE, dt=0.05)))
     assert torch.allclose(_flat(chunked), _flat(manual), rtol=0, atol=1e-6)
@@ -163,13 +170,21 @@ def _batch(g, n=32):
     return b
 
 
-@pytest.mark.parametrize("overrides", [
-    [],
-    ["agent.reward_scale=0.1", "agent.policy_delay=3", "network.actor_extra_hidden=[16]", "agent.tau=0.3",
-     "agent.num_qvalue_nets=3"],
-    ["agent.loss_function=smooth_l1", "agent.grad_clip=0.5", "agent.noise_clip=0.05"],
-    ["agent.loss_function=l1"],
-])
+@pytest.mark.parametrize(
+    "overrides",
+    [
+        [],
+        [
+            "agent.reward_scale=0.1",
+            "agent.policy_delay=3",
+            "network.actor_extra_hidden=[16]",
+            "agent.tau=0.3",
+            "agent.num_qvalue_nets=3",
+        ],
+        ["agent.loss_function=smooth_l1", "agent.grad_clip=0.5", "agent.noise_clip=0.05"],
+        ["agent.loss_function=l1"],
+    ],
+)
 @pytest.mark.parametrize("backward", ["manual", "autograd"])
 def test_fast_td3_update_matches_the_torchrl_loss_path(overrides, backward):
     """FastTD3Update (hand-written backward or autograd) gives TD3Loss + SoftUpdate's parameters,
@@ -198,12 +213,26 @@ def test_fast_td3_update_matches_the_torchrl_loss_path(overrides, backward):
 @pytest.mark.parametrize("loss_function", ["l2", "l1", "smooth_l1"])
 def test_fast_td3_hand_written_critic_gradients_match_autograd(loss_function):
     torch.manual_seed(6)
-    cfg = validate(compose(["agent=td3", f"agent.loss_function={loss_function}", "network.critic_obs_layers=[16,24,20]",
-                            "network.critic_action_layer=20"]))
+    cfg = validate(
+        compose(
+            [
+                "agent=td3",
+                f"agent.loss_function={loss_function}",
+                "network.critic_obs_layers=[16,24,20]",
+                "network.critic_action_layer=20",
+            ]
+        )
+    )
     agent = Agent(cfg, 8, TORQUE, dt=0.05)
     f, g = agent.impl, torch.Generator().manual_seed(2)
     b = _batch(g)
-    args = (b["observation"], b["action"], b[("next", "reward")] * 5, b[("next", "observation")], b[("next", "terminated")])
+    args = (
+        b["observation"],
+        b["action"],
+        b[("next", "reward")] * 5,
+        b[("next", "observation")],
+        b[("next", "terminated")],
+    )
     torch.manual_seed(3)
     loss_auto, expected = f.autograd_critic_grads(*args)
     torch.manual_seed(3)
@@ -262,8 +291,11 @@ def test_direct_fused_adam_falls_back_to_fused_opt_step(breakage, monkeypatch, f
     cfg = validate(compose(["agent.grad_clip=0.5"]))
     torch.manual_seed(4)
     ref = Agent(cfg, 8, TORQUE, dt=0.05, fast_update=False)
-    op = {"missing": None, "signature": lambda params, grads, exp_avgs, exp_avg_sqs, steps, lr: None,
-          "wrong_result": lambda *args, **kwargs: None}[breakage]  # the last one steps nothing
+    op = {
+        "missing": None,
+        "signature": lambda params, grads, exp_avgs, exp_avg_sqs, steps, lr: None,
+        "wrong_result": lambda *args, **kwargs: None,
+    }[breakage]  # the last one steps nothing
     monkeypatch.setattr(fused_adam, "_FUSED_ADAM_OP", op)  # torch's own Adam keeps its op
     with warnings.catch_warnings(record=True) as record:
         warnings.simplefilter("always")
@@ -307,4 +339,3 @@ def test_make_adam_falls_back_to_foreach_without_a_fused_kernel(monkeypatch, fre
         opts = [optim.make_adam(_params(0), 1e-3, "fused") for _ in range(2)]
     assert [str(w.message).count("using foreach Adam") for w in record] == [1]
     assert all(o.defaults["foreach"] is True and not o.defaults["fused"] for o in opts)
-

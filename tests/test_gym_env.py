@@ -63,7 +63,9 @@ def test_options_and_same_numbers_as_snake_env():
     genv.reset(options={"q": q0, "qd": np.zeros(6)})
     a = np.full(6, 1.0, np.float32)
     obs = genv.step(a)[0]
-    q1, qd1 = dyn.step(torch.tensor(q0[None], dtype=torch.float32), torch.zeros(1, 6), torch.tensor(a[None]) + 0.5, 0.05)
+    q1, qd1 = dyn.step(
+        torch.tensor(q0[None], dtype=torch.float32), torch.zeros(1, 6), torch.tensor(a[None]) + 0.5, 0.05
+    )
     if cfg.wrap_angles:
         q1 = wrap_angle(q1)
     np.testing.assert_allclose(obs[:12], torch.cat([q1, qd1], -1)[0].numpy(), rtol=1e-5, atol=1e-6)

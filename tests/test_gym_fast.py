@@ -19,9 +19,15 @@ ENV_ID = "snake_rl/SnakeArm-v0"
 
 def _params(kinematics, seed=0):
     rng = np.random.default_rng(seed)
-    return SnakeParams(n_links=2, link_length=list(rng.uniform(0.1, 0.5, 2)), link_mass=list(rng.uniform(0.1, 1.0, 2)),
-                       armature=list(rng.uniform(1e-3, 0.2, 4)), damping=list(rng.uniform(0.0, 0.5, 4)),
-                       gravity=9.81, kinematics=kinematics)
+    return SnakeParams(
+        n_links=2,
+        link_length=list(rng.uniform(0.1, 0.5, 2)),
+        link_mass=list(rng.uniform(0.1, 1.0, 2)),
+        armature=list(rng.uniform(1e-3, 0.2, 4)),
+        damping=list(rng.uniform(0.0, 0.5, 4)),
+        gravity=9.81,
+        kinematics=kinematics,
+    )
 
 
 @pytest.mark.parametrize("kinematics", ["rigid", "paper"])
@@ -67,8 +73,9 @@ def _episode_pair(steps=200, seed=0, **options):
     rng = np.random.default_rng(seed)
     q0, qd0 = rng.uniform(-1.0, 1.0, 4), rng.uniform(-1.0, 1.0, 4)
     obs, _ = genv.reset(seed=seed, options={"q": q0, "qd": qd0})
-    td = tenv.reset(TensorDict({"q": torch.tensor(q0[None]), "qd": torch.tensor(qd0[None])}, batch_size=[1]),
-                    set_state=True)
+    td = tenv.reset(
+        TensorDict({"q": torch.tensor(q0[None]), "qd": torch.tensor(qd0[None])}, batch_size=[1]), set_state=True
+    )
     task = genv.unwrapped.task
     worst = {"q": 0.0, "qd": 0.0, "reward": 0.0}
     tau_max = np.asarray(genv.unwrapped.config.tau_max)
@@ -95,8 +102,14 @@ def _episode_pair(steps=200, seed=0, **options):
         {},  # the defaults: geared joints, 4 RK4 substeps, wrapped angles
         {"joints": "light", "wrap_angles": False},  # the paper's bare arm (it diverges on random torques)
         {"kinematics": "paper", "disturbance": "constant", "disturbance_scale": 0.7, "w_tau": 0.05},
-        {"integrator": "semi_implicit_euler", "substeps": 7, "damping": 0.2, "divergence_penalty": 10.0,
-         "extra_obs": ("q_target", "tip", "tip_target", "mass_scale", "length_scale"), "q_target": 0.3},
+        {
+            "integrator": "semi_implicit_euler",
+            "substeps": 7,
+            "damping": 0.2,
+            "divergence_penalty": 10.0,
+            "extra_obs": ("q_target", "tip", "tip_target", "mass_scale", "length_scale"),
+            "q_target": 0.3,
+        },
     ],
     ids=["geared", "light", "paper-disturbed", "euler-extras"],
 )
@@ -169,16 +182,21 @@ def test_divergence_terminates_and_freezes():
 
 
 def test_model_randomization_draws_scales_per_episode():
-    env = gym.make(ENV_ID, mass_scale_range=(0.5, 1.5), length_scale_range=(0.8, 1.2),
-                   extra_obs=("mass_scale", "length_scale", "tip"))
+    env = gym.make(
+        ENV_ID,
+        mass_scale_range=(0.5, 1.5),
+        length_scale_range=(0.8, 1.2),
+        extra_obs=("mass_scale", "length_scale", "tip"),
+    )
     scales = []
     for seed in range(5):
         obs, _ = env.reset(seed=seed)
         ms, ls = obs[8:10], obs[10:12]
         assert np.all((ms >= 0.5) & (ms <= 1.5)) and np.all((ls >= 0.8) & (ls <= 1.2))
         task = env.unwrapped.task
-        dyn = SnakeDynamics(task.params, dtype=torch.float64).scaled(torch.tensor(task.length_scale),
-                                                                      torch.tensor(task.mass_scale))
+        dyn = SnakeDynamics(task.params, dtype=torch.float64).scaled(
+            torch.tensor(task.length_scale), torch.tensor(task.mass_scale)
+        )
         np.testing.assert_allclose(obs[12:15], dyn.tip_position(torch.tensor(task.q)).numpy(), rtol=1e-6, atol=1e-7)
         scales.append(ms)
     assert len({tuple(s) for s in scales}) == 5

@@ -59,9 +59,11 @@ def test_null_space_pulls_to_rest_without_moving_tip():
     moves = [(dyn.tip_position(q + s * dq) - dyn.tip_position(q)).norm(dim=-1).max() for s in (0.02, 0.01)]
     assert float(moves[1]) < 0.3 * float(moves[0])
     assert bool(((q_new - q_rest).norm(dim=-1) < (q - q_rest).norm(dim=-1) - 0.03).all())
+
     # ... towards a posture where the pull has no component left in the null space
     def pull(x):
         return (null_projector(dyn.tip_jacobian(x)) @ (q_rest - x).unsqueeze(-1)).norm(dim=(-1, -2))
+
     assert bool((pull(q_new) < 0.5 * pull(q)).all())
 
 

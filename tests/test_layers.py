@@ -10,21 +10,41 @@ PKG = Path(__file__).resolve().parents[1] / "snake_rl"
 
 # (prefix, layer); the longest matching prefix decides
 LAYERS = [
-    ("snake_rl", 0), ("snake_rl.errors", 0), ("snake_rl.checks", 0), ("snake_rl.dtypes", 0), ("snake_rl.atomic", 0), ("snake_rl.composition", 0), ("snake_rl.deploy", 0),
-    ("snake_rl.dynamics", 1), ("snake_rl.kinematics", 1), ("snake_rl.trajectories", 1),
-    ("snake_rl.controllers", 2), ("snake_rl.envs", 2), ("snake_rl.gym_env", 2),
-    ("snake_rl.data", 3), ("snake_rl.agents", 3),
+    ("snake_rl", 0),
+    ("snake_rl.errors", 0),
+    ("snake_rl.checks", 0),
+    ("snake_rl.dtypes", 0),
+    ("snake_rl.atomic", 0),
+    ("snake_rl.composition", 0),
+    ("snake_rl.deploy", 0),
+    ("snake_rl.dynamics", 1),
+    ("snake_rl.kinematics", 1),
+    ("snake_rl.trajectories", 1),
+    ("snake_rl.controllers", 2),
+    ("snake_rl.envs", 2),
+    ("snake_rl.gym_env", 2),
+    ("snake_rl.data", 3),
+    ("snake_rl.agents", 3),
     ("snake_rl.evaluation", 4),
     ("snake_rl.tasks", 5),
-    ("snake_rl.training", 6), ("snake_rl.config", 6),
-    ("snake_rl.train", 7), ("snake_rl.cli", 7), ("snake_rl.report", 7), ("snake_rl.render", 7),
-    ("snake_rl.export", 7), ("snake_rl.evaluation.__main__", 7), ("snake_rl.data.report", 7),
+    ("snake_rl.training", 6),
+    ("snake_rl.config", 6),
+    ("snake_rl.train", 7),
+    ("snake_rl.cli", 7),
+    ("snake_rl.report", 7),
+    ("snake_rl.render", 7),
+    ("snake_rl.export", 7),
+    ("snake_rl.evaluation.__main__", 7),
+    ("snake_rl.data.report", 7),
     ("snake_rl.data.database_report", 7),
     ("snake_rl.data.build", 3),
 ]
 # imports forbidden although the layer order allows them (same layer)
-FORBIDDEN = [("snake_rl.controllers", "snake_rl.envs"), ("snake_rl.controllers", "snake_rl.gym_env"),
-             ("snake_rl.agents", "snake_rl.data")]
+FORBIDDEN = [
+    ("snake_rl.controllers", "snake_rl.envs"),
+    ("snake_rl.controllers", "snake_rl.gym_env"),
+    ("snake_rl.agents", "snake_rl.data"),
+]
 
 
 def layer(module: str) -> int:
@@ -46,7 +66,9 @@ def imports(path: Path) -> list[tuple[str, int]]:
     for node in ast.walk(ast.parse(path.read_text())):
         if isinstance(node, ast.Import):
             out += [(a.name, node.lineno) for a in node.names if a.name.startswith("snake_rl")]
-        elif isinstance(node, ast.ImportFrom) and node.module and node.module.startswith("snake_rl") and node.level == 0:
+        elif (
+            isinstance(node, ast.ImportFrom) and node.module and node.module.startswith("snake_rl") and node.level == 0
+        ):
             for a in node.names:  # "from snake_rl.x import y": y may be a module of its own
                 sub = f"{node.module}.{a.name}"
                 target = sub if (PKG.parent / Path(*sub.split("."))).with_suffix(".py").exists() else node.module

@@ -44,20 +44,51 @@ def test_wandb_mode_is_offline_unless_asked_and_disabled_wins(monkeypatch):
 
 def test_flatten_config_and_group_name(tmp_path):
     assert flatten_config({"a": {"b": 1, "c": {"d": [1, 2]}}, "e": {}, "f": None}) == {
-        "a.b": 1, "a.c.d": [1, 2], "e": {}, "f": None}
+        "a.b": 1,
+        "a.c.d": [1, 2],
+        "e": {},
+        "f": None,
+    }
     assert group_name("main_job", tmp_path / "2026-01-01" / "10-00-00") == "main_job-2026-01-01_10-00-00"
 
 
 def test_summary_puts_the_score_beside_the_baseline():
-    base = {"run_dir": "/r", "episodes": 6, "wall_time": 75.0, "best_episode": 4, "figures": ["/r/training_curves.png"],
-            "logger": {"backend": "wandb", "mode": "offline", "group": "g", "dir": "/r/wandb/offline-run-x/files"}}
-    text = format_summary({**base, "baseline": {"metric": "eval_reward", "learned": -90.0, "baseline": -83.0,
-                                                "label": "pd_gravity", "higher_is_better": True}}, "demo")
+    base = {
+        "run_dir": "/r",
+        "episodes": 6,
+        "wall_time": 75.0,
+        "best_episode": 4,
+        "figures": ["/r/training_curves.png"],
+        "logger": {"backend": "wandb", "mode": "offline", "group": "g", "dir": "/r/wandb/offline-run-x/files"},
+    }
+    text = format_summary(
+        {
+            **base,
+            "baseline": {
+                "metric": "eval_reward",
+                "learned": -90.0,
+                "baseline": -83.0,
+                "label": "pd_gravity",
+                "higher_is_better": True,
+            },
+        },
+        "demo",
+    )
     assert "eval_reward -90, baseline (pd_gravity, same evaluation) -83: not better" in text
     assert "1 min 15 s" in text and "training_curves.png" in text and "checkpoints/last.pt" in text
     assert "wandb sync /r/wandb/offline-run-x" in text
-    err = format_summary({**base, "baseline": {"metric": "mean_error", "learned": 0.002, "baseline": 0.01,
-                                               "label": "pid", "higher_is_better": False}})
+    err = format_summary(
+        {
+            **base,
+            "baseline": {
+                "metric": "mean_error",
+                "learned": 0.002,
+                "baseline": 0.01,
+                "label": "pid",
+                "higher_is_better": False,
+            },
+        }
+    )
     assert "mean_error 0.002, baseline (pid, same evaluation) 0.01: better" in err
     skipped = format_summary({**base, "last_eval": {"eval_reward": -5.0}, "baseline": {"skipped": "needs q_target"}})
     assert "final evaluation    eval_reward -5" in skipped and "not run: needs q_target" in skipped

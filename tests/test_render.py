@@ -10,10 +10,23 @@ from snake_rl.envs.render import ArmRenderer, HumanViewer, RenderConfig, render_
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 SMALL = RenderConfig(width=160, height=120, dpi=40)
-TINY = ["env.max_steps=8", "env.tau_max=0.5", "env.init_q_range=[-0.2,0.2]", "train.num_envs=2",
-        "train.updates_per_batch=2", "train.warmup_frames=8", "agent.batch_size=8", "buffer.capacity=512",
-        "train.eval_envs=2", "train.progress=false", "train.plots=false", "train.eval_at=[]",
-        "network.critic_obs_layers=[16,24]", "network.critic_action_layer=24", "network.actor_layers=[16,24]"]
+TINY = [
+    "env.max_steps=8",
+    "env.tau_max=0.5",
+    "env.init_q_range=[-0.2,0.2]",
+    "train.num_envs=2",
+    "train.updates_per_batch=2",
+    "train.warmup_frames=8",
+    "agent.batch_size=8",
+    "buffer.capacity=512",
+    "train.eval_envs=2",
+    "train.progress=false",
+    "train.plots=false",
+    "train.eval_at=[]",
+    "network.critic_obs_layers=[16,24]",
+    "network.critic_action_layer=24",
+    "network.actor_layers=[16,24]",
+]
 
 
 def _not_blank(frame):
@@ -94,8 +107,12 @@ def test_cli_writes_a_gif_of_a_model_based_run(model_based_run, tmp_path, capsys
 def test_cli_errors_are_one_line_and_exit_2(tmp_path, model_based_run, capsys):
     from snake_rl.render import main
 
-    for argv in ([str(tmp_path / "missing")], [str(tmp_path)], [str(model_based_run), "--out", str(tmp_path / "a.avi")],
-                 [str(model_based_run), "--checkpoint", "best", "--fps", "0"]):
+    for argv in (
+        [str(tmp_path / "missing")],
+        [str(tmp_path)],
+        [str(model_based_run), "--out", str(tmp_path / "a.avi")],
+        [str(model_based_run), "--checkpoint", "best", "--fps", "0"],
+    ):
         with pytest.raises(SystemExit) as exc:
             main(argv)
         assert exc.value.code == 2
@@ -128,15 +145,40 @@ def data_driven_run(tmp_path_factory):
 
     root = tmp_path_factory.mktemp("dd")
     cfg = default_config()
-    cfg.update({"out": str(root / "db"), "n_trajectories": 2, "duration": 4.0, "samples_per_episode": 3,
-                "control_dt": 0.02, "controller": "pid", "progress": False})
+    cfg.update(
+        {
+            "out": str(root / "db"),
+            "n_trajectories": 2,
+            "duration": 4.0,
+            "samples_per_episode": 3,
+            "control_dt": 0.02,
+            "controller": "pid",
+            "progress": False,
+        }
+    )
     cfg["arm"] = {**cfg["arm"], "n_links": 3, "link_length": 0.35}
     db = build_database(cfg)
     run = root / "run"
-    train(compose(["+experiment=data_driven", f"env.database={db}", "env.samples_per_episode=3",
-                   "env.heldout_trajectories=[-1]", "train.episodes=2", "train.num_envs=2", "train.eval_at=[]",
-                   "train.updates_per_batch=2", "train.warmup_frames=4", "agent.batch_size=4",
-                   "train.checkpoint_every=0", "train.progress=false", "train.plots=false"]), str(run))
+    train(
+        compose(
+            [
+                "+experiment=data_driven",
+                f"env.database={db}",
+                "env.samples_per_episode=3",
+                "env.heldout_trajectories=[-1]",
+                "train.episodes=2",
+                "train.num_envs=2",
+                "train.eval_at=[]",
+                "train.updates_per_batch=2",
+                "train.warmup_frames=4",
+                "agent.batch_size=4",
+                "train.checkpoint_every=0",
+                "train.progress=false",
+                "train.plots=false",
+            ]
+        ),
+        str(run),
+    )
     return run
 
 

@@ -1,31 +1,51 @@
 """The report's tables on hand-made run directories (eval.csv + .hydra/config.yaml)."""
 
 import csv
-import math
 
 import pytest
-
-from snake_rl.errors import UserError
 import yaml
 
 from snake_rl.cli import paper_tables as report
+from snake_rl.errors import UserError
 
 
 def make_run(root, name, seed, samples, extra, rows):
     d = root / name
     (d / ".hydra").mkdir(parents=True)
-    cfg = {"seed": seed, "env": {"kind": "dataset_tracking", "samples_per_episode": samples},
-           "network": {"actor_extra_hidden": list(extra)}}
+    cfg = {
+        "seed": seed,
+        "env": {"kind": "dataset_tracking", "samples_per_episode": samples},
+        "network": {"actor_extra_hidden": list(extra)},
+    }
     (d / ".hydra" / "config.yaml").write_text(yaml.safe_dump(cfg))
     with open(d / "eval.csv", "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=["episode", "dataset/mean_error", "dataset/error_var", "dataset/mse",
-                                          "dataset/pid_mean_error", "dataset/pid_error_var", "dataset/pid_mse",
-                                          "dataset/heldout_mean_error"])
+        w = csv.DictWriter(
+            f,
+            fieldnames=[
+                "episode",
+                "dataset/mean_error",
+                "dataset/error_var",
+                "dataset/mse",
+                "dataset/pid_mean_error",
+                "dataset/pid_error_var",
+                "dataset/pid_mse",
+                "dataset/heldout_mean_error",
+            ],
+        )
         w.writeheader()
         for ep, m in rows:
-            w.writerow({"episode": ep, "dataset/mean_error": m, "dataset/error_var": m * 1e-3, "dataset/mse": m * m,
-                        "dataset/pid_mean_error": 0.012, "dataset/pid_error_var": 2e-5, "dataset/pid_mse": 1.6e-4,
-                        "dataset/heldout_mean_error": 99.0})
+            w.writerow(
+                {
+                    "episode": ep,
+                    "dataset/mean_error": m,
+                    "dataset/error_var": m * 1e-3,
+                    "dataset/mse": m * m,
+                    "dataset/pid_mean_error": 0.012,
+                    "dataset/pid_error_var": 2e-5,
+                    "dataset/pid_mse": 1.6e-4,
+                    "dataset/heldout_mean_error": 99.0,
+                }
+            )
     (d / "figures").mkdir()
     (d / "figures" / "fig12_ep3.png").write_bytes(b"\x89PNG")
     return d
@@ -48,7 +68,10 @@ def test_table2_two_seeds(tmp_path):
     lines = text.splitlines()
     assert lines[0] == "|  | FWA-BPNN-PID | episode 12 | episode 1000 | episode 3000 |"
     assert lines[2] == "| Average (m), paper | 0.0119 | 0.0142 | 0.006 | 0.0034 |"
-    assert lines[3] == "| Average (m), ours | 0.0120 ± 0.0000 (2) | 0.0300 ± 0.0100 (2) | 0.0070 ± 0.0010 (2) | 0.0030 ± 0.0010 (2) |"
+    assert (
+        lines[3]
+        == "| Average (m), ours | 0.0120 ± 0.0000 (2) | 0.0300 ± 0.0100 (2) | 0.0070 ± 0.0010 (2) | 0.0030 ± 0.0010 (2) |"
+    )
     assert lines[4].startswith("| MSE = error variance (1e-5 m²), paper | 2.543 | 8.119 | 0.265 | 0.284 |")
     # error_var = m * 1e-3 -> episode 12: (2e-5, 4e-5) -> 3.000 ± 1.000 in 1e-5 units
     assert "| 3.000 ± 1.000 (2) |" in lines[5]
@@ -65,7 +88,7 @@ def test_sweep_report_has_table3_and_figures(tmp_path):
     out = report.main([str(tmp_path)])
     text = out.read_text()
     assert "## Table 3" in text
-    t3 = text[text.index("## Table 3"):].splitlines()
+    t3 = text[text.index("## Table 3") :].splitlines()
     ours = next(line for line in t3 if line.startswith("| Average (m), ours"))
     assert ours == "| Average (m), ours | 0.0100 | 0.0200 | 0.0300 | 0.0400 |"
     paper = next(line for line in t3 if line.startswith("| MSE = error variance (1e-5 m²), paper"))

@@ -11,17 +11,28 @@ import pytest
 import torch
 
 from snake_rl.config import CONF_DIR, compose
-from snake_rl.training import train
 from snake_rl.tasks import TASKS
+from snake_rl.training import train
 from snake_rl.training.envs import make_env
 from snake_rl.training.logging import METRICS_COLUMNS, read_csv
 
 REPO = os.path.dirname(CONF_DIR)
 # a small, gentle arm task: short episodes, weak torques, starts near the target
-TINY = ["env.max_steps=8", "env.tau_max=0.5", "env.init_q_range=[-0.2,0.2]", "train.num_envs=2",
-        "train.updates_per_batch=3", "train.warmup_frames=8", "agent.batch_size=8", "buffer.capacity=512",
-        "train.eval_envs=2", "train.progress=false", "network.critic_obs_layers=[16,24]",
-        "network.critic_action_layer=24", "network.actor_layers=[16,24]"]
+TINY = [
+    "env.max_steps=8",
+    "env.tau_max=0.5",
+    "env.init_q_range=[-0.2,0.2]",
+    "train.num_envs=2",
+    "train.updates_per_batch=3",
+    "train.warmup_frames=8",
+    "agent.batch_size=8",
+    "buffer.capacity=512",
+    "train.eval_envs=2",
+    "train.progress=false",
+    "network.critic_obs_layers=[16,24]",
+    "network.critic_action_layer=24",
+    "network.actor_layers=[16,24]",
+]
 
 
 def _rows(path):
@@ -30,8 +41,9 @@ def _rows(path):
 
 
 def test_model_based_run_writes_all_outputs(tmp_path):
-    cfg = compose(["+experiment=model_based", *TINY, "train.episodes=6", "train.eval_at=[0,3]",
-                   "train.checkpoint_every=4"])
+    cfg = compose(
+        ["+experiment=model_based", *TINY, "train.episodes=6", "train.eval_at=[0,3]", "train.checkpoint_every=4"]
+    )
     summary = train(cfg, str(tmp_path))
     rows = _rows(tmp_path / "metrics.csv")
     assert list(rows[0]) == list(METRICS_COLUMNS)
@@ -61,15 +73,22 @@ def test_model_based_run_writes_all_outputs(tmp_path):
 
 
 def test_keep_best_false_writes_no_best_checkpoint(tmp_path):
-    cfg = compose(["+experiment=model_based", *TINY, "train.episodes=2", "train.eval_at=[0]",
-                   "train.keep_best=false", "train.plots=false"])
+    cfg = compose(
+        [
+            "+experiment=model_based",
+            *TINY,
+            "train.episodes=2",
+            "train.eval_at=[0]",
+            "train.keep_best=false",
+            "train.plots=false",
+        ]
+    )
     train(cfg, str(tmp_path))
     assert (tmp_path / "checkpoints" / "last.pt").exists() and not (tmp_path / "checkpoints" / "best.pt").exists()
 
 
 def test_stop_reward_rule_stops_at_the_first_good_episode(tmp_path):
-    cfg = compose([*TINY, "train.episodes=10", "train.stop_reward=-1e12", "train.eval_at=[]",
-                   "train.plots=false"])
+    cfg = compose([*TINY, "train.episodes=10", "train.stop_reward=-1e12", "train.eval_at=[]", "train.plots=false"])
     summary = train(cfg, str(tmp_path))
     assert summary["stopped_by_reward"] and summary["episodes"] == 1
     assert len(_rows(tmp_path / "metrics.csv")) == 1
@@ -84,8 +103,18 @@ def _random_transitions(cfg, device):
 
 def test_offline_td3bc_learns_from_a_task_data_set(tmp_path, monkeypatch):
     monkeypatch.setattr(TASKS["snake_arm"], "offline_data", _random_transitions)
-    cfg = compose([*TINY, "agent=td3bc", "train.offline=true", "train.episodes=2", "train.updates_per_episode=4",
-                   "train.eval_at=[]", "train.plots=false", "agent.batch_size=16"])
+    cfg = compose(
+        [
+            *TINY,
+            "agent=td3bc",
+            "train.offline=true",
+            "train.episodes=2",
+            "train.updates_per_episode=4",
+            "train.eval_at=[]",
+            "train.plots=false",
+            "agent.batch_size=16",
+        ]
+    )
     summary = train(cfg, str(tmp_path))
     rows = read_csv(tmp_path / "metrics.csv")
     assert [r["env_index"] for r in rows] == [-1, -1]
@@ -107,8 +136,20 @@ def test_wandb_offline_run_is_created_and_finished(tmp_path, monkeypatch):
 @pytest.mark.slow
 def test_joblib_two_job_sweep(tmp_path):
     sweep = tmp_path / "sweep"
-    cmd = [sys.executable, "-m", "snake_rl.train", "-m", "hydra/launcher=joblib", "hydra.launcher.n_jobs=2",
-           "seed=0,1", "train.episodes=2", "train.eval_at=[]", "train.plots=false", f"hydra.sweep.dir={sweep}", *TINY]
+    cmd = [
+        sys.executable,
+        "-m",
+        "snake_rl.train",
+        "-m",
+        "hydra/launcher=joblib",
+        "hydra.launcher.n_jobs=2",
+        "seed=0,1",
+        "train.episodes=2",
+        "train.eval_at=[]",
+        "train.plots=false",
+        f"hydra.sweep.dir={sweep}",
+        *TINY,
+    ]
     proc = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr[-3000:]
     r0, r1 = (read_csv(sweep / str(i) / "metrics.csv") for i in (0, 1))
@@ -151,8 +192,9 @@ def test_actor_out_init_bounds_the_output_layer_and_is_validated():
     agent = Agent(cfg, 8, env.action_spec_unbatched)
     last = [m for m in agent.actor.modules() if isinstance(m, torch.nn.Linear)][-1]
     assert last.weight.abs().max() <= 3e-3 and last.bias.abs().max() <= 3e-3
-    default = [m for m in Agent(compose([]), 8, env.action_spec_unbatched).actor.modules()
-               if isinstance(m, torch.nn.Linear)][-1]
+    default = [
+        m for m in Agent(compose([]), 8, env.action_spec_unbatched).actor.modules() if isinstance(m, torch.nn.Linear)
+    ][-1]
     assert default.weight.abs().max() > 3e-3  # PyTorch's default init is wider (1/sqrt(200))
     with pytest.raises(ValueError, match="network.actor_out_init"):
         validate(compose(["network.actor_out_init=-1.0"]))
@@ -178,7 +220,7 @@ def test_stored_time_limit_transitions_bootstrap_from_the_true_successor(tmp_pat
     assert not last["next", "terminated"].any() and last["next", "done"].all()
     core = SnakeArmCore(tr.env.base_env.config, last.shape[0])
     n = core.n_dof
-    core.reset(q=last["observation"][:, :n], qd=last["observation"][:, n:2 * n])
+    core.reset(q=last["observation"][:, :n], qd=last["observation"][:, n : 2 * n])
     core.step(last["action"])
     assert torch.allclose(last["next", "observation"], core.observation()["observation"], atol=1e-5)
     # the episode after the first one starts elsewhere: no reset state leaked into "next"

@@ -13,11 +13,26 @@ from snake_rl.training import train
 from snake_rl.training.logging import read_csv
 
 REPO = os.path.dirname(CONF_DIR)
-OVERRIDES = ["seed=5", "train.episodes=10", "train.num_envs=2", "env.max_steps=8", "env.tau_max=0.5",
-             "env.init_q_range=[-0.2,0.2]", "train.checkpoint_every=4", "train.updates_per_batch=4",
-             "train.warmup_frames=8", "agent.batch_size=8", "buffer.capacity=512", "train.eval_at=[0,4,8]",
-             "train.eval_envs=2", "train.progress=false", "train.plots=false",
-             "network.critic_obs_layers=[16,24]", "network.critic_action_layer=24", "network.actor_layers=[16,24]"]
+OVERRIDES = [
+    "seed=5",
+    "train.episodes=10",
+    "train.num_envs=2",
+    "env.max_steps=8",
+    "env.tau_max=0.5",
+    "env.init_q_range=[-0.2,0.2]",
+    "train.checkpoint_every=4",
+    "train.updates_per_batch=4",
+    "train.warmup_frames=8",
+    "agent.batch_size=8",
+    "buffer.capacity=512",
+    "train.eval_at=[0,4,8]",
+    "train.eval_envs=2",
+    "train.progress=false",
+    "train.plots=false",
+    "network.critic_obs_layers=[16,24]",
+    "network.critic_action_layer=24",
+    "network.actor_layers=[16,24]",
+]
 TIMING = ("steps_per_second", "wall_time")
 
 
@@ -41,8 +56,13 @@ def test_killed_and_resumed_run_equals_uninterrupted(tmp_path):
     logged = len(read_csv(killed / "metrics.csv"))
     assert ck_episode == 4 and logged == 6  # two episodes logged after the checkpoint: cut on resume
 
-    proc = subprocess.run([sys.executable, "-m", "snake_rl.train", *OVERRIDES, "resume=true",
-                           f"hydra.run.dir={killed}"], cwd=REPO, capture_output=True, text=True, timeout=300)
+    proc = subprocess.run(
+        [sys.executable, "-m", "snake_rl.train", *OVERRIDES, "resume=true", f"hydra.run.dir={killed}"],
+        cwd=REPO,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert proc.returncode == 0, proc.stderr[-3000:]
 
     assert _metrics(killed / "metrics.csv") == _metrics(full / "metrics.csv")

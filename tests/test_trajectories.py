@@ -7,13 +7,22 @@ import torch
 
 from snake_rl.dynamics import SnakeParams
 from snake_rl.trajectories import (
-    TRAJECTORIES, Circle, RandomSpline, Waypoints, make_trajectory, paper_circle, plane_axes,
+    TRAJECTORIES,
+    Circle,
+    RandomSpline,
+    Waypoints,
+    make_trajectory,
+    paper_circle,
+    plane_axes,
 )
 
 ARM10 = SnakeParams(n_links=10, link_length=0.1, link_mass=0.1)
 KW = {
-    "circle": {}, "ellipse": {"plane": "xy", "center": (0.2, 0.5, 0.1)}, "lissajous": {"freqs": (3, 2), "delta": 0.4},
-    "figure_eight": {"plane": (1.0, 1.0, 0.0)}, "helix": {"pitch": 0.05},
+    "circle": {},
+    "ellipse": {"plane": "xy", "center": (0.2, 0.5, 0.1)},
+    "lissajous": {"freqs": (3, 2), "delta": 0.4},
+    "figure_eight": {"plane": (1.0, 1.0, 0.0)},
+    "helix": {"pitch": 0.05},
     "waypoints": {"points": [[0.5, 0.5, 0.0], [0.0, 0.6, 0.4], [0.3, 0.3, 0.3]]},
     "spline": {"points": [[0.5, 0.5, 0.0], [0.0, 0.6, 0.4], [0.3, 0.3, 0.3], [0.4, 0.2, -0.2]]},
     "random_spline": {"seed": 3},
@@ -23,12 +32,16 @@ KW = {
 def test_paper_circle_points_and_sense():
     c = paper_circle()
     t = torch.tensor([0.0, 25.0, 50.0, 75.0, 100.0], dtype=torch.float64)
-    expected = torch.tensor([[0.3, 0.65, 0.0], [0.0, 0.65, -0.3], [-0.3, 0.65, 0.0], [0.0, 0.65, 0.3], [0.3, 0.65, 0.0]],
-                            dtype=torch.float64)
+    expected = torch.tensor(
+        [[0.3, 0.65, 0.0], [0.0, 0.65, -0.3], [-0.3, 0.65, 0.0], [0.0, 0.65, 0.3], [0.3, 0.65, 0.0]],
+        dtype=torch.float64,
+    )
     torch.testing.assert_close(c.positions(t), expected, atol=1e-12, rtol=0)
     p = c.positions(torch.linspace(0, 100, 401, dtype=torch.float64))
     assert torch.allclose(p[:, 1], torch.full_like(p[:, 1], 0.65))
-    assert torch.allclose((p - torch.tensor([0.0, 0.65, 0.0], dtype=torch.float64)).norm(dim=-1), torch.tensor(0.3, dtype=torch.float64))
+    assert torch.allclose(
+        (p - torch.tensor([0.0, 0.65, 0.0], dtype=torch.float64)).norm(dim=-1), torch.tensor(0.3, dtype=torch.float64)
+    )
     # counterclockwise seen from +y: angular momentum (p - c) x v points along +y
     r = p - torch.tensor([0.0, 0.65, 0.0], dtype=torch.float64)
     L = torch.linalg.cross(r, c.velocities(torch.linspace(0, 100, 401, dtype=torch.float64)))
@@ -63,7 +76,11 @@ def test_plane_axes_orthonormal_and_counterclockwise(plane):
 
 
 def test_batched_parameters_broadcast_over_rows():
-    c = Circle(radius=torch.tensor([0.2, 0.3]), center=torch.tensor([[0.0, 0.6, 0.0], [0.0, 0.7, 0.0]]), period=torch.tensor([10.0, 100.0]))
+    c = Circle(
+        radius=torch.tensor([0.2, 0.3]),
+        center=torch.tensor([[0.0, 0.6, 0.0], [0.0, 0.7, 0.0]]),
+        period=torch.tensor([10.0, 100.0]),
+    )
     t = torch.rand(2, 7, dtype=torch.float64) * 10
     p = c.positions(t)
     assert p.shape == (2, 7, 3)
@@ -75,10 +92,18 @@ def test_batched_parameters_broadcast_over_rows():
 def test_waypoints_pass_through_points_on_straight_lines():
     pts = torch.tensor([[0.5, 0.5, 0.0], [0.0, 0.6, 0.4], [0.3, 0.3, 0.3]], dtype=torch.float64)
     w = Waypoints(pts, segment_time=4.0)
-    torch.testing.assert_close(w.positions(torch.tensor([0.0, 4.0, 8.0, 12.0], dtype=torch.float64)),
-                               torch.cat([pts, pts[-1:]]), atol=1e-12, rtol=0)
-    torch.testing.assert_close(w.velocities(torch.tensor([0.0, 4.0, 8.0], dtype=torch.float64)),
-                               torch.zeros(3, 3, dtype=torch.float64), atol=1e-12, rtol=0)
+    torch.testing.assert_close(
+        w.positions(torch.tensor([0.0, 4.0, 8.0, 12.0], dtype=torch.float64)),
+        torch.cat([pts, pts[-1:]]),
+        atol=1e-12,
+        rtol=0,
+    )
+    torch.testing.assert_close(
+        w.velocities(torch.tensor([0.0, 4.0, 8.0], dtype=torch.float64)),
+        torch.zeros(3, 3, dtype=torch.float64),
+        atol=1e-12,
+        rtol=0,
+    )
     mid = w.positions(torch.linspace(0.1, 3.9, 20, dtype=torch.float64))  # on segment 0
     d = pts[1] - pts[0]
     off = torch.linalg.cross(mid - pts[0], d.expand_as(mid))

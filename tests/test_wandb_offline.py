@@ -22,10 +22,21 @@ from snake_rl.training import train
 from snake_rl.training.logging import group_name, hydra_job, run_group, run_job_type
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
-TINY = ["env.max_steps=8", "env.tau_max=0.5", "env.init_q_range=[-0.2,0.2]", "train.num_envs=2",
-        "train.updates_per_batch=3", "train.warmup_frames=8", "agent.batch_size=8", "buffer.capacity=512",
-        "train.eval_envs=2", "train.progress=false", "network.critic_obs_layers=[16,24]",
-        "network.critic_action_layer=24", "network.actor_layers=[16,24]"]
+TINY = [
+    "env.max_steps=8",
+    "env.tau_max=0.5",
+    "env.init_q_range=[-0.2,0.2]",
+    "train.num_envs=2",
+    "train.updates_per_batch=3",
+    "train.warmup_frames=8",
+    "agent.batch_size=8",
+    "buffer.capacity=512",
+    "train.eval_envs=2",
+    "train.progress=false",
+    "network.critic_obs_layers=[16,24]",
+    "network.critic_action_layer=24",
+    "network.actor_layers=[16,24]",
+]
 BLOCK, HEADER = 32 * 1024, 7  # the log's block size and per-chunk header (crc32 u32, length u16, type u8)
 FULL, FIRST, LAST = 1, 2, 4
 
@@ -42,13 +53,13 @@ def records(path):
         if left < HEADER:  # block trailer padding
             pos += left
             continue
-        _, length, kind = struct.unpack("<IHB", data[pos:pos + HEADER])
+        _, length, kind = struct.unpack("<IHB", data[pos : pos + HEADER])
         if kind == 0 and length == 0:  # zero padding up to the next block
             pos += left
             continue
         if pos + HEADER + length > len(data):  # a chunk still being written
             break
-        chunk = data[pos + HEADER:pos + HEADER + length]
+        chunk = data[pos + HEADER : pos + HEADER + length]
         pos += HEADER + length
         buf = chunk if kind in (FULL, FIRST) else buf + chunk
         if kind in (FULL, LAST):
@@ -74,7 +85,9 @@ def _by_type(recs, kind):
 
 
 def _history_keys(recs):
-    return [{"/".join(item.nested_key) or item.key: item.value_json for item in h.item} for h in _by_type(recs, "history")]
+    return [
+        {"/".join(item.nested_key) or item.key: item.value_json for item in h.item} for h in _by_type(recs, "history")
+    ]
 
 
 @pytest.fixture
@@ -92,8 +105,11 @@ def sweep_job(tmp_path):
     GlobalHydra.instance().clear()
     sweep = tmp_path / "multirun" / "2026-01-02" / "03-04-05"
     with initialize_config_dir(version_base="1.3", config_dir=CONF_DIR):
-        cfg = hydra_compose(config_name="config", return_hydra_config=True,
-                            overrides=["hydra.mode=MULTIRUN", f"hydra.sweep.dir={sweep}", "run_name=tiny"])
+        cfg = hydra_compose(
+            config_name="config",
+            return_hydra_config=True,
+            overrides=["hydra.mode=MULTIRUN", f"hydra.sweep.dir={sweep}", "run_name=tiny"],
+        )
     HydraConfig.instance().set_config(cfg)
     yield sweep
     HydraConfig.instance().cfg = None
@@ -113,8 +129,17 @@ def test_sweep_runs_share_a_group_with_step_metric_images_and_artifact(tmp_path,
     dirs = []
     for seed in (0, 1):  # two jobs of one sweep
         run_dir = sweep_job / str(seed)
-        cfg = compose(["+experiment=model_based", *TINY, "logger=wandb", "run_name=tiny", f"seed={seed}",
-                       "train.episodes=4", "train.eval_at=[0,2]"])
+        cfg = compose(
+            [
+                "+experiment=model_based",
+                *TINY,
+                "logger=wandb",
+                "run_name=tiny",
+                f"seed={seed}",
+                "train.episodes=4",
+                "train.eval_at=[0,2]",
+            ]
+        )
         tic = time.time()
         train(cfg, str(run_dir))
         assert time.time() - tic < 90  # the fake key made no network wait (wandb's retry lasts ~100 s)
@@ -159,12 +184,27 @@ def test_report_wandb_logs_tables_in_the_sweep_group(tmp_path, wandb_offline):
     for i, group in enumerate(("original", "group1")):
         run_dir = sweep / str(i)
         samples = 20 if group == "original" else 10
-        cfg = compose(["+experiment=data_driven", f"env.database={db}", "env.heldout_trajectories=[-1]",
-                       f"env.samples_per_episode={samples}", "train.episodes=2", "train.num_envs=2",
-                       "train.updates_per_batch=2", "train.warmup_frames=4", "agent.batch_size=4", "train.eval_at=[2]",
-                       "train.checkpoint_every=0", "train.progress=false", "train.plots=false", "logger=wandb",
-                       "run_name=ablation_layers", f"logger.job_type={group}",
-                       f"logger.group={group_name('ablation_layers', sweep)}"])
+        cfg = compose(
+            [
+                "+experiment=data_driven",
+                f"env.database={db}",
+                "env.heldout_trajectories=[-1]",
+                f"env.samples_per_episode={samples}",
+                "train.episodes=2",
+                "train.num_envs=2",
+                "train.updates_per_batch=2",
+                "train.warmup_frames=4",
+                "agent.batch_size=4",
+                "train.eval_at=[2]",
+                "train.checkpoint_every=0",
+                "train.progress=false",
+                "train.plots=false",
+                "logger=wandb",
+                "run_name=ablation_layers",
+                f"logger.job_type={group}",
+                f"logger.group={group_name('ablation_layers', sweep)}",
+            ]
+        )
         train(cfg, str(run_dir))
         (run_dir / ".hydra").mkdir()  # what Hydra writes, with the ablation group the report reads
         (run_dir / ".hydra" / "config.yaml").write_text(yaml.safe_dump({**to_container(cfg), "ablation": group}))
@@ -174,8 +214,12 @@ def test_report_wandb_logs_tables_in_the_sweep_group(tmp_path, wandb_offline):
     recs = finished_records(files[0])
     (run,) = _by_type(recs, "run")
     assert run.run_group == "ablation_layers-2026-01-02_03-04-05" and run.job_type == "report"
-    tables = {k.split("/")[0] for r in _history_keys(recs) for k in r if k.endswith("/_type")
-              and json.loads(r[k]) == "table-file"}
+    tables = {
+        k.split("/")[0]
+        for r in _history_keys(recs)
+        for k in r
+        if k.endswith("/_type") and json.loads(r[k]) == "table-file"
+    }
     assert {"table2", "table3"} <= tables
 
 
@@ -191,9 +235,15 @@ def test_job_type_is_the_ablation_group_of_the_sweep(tmp_path):
     register_configs()
     GlobalHydra.instance().clear()
     with initialize_config_dir(version_base="1.3", config_dir=CONF_DIR):
-        cfg = hydra_compose(config_name="config", return_hydra_config=True,
-                            overrides=["+experiment=ablation_layers", "ablation=group2",
-                                       f"hydra.sweep.dir={tmp_path}/ablation_layers/2026-05-06/07-08-09"])
+        cfg = hydra_compose(
+            config_name="config",
+            return_hydra_config=True,
+            overrides=[
+                "+experiment=ablation_layers",
+                "ablation=group2",
+                f"hydra.sweep.dir={tmp_path}/ablation_layers/2026-05-06/07-08-09",
+            ],
+        )
     HydraConfig.instance().set_config(cfg)
     try:
         job = hydra_job()

@@ -58,7 +58,11 @@ def make_loss(agent_cfg, actor, critic, action_spec: TensorSpec):
             delay_actor=True,
             delay_qvalue=True,
         )
-        loss = TD3Loss(actor, critic, **kwargs) if name == "td3" else TD3BCLoss(actor, critic, alpha=agent_cfg.bc_alpha, **kwargs)
+        loss = (
+            TD3Loss(actor, critic, **kwargs)
+            if name == "td3"
+            else TD3BCLoss(actor, critic, alpha=agent_cfg.bc_alpha, **kwargs)
+        )
     else:
         raise ValueError(f"agent.name must be one of ('ddpg', 'td3', 'td3bc'), got {name!r}")
     loss.make_value_estimator(gamma=agent_cfg.gamma)
@@ -86,19 +90,29 @@ class Agent:
     number of minibatches per replay sample call. :attr:`impl` is the update implementation.
     """
 
-    def __init__(self, cfg, obs_dim: int, action_spec: TensorSpec, device: torch.device | str = "cpu",
-                 dt: Optional[float] = None, fast_update: Optional[bool] = None,
-                 adam_impl: str = DEFAULT_ADAM_IMPL, fast_backward: str = "manual") -> None:
+    def __init__(
+        self,
+        cfg,
+        obs_dim: int,
+        action_spec: TensorSpec,
+        device: torch.device | str = "cpu",
+        dt: Optional[float] = None,
+        fast_update: Optional[bool] = None,
+        adam_impl: str = DEFAULT_ADAM_IMPL,
+        fast_backward: str = "manual",
+    ) -> None:
         a, n = cfg.agent, cfg.network
         # plain attributes: OmegaConf's attribute access cost ~50 us per read, several per update
         self.cfg = SimpleNamespace(**OmegaConf.to_container(a, resolve=True)) if isinstance(a, DictConfig) else a
         self.device = torch.device(device)
         action_spec = action_spec.to(self.device)
         self.action_spec = action_spec
-        self.actor = make_actor(obs_dim, action_spec, n.actor_layers, n.actor_extra_hidden,
-                                out_init=float(n.actor_out_init)).to(self.device)
-        self.critic = make_critic(obs_dim, int(action_spec.shape[-1]), n.critic_obs_layers,
-                                  n.critic_action_layer).to(self.device)
+        self.actor = make_actor(
+            obs_dim, action_spec, n.actor_layers, n.actor_extra_hidden, out_init=float(n.actor_out_init)
+        ).to(self.device)
+        self.critic = make_critic(obs_dim, int(action_spec.shape[-1]), n.critic_obs_layers, n.critic_action_layer).to(
+            self.device
+        )
         self.loss = make_loss(a, self.actor, self.critic, action_spec)
         self.is_ddpg = a.name == "ddpg"
         self._critic_params = self.loss.value_network_params if self.is_ddpg else self.loss.qvalue_network_params
@@ -112,10 +126,13 @@ class Agent:
         self.last_losses: dict[str, float] = {}
         if fast_update is None:
             fast_update = bool(getattr(a, "fast_update", True))
-        self.impl: UpdateImpl = (FAST_UPDATES[a.name](self, fast_backward) if fast_update and a.name in FAST_UPDATES
-                                 else LossUpdate(self))
+        self.impl: UpdateImpl = (
+            FAST_UPDATES[a.name](self, fast_backward) if fast_update and a.name in FAST_UPDATES else LossUpdate(self)
+        )
         buffer_cfg = getattr(cfg, "buffer", None)  # a run config has it; agent-only configs sample per update
-        self.sample_chunk = int(buffer_cfg.sample_chunk) if buffer_cfg is not None and "sample_chunk" in buffer_cfg else 1
+        self.sample_chunk = (
+            int(buffer_cfg.sample_chunk) if buffer_cfg is not None and "sample_chunk" in buffer_cfg else 1
+        )
 
     # ------------------------------------------------------------------ learning
     def update(self, batch: TensorDictBase) -> dict[str, float]:

@@ -20,8 +20,9 @@ from torchrl.data import TensorSpec
 from torchrl.modules import AdditiveGaussianModule, OrnsteinUhlenbeckProcessModule
 
 
-def make_exploration(agent_cfg, action_spec: TensorSpec, dt: Optional[float] = None,
-                     device: torch.device | str = "cpu"):
+def make_exploration(
+    agent_cfg, action_spec: TensorSpec, dt: Optional[float] = None, device: torch.device | str = "cpu"
+):
     """The exploration module of ``agent_cfg.exploration`` for the unbatched ``action_spec`` (or None)."""
     kind = agent_cfg.exploration
     if kind == "none":

@@ -49,8 +49,11 @@ Batch = tuple  # (obs, action, reward * reward_scale, next_obs, terminated): Fas
 def _linear_chain(seq: nn.Sequential, name: str) -> list[nn.Linear]:
     """The Linear layers of a Linear(-ReLU-Linear)* chain."""
     mods = list(seq)
-    ok = len(mods) % 2 == 1 and all(isinstance(m, nn.Linear) for m in mods[0::2]) \
+    ok = (
+        len(mods) % 2 == 1
+        and all(isinstance(m, nn.Linear) for m in mods[0::2])
         and all(isinstance(m, nn.ReLU) for m in mods[1::2])
+    )
     if not ok:
         raise ValueError(f"agent.fast_update needs {name} to be Linear(-ReLU-Linear)*, got {seq}")
     return mods[0::2]
@@ -96,8 +99,10 @@ class _Layout:
         key, module = entry
         w, b = params.get((*key, "weight")), params.get((*key, "bias"))
         if w.shape[-2:] != module.weight.shape or b.shape[-1:] != module.bias.shape:
-            raise ValueError(f"agent.fast_update: parameter {'.'.join(key)} has shape {tuple(w.shape)}, "
-                             f"its module {tuple(module.weight.shape)}")
+            raise ValueError(
+                f"agent.fast_update: parameter {'.'.join(key)} has shape {tuple(w.shape)}, "
+                f"its module {tuple(module.weight.shape)}"
+            )
         return w, b
 
 
@@ -146,7 +151,9 @@ class FastDDPGUpdate:
 
     def __init__(self, agent, backward: str = "manual") -> None:
         if agent.cfg.name != self.AGENT_NAME:
-            raise ValueError(f"{type(self).__name__} supports agent.name={self.AGENT_NAME} only, got {agent.cfg.name!r}")
+            raise ValueError(
+                f"{type(self).__name__} supports agent.name={self.AGENT_NAME} only, got {agent.cfg.name!r}"
+            )
         if agent.cfg.loss_function not in _LOSSES:
             raise ValueError(f"agent.loss_function must be one of {tuple(_LOSSES)}, got {agent.cfg.loss_function!r}")
         if backward not in BACKWARDS:
@@ -164,8 +171,9 @@ class FastDDPGUpdate:
     def _bind_nets(self) -> None:
         loss = self.agent.loss
         self.online = _Nets(loss.actor_network_params, loss.value_network_params, self.layout, self.low, self.high)
-        self.target = _Nets(loss.target_actor_network_params, loss.target_value_network_params, self.layout,
-                            self.low, self.high)
+        self.target = _Nets(
+            loss.target_actor_network_params, loss.target_value_network_params, self.layout, self.low, self.high
+        )
         self._online_critic = self.online.critic_tensors()
         self._target_critic = self.target.critic_tensors()
 
@@ -189,7 +197,7 @@ class FastDDPGUpdate:
 
     def minibatches(self, prepared: Batch, batch_size: int) -> Iterator[Batch]:
         n = prepared[0].shape[0]
-        return (tuple(t[i:i + batch_size] for t in prepared) for i in range(0, n, batch_size))
+        return (tuple(t[i : i + batch_size] for t in prepared) for i in range(0, n, batch_size))
 
     def critic_step(self, batch: Batch) -> torch.Tensor:
         grads = self.manual_critic_grads if self.backward == "manual" else self.autograd_critic_grads

@@ -46,8 +46,10 @@ class DirectFusedAdam:
 
     def __init__(self, opt: torch.optim.Optimizer, params: Sequence[torch.Tensor]) -> None:
         if not isinstance(opt, torch.optim.Adam) or not opt.defaults.get("fused"):
-            raise ValueError(f"DirectFusedAdam needs torch.optim.Adam(fused=True), got {type(opt).__name__} "
-                             f"with fused={opt.defaults.get('fused')!r}")
+            raise ValueError(
+                f"DirectFusedAdam needs torch.optim.Adam(fused=True), got {type(opt).__name__} "
+                f"with fused={opt.defaults.get('fused')!r}"
+            )
         if len(opt.param_groups) != 1:
             raise ValueError(f"DirectFusedAdam needs one parameter group, got {len(opt.param_groups)}")
         group = opt.param_groups[0]
@@ -70,8 +72,11 @@ class DirectFusedAdam:
         states = [self.opt.state.get(p) for p in self.params]
         if any(not s for s in states):
             return False
-        self._state_lists = ([s["exp_avg"] for s in states], [s["exp_avg_sq"] for s in states],
-                             [s["step"] for s in states])
+        self._state_lists = (
+            [s["exp_avg"] for s in states],
+            [s["exp_avg_sq"] for s in states],
+            [s["step"] for s in states],
+        )
         return True
 
     @torch.no_grad()
@@ -84,9 +89,23 @@ class DirectFusedAdam:
         g = self.group
         beta1, beta2 = g["betas"]
         torch._foreach_add_(steps, 1)
-        _FUSED_ADAM_OP(self.params, list(grads), exp_avgs, exp_avg_sqs, [], steps, amsgrad=False, lr=g["lr"],
-                       beta1=float(beta1), beta2=float(beta2), weight_decay=g["weight_decay"], eps=g["eps"],
-                       maximize=False, grad_scale=None, found_inf=None)
+        _FUSED_ADAM_OP(
+            self.params,
+            list(grads),
+            exp_avgs,
+            exp_avg_sqs,
+            [],
+            steps,
+            amsgrad=False,
+            lr=g["lr"],
+            beta1=float(beta1),
+            beta2=float(beta2),
+            weight_decay=g["weight_decay"],
+            eps=g["eps"],
+            maximize=False,
+            grad_scale=None,
+            found_inf=None,
+        )
 
     def _first_step(self, grads: Sequence[torch.Tensor]) -> None:
         """The step that creates the optimiser's state: through ``opt.step()`` with ``.grad`` set."""
@@ -112,8 +131,12 @@ def direct_fused_adam_available(device_type: str) -> bool:
         except (RuntimeError, TypeError, ValueError) as err:  # a changed signature or an unsupported device
             reason = f"torch.{_OP_NAME} failed: {type(err).__name__}: {err}"
     if reason is not None:
-        warnings.warn(f"{reason}; fused Adam steps go through torch.optim.Adam(fused=True).step() instead "
-                      "(same result, slower for small networks)", RuntimeWarning, stacklevel=2)
+        warnings.warn(
+            f"{reason}; fused Adam steps go through torch.optim.Adam(fused=True).step() instead "
+            "(same result, slower for small networks)",
+            RuntimeWarning,
+            stacklevel=2,
+        )
     return reason is None
 
 

@@ -44,8 +44,9 @@ class PaperCritic(nn.Module):
         action_layer: width of the action path's single FC (paper: 200); equals obs_layers[-1].
     """
 
-    def __init__(self, obs_dim: int, action_dim: int, obs_layers: Sequence[int] = (128, 200),
-                 action_layer: int = 200) -> None:
+    def __init__(
+        self, obs_dim: int, action_dim: int, obs_layers: Sequence[int] = (128, 200), action_layer: int = 200
+    ) -> None:
         super().__init__()
         obs_layers = [int(w) for w in obs_layers]
         if not obs_layers or int(action_layer) != obs_layers[-1]:
@@ -58,8 +59,13 @@ class PaperCritic(nn.Module):
         return self.head(self.obs_path(observation) + self.action_path(action))
 
 
-def make_actor(obs_dim: int, action_spec: TensorSpec, layers: Sequence[int] = (128, 200),
-               extra_hidden: Sequence[int] = (), out_init: float = 0.0) -> TensorDictSequential:
+def make_actor(
+    obs_dim: int,
+    action_spec: TensorSpec,
+    layers: Sequence[int] = (128, 200),
+    extra_hidden: Sequence[int] = (),
+    out_init: float = 0.0,
+) -> TensorDictSequential:
     """Deterministic actor: MLP (``layers`` + ``extra_hidden``, ReLU each) -> FC(action) -> tanh-scale.
 
     ``action_spec`` is the unbatched bounded action spec (shape ``(action_dim,)``); its bounds set
@@ -80,8 +86,9 @@ def make_actor(obs_dim: int, action_spec: TensorSpec, layers: Sequence[int] = (1
     return TensorDictSequential(body, scale)
 
 
-def make_critic(obs_dim: int, action_dim: int, obs_layers: Sequence[int] = (128, 200),
-                action_layer: int = 200) -> ValueOperator:
+def make_critic(
+    obs_dim: int, action_dim: int, obs_layers: Sequence[int] = (128, 200), action_layer: int = 200
+) -> ValueOperator:
     """The paper's critic as a :class:`ValueOperator` reading (observation, action),
     writing ``state_action_value``."""
     return ValueOperator(PaperCritic(obs_dim, action_dim, obs_layers, action_layer), in_keys=[OBS_KEY, ACTION_KEY])

@@ -57,14 +57,23 @@ class GradientStep:
         grad_clip: the largest total gradient norm (``agent.grad_clip``); None: no clipping.
     """
 
-    def __init__(self, opt: torch.optim.Optimizer, params: Optional[Sequence[torch.Tensor]] = None,
-                 grad_clip: Optional[float] = None) -> None:
+    def __init__(
+        self,
+        opt: torch.optim.Optimizer,
+        params: Optional[Sequence[torch.Tensor]] = None,
+        grad_clip: Optional[float] = None,
+    ) -> None:
         self.opt = opt
         self.grad_clip = None if grad_clip is None else float(grad_clip)
         self.params = [p for g in opt.param_groups for p in g["params"]] if params is None else list(params)
         self._direct = None
-        if params is not None and isinstance(opt, torch.optim.Adam) and opt.defaults.get("fused") and self.params \
-                and direct_fused_adam_available(self.params[0].device.type):
+        if (
+            params is not None
+            and isinstance(opt, torch.optim.Adam)
+            and opt.defaults.get("fused")
+            and self.params
+            and direct_fused_adam_available(self.params[0].device.type)
+        ):
             self._direct = DirectFusedAdam(opt, self.params)
 
     @property

@@ -124,7 +124,6 @@ def register_configs() -> None:
     ConfigStore.instance().store(name="data_build_schema", node=BuildConfig)
 
 
-
 def _need(ok: bool, key: str, allowed: str, value: Any) -> None:
     if not ok:
         raise BuildConfigError(f"{key} must be {allowed}, got {value!r}")
@@ -164,21 +163,33 @@ def validate(cfg) -> dict:
     """The build config as a plain dict (``samples_per_episode`` filled in), checked; errors name the field."""
     c = OmegaConf.to_container(to_schema(cfg), resolve=True)
     _need(c["out"] not in (None, "", "???"), "out", "set: the database directory to write (out=DIR)", c["out"])
-    _need(c["n_trajectories"] >= 0, "n_trajectories", "an integer >= 0 (varied trajectories besides the circle)",
-          c["n_trajectories"])
+    _need(
+        c["n_trajectories"] >= 0,
+        "n_trajectories",
+        "an integer >= 0 (varied trajectories besides the circle)",
+        c["n_trajectories"],
+    )
     _need(c["controller"] in CONTROLLERS, "controller", f"one of {CONTROLLERS}", c["controller"])
     for key in ("duration", "control_dt", "sample_dt"):
         _number(c, key, 0.0, lo_open=True)
     _number(c, "sensor_noise", 0.0)
-    _need(_multiple(c["sample_dt"], c["control_dt"]) is not None, "sample_dt",
-          f"an integer multiple of control_dt ({c['control_dt']})", c["sample_dt"])
+    _need(
+        _multiple(c["sample_dt"], c["control_dt"]) is not None,
+        "sample_dt",
+        f"an integer multiple of control_dt ({c['control_dt']})",
+        c["sample_dt"],
+    )
     steps = _multiple(c["duration"], c["sample_dt"])
     _need(steps is not None, "duration", f"a positive integer multiple of sample_dt ({c['sample_dt']})", c["duration"])
     if c["samples_per_episode"] is None:
         c["samples_per_episode"] = steps
     schema.check_samples_per_episode(c["samples_per_episode"], steps + 1)
-    _need(c["num_threads"] is None or c["num_threads"] >= 1, "num_threads", "null (torch's default) or an integer >= 1",
-          c["num_threads"])
+    _need(
+        c["num_threads"] is None or c["num_threads"] >= 1,
+        "num_threads",
+        "null (torch's default) or an integer >= 1",
+        c["num_threads"],
+    )
     _need(c["substeps"] >= 1, "substeps", "an integer >= 1", c["substeps"])
     _need(c["integrator"] in INTEGRATORS, "integrator", f"one of {INTEGRATORS}", c["integrator"])
     _need(c["dtype"] in DTYPES, "dtype", f"one of {DTYPES}", c["dtype"])
@@ -211,5 +222,18 @@ def plant_config(c: dict) -> PlantConfig:
         raise BuildConfigError(msg if msg.startswith("plant.") else f"plant.{msg}") from exc
 
 
-__all__ = ["BuildConfig", "ArmConfig", "SetpointConfig", "FailuresConfig", "TrajectoriesConfig", "BuildConfigError",
-           "validate", "to_schema", "plant_config", "register_configs", "CONTROLLERS", "DTYPES", "FAILURE_POLICIES"]
+__all__ = [
+    "BuildConfig",
+    "ArmConfig",
+    "SetpointConfig",
+    "FailuresConfig",
+    "TrajectoriesConfig",
+    "BuildConfigError",
+    "validate",
+    "to_schema",
+    "plant_config",
+    "register_configs",
+    "CONTROLLERS",
+    "DTYPES",
+    "FAILURE_POLICIES",
+]

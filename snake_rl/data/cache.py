@@ -40,16 +40,21 @@ def default_database_dir(n_trajectories: int, overrides: Optional[Mapping] = Non
     return root / name
 
 
-def resolve_database(path: Optional[str], n_trajectories: int, overrides: Optional[Mapping] = None,
-                     build: bool = True) -> TrajectoryDatabase:
+def resolve_database(
+    path: Optional[str], n_trajectories: int, overrides: Optional[Mapping] = None, build: bool = True
+) -> TrajectoryDatabase:
     """The database at ``path``; with ``path=None`` the cached build (:func:`default_database_dir`),
     built first when missing and ``build``."""
     if path:
         p = Path(str(path)).expanduser()
         if not is_database_dir(p):
             what = "does not exist" if not p.exists() else ("is a file" if p.is_file() else "holds no database.json")
-            raise DatabaseError(f"env.database: {p} {what}, so it is not a database directory (build one with "
-                                f"python -m snake_rl.data.build out={p})", check="path", path=p)
+            raise DatabaseError(
+                f"env.database: {p} {what}, so it is not a database directory (build one with "
+                f"python -m snake_rl.data.build out={p})",
+                check="path",
+                path=p,
+            )
         return load_database(p)
     p = default_database_dir(n_trajectories, overrides)
     if not is_database_dir(p):
@@ -59,18 +64,29 @@ def resolve_database(path: Optional[str], n_trajectories: int, overrides: Option
         with open(p.parent / f".{p.name}.lock", "w") as lock:
             fcntl.flock(lock, fcntl.LOCK_EX)
             if not is_database_dir(p):
-                cmd = [sys.executable, "-m", "snake_rl.data.build", f"out={p}", f"n_trajectories={int(n_trajectories)}",
-                       *build_overrides(overrides)]
+                cmd = [
+                    sys.executable,
+                    "-m",
+                    "snake_rl.data.build",
+                    f"out={p}",
+                    f"n_trajectories={int(n_trajectories)}",
+                    *build_overrides(overrides),
+                ]
                 if subprocess.run(cmd).returncode != 0:
-                    raise DatabaseError(f"the automatic database build failed ({' '.join(cmd[1:])}); its message is "
-                                        "above", check="build", path=p)
+                    raise DatabaseError(
+                        f"the automatic database build failed ({' '.join(cmd[1:])}); its message is above",
+                        check="build",
+                        path=p,
+                    )
     return load_database(p)
 
 
 _LOADED: dict[str, TrajectoryDatabase] = {}
 
 
-def cached_database(path: Optional[str], n_trajectories: int, overrides: Optional[Mapping] = None) -> TrajectoryDatabase:
+def cached_database(
+    path: Optional[str], n_trajectories: int, overrides: Optional[Mapping] = None
+) -> TrajectoryDatabase:
     """:func:`resolve_database`, loaded once per process and path (evaluations reuse it)."""
     key = str(path or default_database_dir(n_trajectories, overrides))
     if key not in _LOADED:

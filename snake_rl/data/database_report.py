@@ -58,34 +58,51 @@ def controller_stats(db: TrajectoryDatabase, trajectory: Optional[int] = None) -
     by_kind = {}
     for kind in sorted(set(db.trajectory_names)):
         rows = [i for i, n in enumerate(db.trajectory_names) if n == kind]
-        by_kind[kind] = {"n_trajectories": len(rows), "measured": error_stats(e_meas[rows]), "true": error_stats(e_tip[rows])}
+        by_kind[kind] = {
+            "n_trajectories": len(rows),
+            "measured": error_stats(e_meas[rows]),
+            "true": error_stats(e_tip[rows]),
+        }
     return {
         "database": str(db.path),
         "controller": db.meta.get("config", {}).get("controller"),
-        "report_trajectory": {"index": row, "name": db.trajectory_names[row],
-                              "measured": error_stats(e_meas[row]), "true": error_stats(e_tip[row])},
-        "all_trajectories": {"n_trajectories": db.n_trajectories, "measured": error_stats(e_meas),
-                             "true": error_stats(e_tip)},
+        "report_trajectory": {
+            "index": row,
+            "name": db.trajectory_names[row],
+            "measured": error_stats(e_meas[row]),
+            "true": error_stats(e_tip[row]),
+        },
+        "all_trajectories": {
+            "n_trajectories": db.n_trajectories,
+            "measured": error_stats(e_meas),
+            "true": error_stats(e_tip),
+        },
         "by_kind": by_kind,
         "per_trajectory_mean_error": e_meas.mean(-1).tolist(),
         "paper_table2_fwa_bpnn_pid": PAPER_TABLE2,
         "sample_dt": db.sample_dt,
         "n_samples": db.n_samples,
-        "failed": [{k: f.get(k) for k in ("drawn_index", "name", "reason")}
-                   for f in db.meta.get("extra", {}).get("build", {}).get("failed", [])],
+        "failed": [
+            {k: f.get(k) for k in ("drawn_index", "name", "reason")}
+            for f in db.meta.get("extra", {}).get("build", {}).get("failed", [])
+        ],
     }
 
 
 def _fmt_row(name: str, s: dict) -> str:
-    return (f"| {name} | {s['mean_error']:.4g} | {s['error_var']:.4g} | {s['mse']:.4g} | {s['rmse']:.4g} | "
-            f"{s['max_error']:.4g} | {s['n_samples']} |")
+    return (
+        f"| {name} | {s['mean_error']:.4g} | {s['error_var']:.4g} | {s['mse']:.4g} | {s['rmse']:.4g} | "
+        f"{s['max_error']:.4g} | {s['n_samples']} |"
+    )
 
 
 def markdown(stats: dict) -> str:
     """``report.md`` text of :func:`controller_stats`' result."""
     rt = stats["report_trajectory"]
-    head = ("| tip error (m) | Average | \"MSE\" = variance (m^2) | true MSE (m^2) | RMSE | max | samples |\n"
-            "| --- | --- | --- | --- | --- | --- | --- |")
+    head = (
+        '| tip error (m) | Average | "MSE" = variance (m^2) | true MSE (m^2) | RMSE | max | samples |\n'
+        "| --- | --- | --- | --- | --- | --- | --- |"
+    )
     lines = [
         f"# Data-generating controller: {stats['controller']}",
         "",
@@ -104,8 +121,12 @@ def markdown(stats: dict) -> str:
     if stats["failed"]:
         lines += ["", f"{len(stats['failed'])} drawn trajectories were left out because their closed loop failed:", ""]
         lines += [f"- drawn trajectory {f['drawn_index']} ({f['name']}): {f['reason']}" for f in stats["failed"]]
-    lines += ["", "The paper's \"MSE\" is the variance of the error (its figures are below the squared averages);",
-              "the true mean squared error is mean^2 + variance.", ""]
+    lines += [
+        "",
+        'The paper\'s "MSE" is the variance of the error (its figures are below the squared averages);',
+        "the true mean squared error is mean^2 + variance.",
+        "",
+    ]
     return "\n".join(lines)
 
 

@@ -61,8 +61,9 @@ def d4rl_arrays(db: TrajectoryDatabase, *, samples_per_episode: Optional[int] = 
     return out
 
 
-def export_d4rl(db: TrajectoryDatabase, path: str | os.PathLike, *, samples_per_episode: Optional[int] = None,
-                trajectories=None) -> Path:
+def export_d4rl(
+    db: TrajectoryDatabase, path: str | os.PathLike, *, samples_per_episode: Optional[int] = None, trajectories=None
+) -> Path:
     """Write the D4RL layout to ``path`` (``.npz``, or ``.hdf5`` / ``.h5`` with h5py); returns the path."""
     path = Path(path)
     arrays = d4rl_arrays(db, samples_per_episode=samples_per_episode, trajectories=trajectories)
@@ -156,17 +157,19 @@ def export_minari(
     buffers = []
     for i, (traj, start, stop) in enumerate(episode_slices(n_traj, db.n_samples, spe)):
         a, b = traj * per + start, traj * per + stop
-        observations = np.concatenate([obs[a:b], nxt[b - 1: b]], 0)
+        observations = np.concatenate([obs[a:b], nxt[b - 1 : b]], 0)
         desired_next = db.samples.get("x_des")[first_traj + traj, stop].numpy()[None]
-        buffers.append(EpisodeBuffer(
-            id=i,
-            observations=observations,
-            actions=act[a:b],
-            rewards=rew[a:b],
-            terminations=term[a:b],
-            truncations=trunc[a:b],
-            infos={"desired": np.concatenate([des[a:b], desired_next], 0)},
-        ))
+        buffers.append(
+            EpisodeBuffer(
+                id=i,
+                observations=observations,
+                actions=act[a:b],
+                rewards=rew[a:b],
+                terminations=term[a:b],
+                truncations=trunc[a:b],
+                infos={"desired": np.concatenate([des[a:b], desired_next], 0)},
+            )
+        )
     pts = np.concatenate([obs, nxt, act, des], 0)
     low, high = pts.min(0) - space_margin, pts.max(0) + space_margin
     with warnings.catch_warnings():
@@ -181,9 +184,11 @@ def export_minari(
             author=author,
             author_email=author_email,
             code_permalink=code_permalink,
-            description=description or (
+            description=description
+            or (
                 f"snake_rl PID trajectory database {db.path.name}: {db.n_trajectories} trajectories x {db.n_samples} "
-                f"samples every {db.sample_dt} s; observation = measured tip, action = set-point, reward = -|action - desired|"),
+                f"samples every {db.sample_dt} s; observation = measured tip, action = set-point, reward = -|action - desired|"
+            ),
             data_format="hdf5",
         )
 

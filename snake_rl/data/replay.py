@@ -90,8 +90,9 @@ def make_replay_buffer(
         raise ValueError(f"batch_size must be an integer >= 1, got {batch_size!r}")
     if sampler not in SAMPLERS:
         raise ValueError(f"sampler must be one of {SAMPLERS}, got {sampler!r}")
-    td = transitions_view(db, samples_per_episode=samples_per_episode, trajectories=trajectories,
-                          episode_end=episode_end)
+    td = transitions_view(
+        db, samples_per_episode=samples_per_episode, trajectories=trajectories, episode_end=episode_end
+    )
     if batch_size > td.shape[0] and sampler == "without_replacement" and drop_last:
         raise ValueError(f"batch_size {batch_size} exceeds the {td.shape[0]} transitions (drop_last=True)")
     if sampler == "random":
@@ -107,8 +108,13 @@ def make_replay_buffer(
             raise ValueError(f"batch_size ({batch_size}) must be a multiple of slice_len ({sl})")
         smp = SliceSampler(slice_len=sl, traj_key="episode_id", strict_length=True)
     generator = torch.Generator().manual_seed(int(seed)) if seed is not None else None
-    rb = TensorDictReplayBuffer(storage=TensorStorage(td), sampler=smp, writer=ImmutableDatasetWriter(),
-                                batch_size=batch_size, generator=generator)
+    rb = TensorDictReplayBuffer(
+        storage=TensorStorage(td),
+        sampler=smp,
+        writer=ImmutableDatasetWriter(),
+        batch_size=batch_size,
+        generator=generator,
+    )
     if device is not None and torch.device(device) != torch.device("cpu"):
         dev = torch.device(device)
         rb.append_transform(lambda batch: batch.to(dev, non_blocking=True))

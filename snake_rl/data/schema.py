@@ -37,8 +37,16 @@ import torch
 from tensordict import TensorDict, TensorDictBase
 
 #: Per-sample vector keys of ``samples`` and their trailing size: "3" (a tip position) or "dof" (2N).
-SAMPLE_VECTORS = {"x_des": "3", "x_meas": "3", "x_set": "3", "x_tip": "3",
-                  "q": "dof", "qd": "dof", "q_ref": "dof", "torque": "dof"}
+SAMPLE_VECTORS = {
+    "x_des": "3",
+    "x_meas": "3",
+    "x_set": "3",
+    "x_tip": "3",
+    "q": "dof",
+    "qd": "dof",
+    "q_ref": "dof",
+    "torque": "dof",
+}
 #: Per-sample scalar keys of ``samples`` (no trailing dimension).
 SAMPLE_SCALARS = ("t",)
 #: Integer keys of ``samples`` (int64, no trailing dimension).
@@ -144,7 +152,9 @@ def make_transitions(samples: TensorDictBase, samples_per_episode: int, action_k
     if action_key not in ACTION_KEYS:
         raise ValueError(f"action_key must be one of {ACTION_KEYS}, got {action_key!r}")
     if samples.batch_dims != 2:
-        raise ValueError(f"samples must have batch dims (n_trajectories, T), got batch_size {tuple(samples.batch_size)}")
+        raise ValueError(
+            f"samples must have batch dims (n_trajectories, T), got batch_size {tuple(samples.batch_size)}"
+        )
     n_traj, n_samples = samples.batch_size
     check_samples_per_episode(samples_per_episode, n_samples)
     n = n_traj * (n_samples - 1)
@@ -181,8 +191,13 @@ def make_transitions(samples: TensorDictBase, samples_per_episode: int, action_k
     return td
 
 
-def reslice_episodes(transitions: TensorDictBase, n_trajectories: int, n_samples: int, samples_per_episode: int,
-                     episode_end: str = "truncated") -> TensorDict:
+def reslice_episodes(
+    transitions: TensorDictBase,
+    n_trajectories: int,
+    n_samples: int,
+    samples_per_episode: int,
+    episode_end: str = "truncated",
+) -> TensorDict:
     """A shallow copy of ``transitions`` with episodes of ``samples_per_episode`` transitions.
 
     Only the small ``episode_id`` and ``("next", done / truncated / terminated)`` tensors are new;
@@ -197,8 +212,10 @@ def reslice_episodes(transitions: TensorDictBase, n_trajectories: int, n_samples
         raise ValueError(f"episode_end must be 'truncated' or 'terminated', got {episode_end!r}")
     expected = n_trajectories * (n_samples - 1)
     if transitions.batch_size != torch.Size([expected]):
-        raise ValueError(f"transitions must have batch_size [{expected}] for {n_trajectories} x {n_samples} samples, "
-                         f"got {tuple(transitions.batch_size)}")
+        raise ValueError(
+            f"transitions must have batch_size [{expected}] for {n_trajectories} x {n_samples} samples, "
+            f"got {tuple(transitions.batch_size)}"
+        )
     end = episode_end_flags(n_trajectories, n_samples, samples_per_episode)
     ids = episode_index(n_trajectories, n_samples, samples_per_episode)[:, :-1].reshape(-1)
     out = transitions.copy()  # shallow: same leaves
@@ -224,10 +241,14 @@ def trajectory_range(n_trajectories: int, n_samples: int, trajectories) -> slice
         if trajectories.step not in (None, 1):
             raise ValueError(f"trajectories must be a contiguous range (step 1), got {trajectories!r}")
         start, stop, _ = slice(trajectories.start, trajectories.stop).indices(n_trajectories)
-    elif isinstance(trajectories, Sequence) and len(trajectories) == 2 and all(isinstance(v, int) for v in trajectories):
+    elif (
+        isinstance(trajectories, Sequence) and len(trajectories) == 2 and all(isinstance(v, int) for v in trajectories)
+    ):
         start, stop, _ = slice(*trajectories).indices(n_trajectories)
     else:
-        raise ValueError(f"trajectories must be None, a range/slice of step 1 or a (start, stop) pair, got {trajectories!r}")
+        raise ValueError(
+            f"trajectories must be None, a range/slice of step 1 or a (start, stop) pair, got {trajectories!r}"
+        )
     if stop <= start:
         raise ValueError(f"trajectories {trajectories!r} selects no trajectory of {n_trajectories}")
     per = n_samples - 1

@@ -304,8 +304,10 @@ def _check_target(target: Path, overwrite: bool) -> None:
     if not target.is_dir():
         raise FileExistsError(f"out: {target} exists and is not a directory; refusing to replace it")
     if not is_database_dir(target) and any(target.iterdir()):
-        raise FileExistsError(f"out: {target} is a non-empty directory without {META_FILE} (not a database); "
-                              "refusing to replace it even with overwrite=true")
+        raise FileExistsError(
+            f"out: {target} is a non-empty directory without {META_FILE} (not a database); "
+            "refusing to replace it even with overwrite=true"
+        )
 
 
 def _commit(tmp: Path, target: Path, overwrite: bool) -> None:

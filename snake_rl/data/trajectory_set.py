@@ -63,8 +63,16 @@ class TrajectorySetConfig:
     """
 
     include_circle: bool = True
-    mix: dict = field(default_factory=lambda: {"random_spline": 0.5, "circle": 0.1, "ellipse": 0.1,
-                                               "lissajous": 0.1, "figure_eight": 0.1, "helix": 0.1})
+    mix: dict = field(
+        default_factory=lambda: {
+            "random_spline": 0.5,
+            "circle": 0.1,
+            "ellipse": 0.1,
+            "lissajous": 0.1,
+            "figure_eight": 0.1,
+            "helix": 0.1,
+        }
+    )
     center_y: tuple = (0.45, 0.75)
     center_offset: float = 0.1
     size: tuple = (0.1, 0.3)
@@ -79,7 +87,7 @@ class TrajectorySetConfig:
     max_tries: int = 50
 
     @classmethod
-    def from_dict(cls, d: Optional[dict]) -> "TrajectorySetConfig":
+    def from_dict(cls, d: Optional[dict]) -> TrajectorySetConfig:
         d = dict(d or {})
         known = {f.name for f in fields(cls)}
         unknown = sorted(set(d) - known)
@@ -98,12 +106,17 @@ class TrajectorySetConfig:
         bad = sorted(set(self.mix) - set(KINDS))
         if bad:
             raise ValueError(f"trajectories.mix: unknown kinds {bad}; allowed {list(KINDS)}")
-        if any(not (isinstance(w, (int, float)) and w >= 0) for w in self.mix.values()) or not sum(self.mix.values()) > 0:
+        if (
+            any(not (isinstance(w, (int, float)) and w >= 0) for w in self.mix.values())
+            or not sum(self.mix.values()) > 0
+        ):
             raise ValueError(f"trajectories.mix: weights must be >= 0 and not all 0, got {self.mix}")
         for name, lo_min in (("center_y", -math.inf), ("size", 0.0), ("period", 0.0), ("helix_pitch", -math.inf)):
             lo, hi = _pair(name, getattr(self, name))
             if not lo_min <= lo <= hi or (lo_min == 0.0 and lo <= 0):
-                raise ValueError(f"trajectories.{name}: need low <= high{' and low > 0' if lo_min == 0 else ''}, got {(lo, hi)}")
+                raise ValueError(
+                    f"trajectories.{name}: need low <= high{' and low > 0' if lo_min == 0 else ''}, got {(lo, hi)}"
+                )
         lo, hi = _pair("aspect", self.aspect)
         if not 0 < lo <= hi <= 1:
             raise ValueError(f"trajectories.aspect: need 0 < low <= high <= 1, got {(lo, hi)}")
@@ -144,18 +157,29 @@ def _choice(g: torch.Generator, options):
     return options[int(torch.randint(len(options), (), generator=g))]
 
 
-def _draw(kind: str, cfg: TrajectorySetConfig, g: torch.Generator, reach: float, duration: float) -> tuple[Trajectory, dict]:
+def _draw(
+    kind: str, cfg: TrajectorySetConfig, g: torch.Generator, reach: float, duration: float
+) -> tuple[Trajectory, dict]:
     if kind == "random_spline":
-        p = {"seed": int(torch.randint(2**31 - 1, (), generator=g)), "knot_dt": cfg.spline_knot_dt,
-             "max_step": cfg.spline_max_step, "duration": duration, "reach": reach}
+        p = {
+            "seed": int(torch.randint(2**31 - 1, (), generator=g)),
+            "knot_dt": cfg.spline_knot_dt,
+            "max_step": cfg.spline_max_step,
+            "duration": duration,
+            "reach": reach,
+        }
         return RandomSpline(**p), p
     az = _uniform(g, 0.0, 2 * math.pi)
     off = cfg.center_offset * math.sqrt(_uniform(g, 0.0, 1.0))
     center = (off * math.cos(az), _uniform(g, *cfg.center_y), -off * math.sin(az))
     size = _uniform(g, *cfg.size)
     second = size * _uniform(g, *cfg.aspect)
-    p = {"center": center, "period": _uniform(g, *cfg.period), "phase": _uniform(g, 0.0, 2 * math.pi),
-         "direction": _choice(g, (1, -1))}
+    p = {
+        "center": center,
+        "period": _uniform(g, *cfg.period),
+        "phase": _uniform(g, 0.0, 2 * math.pi),
+        "direction": _choice(g, (1, -1)),
+    }
     if kind == "helix":
         p.update(radius=size, pitch=_uniform(g, *cfg.helix_pitch), plane="xz", duration=duration)
         return Helix(**p), p
@@ -167,9 +191,11 @@ def _draw(kind: str, cfg: TrajectorySetConfig, g: torch.Generator, reach: float,
         p["semi_axes"] = (size, second)
         return Ellipse(**p), p
     if kind == "lissajous":
-        p.update(amplitudes=(size, second), freqs=(int(torch.randint(1, 4, (), generator=g)),
-                                                   int(torch.randint(1, 4, (), generator=g))),
-                 delta=_uniform(g, 0.0, math.pi))
+        p.update(
+            amplitudes=(size, second),
+            freqs=(int(torch.randint(1, 4, (), generator=g)), int(torch.randint(1, 4, (), generator=g))),
+            delta=_uniform(g, 0.0, math.pi),
+        )
         return Lissajous(**p), p
     if kind == "figure_eight":
         p["amplitudes"] = (size, second)
@@ -177,8 +203,9 @@ def _draw(kind: str, cfg: TrajectorySetConfig, g: torch.Generator, reach: float,
     raise ValueError(f"unknown trajectory kind {kind!r}; allowed {list(KINDS)}")
 
 
-def make_trajectory_set(n_varied: int, reach: float, duration: float, seed: int = 0,
-                        config: Optional[TrajectorySetConfig] = None) -> tuple[list[Trajectory], list[str], list[dict]]:
+def make_trajectory_set(
+    n_varied: int, reach: float, duration: float, seed: int = 0, config: Optional[TrajectorySetConfig] = None
+) -> tuple[list[Trajectory], list[str], list[dict]]:
     """``(trajectories, names, params)``: the circle (if included) and ``n_varied`` drawn trajectories.
 
     Args:
@@ -210,8 +237,10 @@ def make_trajectory_set(n_varied: int, reach: float, duration: float, seed: int 
                 except ValueError as exc:
                     last = exc
             else:
-                raise ValueError(f"trajectories: no reachable {kind} in {cfg.max_tries} draws "
-                                 f"(reach {reach} m, margin {cfg.reach_margin}); last: {last}")
+                raise ValueError(
+                    f"trajectories: no reachable {kind} in {cfg.max_tries} draws "
+                    f"(reach {reach} m, margin {cfg.reach_margin}); last: {last}"
+                )
             trajs.append(tr)
             names.append(kind)
             params.append(p)

@@ -301,5 +301,7 @@ def rigid_forward_dynamics(
         qdd += [qa, qb]
         if i < n - 1:
             S_a, S_b = L["S"]
-            a = tuple(tuple(_fma(_fma(x, qa, sa), qb, sb) for x, sa, sb in zip(A_, SA, SB)) for A_, SA, SB in zip(a, S_a, S_b))
+            a = tuple(
+                tuple(_fma(_fma(x, qa, sa), qb, sb) for x, sa, sb in zip(A_, SA, SB)) for A_, SA, SB in zip(a, S_a, S_b)
+            )
     return qdd

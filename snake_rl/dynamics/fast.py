@@ -60,7 +60,9 @@ class RigidFastPath:
         return self._stage
 
     def _fail(self, exc: Exception) -> None:
-        warnings.warn(f"torch.compile of the snake dynamics failed ({exc!r}); using eager", RuntimeWarning)
+        warnings.warn(
+            f"torch.compile of the snake dynamics failed ({exc!r}); using eager", RuntimeWarning, stacklevel=2
+        )
         self._stage = False
 
     # ------------------------------------------------------------------ public entry points

@@ -19,8 +19,9 @@ from typing import Optional
 import torch
 
 
-def friction_impulse(v_free: torch.Tensor, m_inv: torch.Tensor, bound: torch.Tensor, p0: Optional[torch.Tensor] = None,
-                     sweeps: int = 4) -> torch.Tensor:
+def friction_impulse(
+    v_free: torch.Tensor, m_inv: torch.Tensor, bound: torch.Tensor, p0: Optional[torch.Tensor] = None, sweeps: int = 4
+) -> torch.Tensor:
     """The friction impulse ``p`` (..., 2n) of the module docstring.
 
     Args:

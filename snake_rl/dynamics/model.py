@@ -132,10 +132,21 @@ class SnakeDynamics:
 
     def _closed_form_step(self, q, qd, tau, batch, h):
         """:meth:`step` through :func:`snake_rl.dynamics.numpy_arm.batch_step` (float64, CPU)."""
-        rows = lambda x: x.detach().expand(*batch, x.shape[-1]).reshape(-1, x.shape[-1]).to("cpu", torch.float64).numpy()  # noqa: E731
+        rows = lambda x: (
+            x.detach().expand(*batch, x.shape[-1]).reshape(-1, x.shape[-1]).to("cpu", torch.float64).numpy()
+        )  # noqa: E731
         per_row = lambda x: None if x.dim() == 1 else rows(x)  # noqa: E731
-        q1, qd1 = numpy_arm.batch_step(self.params, rows(q), rows(qd), rows(tau), h, self.substeps, self.integrator,
-                                       lengths=per_row(self.lengths), masses=per_row(self.masses))
+        q1, qd1 = numpy_arm.batch_step(
+            self.params,
+            rows(q),
+            rows(qd),
+            rows(tau),
+            h,
+            self.substeps,
+            self.integrator,
+            lengths=per_row(self.lengths),
+            masses=per_row(self.masses),
+        )
         out = lambda x: torch.from_numpy(x).reshape(*batch, self.n_dof).to(self.device, q.dtype)  # noqa: E731
         return out(q1), out(qd1)
 
@@ -145,7 +156,7 @@ class SnakeDynamics:
         return self.algorithm == "aba" or self.compile or math.prod(batch) >= self.aba_min_batch
 
     # ------------------------------------------------------------------ parameters
-    def scaled(self, length_scale: torch.Tensor | float = 1.0, mass_scale: torch.Tensor | float = 1.0) -> "SnakeDynamics":
+    def scaled(self, length_scale: torch.Tensor | float = 1.0, mass_scale: torch.Tensor | float = 1.0) -> SnakeDynamics:
         """A copy whose link lengths and masses are multiplied by (batched) factors.
 
         ``length_scale`` / ``mass_scale`` broadcast against ``(..., n_links)``; a factor of
@@ -310,7 +321,9 @@ class SnakeDynamics:
         return kinetic + potential
 
     # ------------------------------------------------------------------ integration
-    def step(self, q: torch.Tensor, qd: torch.Tensor, tau: torch.Tensor, dt: float) -> tuple[torch.Tensor, torch.Tensor]:
+    def step(
+        self, q: torch.Tensor, qd: torch.Tensor, tau: torch.Tensor, dt: float
+    ) -> tuple[torch.Tensor, torch.Tensor]:
         """(q, qd) after ``dt`` seconds under constant ``tau`` (integrator and substeps as configured)."""
         if not (isinstance(dt, (int, float)) and dt > 0 and dt == dt and dt != float("inf")):
             raise ValueError(f"dt must be a finite float > 0, got {dt!r}")
@@ -343,9 +356,14 @@ class SnakeDynamics:
         return q, qd
 
 
-def step_isolating_failures(step: Callable, q: torch.Tensor, qd: torch.Tensor, tau: torch.Tensor,
-                            row_step: Optional[Callable] = None,
-                            errors: tuple = (torch.linalg.LinAlgError,)) -> tuple[torch.Tensor, torch.Tensor]:
+def step_isolating_failures(
+    step: Callable,
+    q: torch.Tensor,
+    qd: torch.Tensor,
+    tau: torch.Tensor,
+    row_step: Optional[Callable] = None,
+    errors: tuple = (torch.linalg.LinAlgError,),
+) -> tuple[torch.Tensor, torch.Tensor]:
     """``step(q, qd, tau)`` of a batch; when it raises one of ``errors`` (e.g. a Cholesky failure of
     one row whose stage went non-finite), every row is stepped alone with ``row_step(i, q_i, qd_i,
     tau_i)`` (default: ``step`` on the one-row slices) and the rows that fail again come back NaN,

@@ -50,8 +50,9 @@ class ArmModel(NamedTuple):
     damp4: float
 
 
-def arm_model(params: SnakeParams, length_scale=(1.0, 1.0), mass_scale=(1.0, 1.0), lengths=None,
-              masses=None) -> ArmModel:
+def arm_model(
+    params: SnakeParams, length_scale=(1.0, 1.0), mass_scale=(1.0, 1.0), lengths=None, masses=None
+) -> ArmModel:
     """The :class:`ArmModel` of a 2-link ``params``, lengths and masses times per-link scales.
 
     ``lengths`` / ``masses`` (2 floats or arrays, e.g. ``SnakeDynamics.scaled``'s) replace the
@@ -66,8 +67,19 @@ def arm_model(params: SnakeParams, length_scale=(1.0, 1.0), mass_scale=(1.0, 1.0
     (a1, a2), (m1, m2) = lengths, masses
     lc1, lc2 = 0.5 * a1, 0.5 * a2
     arm, damp = params.armatures, params.dampings
-    return ArmModel(a1, lc1, lc2, m2, float(params.gravity), m1 * lc1, m1 * lc1 * lc1, m1 * lc1 * lc1 + arm[1],
-                    m2 * lc2 * lc2 + arm[3], *arm, *damp)
+    return ArmModel(
+        a1,
+        lc1,
+        lc2,
+        m2,
+        float(params.gravity),
+        m1 * lc1,
+        m1 * lc1 * lc1,
+        m1 * lc1 * lc1 + arm[1],
+        m2 * lc2 * lc2 + arm[3],
+        *arm,
+        *damp,
+    )
 
 
 def qdd_rigid(P: ArmModel, sin: Callable = math.sin, cos: Callable = math.cos) -> Callable:
@@ -216,14 +228,11 @@ def step(q, qd, tau, qdd: Callable, h: float, substeps: int, integrator: str):
         if integrator == "rk4":
             a1, a2, a3, a4 = qdd(q2, q3, q4, v1, v2, v3, v4, t1, t2, t3, t4)
             u1, u2, u3, u4 = v1 + hh * a1, v2 + hh * a2, v3 + hh * a3, v4 + hh * a4
-            b1, b2, b3, b4 = qdd(q2 + hh * v2, q3 + hh * v3, q4 + hh * v4, u1, u2, u3, u4,
-                                    t1, t2, t3, t4)
+            b1, b2, b3, b4 = qdd(q2 + hh * v2, q3 + hh * v3, q4 + hh * v4, u1, u2, u3, u4, t1, t2, t3, t4)
             w1, w2, w3, w4 = v1 + hh * b1, v2 + hh * b2, v3 + hh * b3, v4 + hh * b4
-            c1, c2, c3, c4 = qdd(q2 + hh * u2, q3 + hh * u3, q4 + hh * u4, w1, w2, w3, w4,
-                                    t1, t2, t3, t4)
+            c1, c2, c3, c4 = qdd(q2 + hh * u2, q3 + hh * u3, q4 + hh * u4, w1, w2, w3, w4, t1, t2, t3, t4)
             x1, x2, x3, x4 = v1 + h * c1, v2 + h * c2, v3 + h * c3, v4 + h * c4
-            d1, d2, d3, d4 = qdd(q2 + h * w2, q3 + h * w3, q4 + h * w4, x1, x2, x3, x4,
-                                    t1, t2, t3, t4)
+            d1, d2, d3, d4 = qdd(q2 + h * w2, q3 + h * w3, q4 + h * w4, x1, x2, x3, x4, t1, t2, t3, t4)
             q1 = q1 + h6 * (v1 + 2 * u1 + 2 * w1 + x1)
             q2 = q2 + h6 * (v2 + 2 * u2 + 2 * w2 + x2)
             q3 = q3 + h6 * (v3 + 2 * u3 + 2 * w3 + x3)
@@ -265,8 +274,17 @@ FLOAT_ERRORS = (ZeroDivisionError, OverflowError, ValueError)
 ROW_LOOP_MAX_BATCH = 32
 
 
-def batch_step(params: SnakeParams, q: np.ndarray, qd: np.ndarray, tau: np.ndarray, h: float, substeps: int,
-               integrator: str, lengths: Optional[np.ndarray] = None, masses: Optional[np.ndarray] = None):
+def batch_step(
+    params: SnakeParams,
+    q: np.ndarray,
+    qd: np.ndarray,
+    tau: np.ndarray,
+    h: float,
+    substeps: int,
+    integrator: str,
+    lengths: Optional[np.ndarray] = None,
+    masses: Optional[np.ndarray] = None,
+):
     """:func:`step` for float64 ``(B, 4)`` states; ``lengths`` / ``masses`` ``(B, 2)`` per-row models or ``None``.
 
     Returns ``(q, qd)`` as ``(B, 4)`` arrays; row by row up to :data:`ROW_LOOP_MAX_BATCH` rows.
@@ -281,8 +299,13 @@ def batch_step(params: SnakeParams, q: np.ndarray, qd: np.ndarray, tau: np.ndarr
     shared = kernel(arm_model(params)) if lengths is None and masses is None else None
     rows_q, rows_qd = [], []
     for i, (qi, qdi, ti) in enumerate(zip(q.tolist(), qd.tolist(), tau.tolist())):
-        qdd = shared or kernel(arm_model(params, lengths=None if lengths is None else lengths[i].tolist(),
-                                         masses=None if masses is None else masses[i].tolist()))
+        qdd = shared or kernel(
+            arm_model(
+                params,
+                lengths=None if lengths is None else lengths[i].tolist(),
+                masses=None if masses is None else masses[i].tolist(),
+            )
+        )
         try:
             qi, qdi = step(qi, qdi, ti, qdd, h, substeps, integrator)
         except FLOAT_ERRORS:  # a blown-up row turns non-finite, as in torch
@@ -326,8 +349,15 @@ class NumpyArm:
         """(q, qd) after ``dt`` s under constant ``tau`` (integrator and substeps as configured)."""
         if not (isinstance(dt, (int, float)) and 0 < dt < math.inf):
             raise ValueError(f"dt must be a finite float > 0, got {dt!r}")
-        q1, qd1 = step(self._cols(q), self._cols(qd), self._cols(tau), self.qdd, float(dt) / self.substeps,
-                       self.substeps, self.integrator)
+        q1, qd1 = step(
+            self._cols(q),
+            self._cols(qd),
+            self._cols(tau),
+            self.qdd,
+            float(dt) / self.substeps,
+            self.substeps,
+            self.integrator,
+        )
         return np.stack(np.broadcast_arrays(*q1), -1), np.stack(np.broadcast_arrays(*qd1), -1)
 
     def tip_position(self, q) -> np.ndarray:

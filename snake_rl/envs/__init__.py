@@ -1,8 +1,15 @@
 """Environments: the TorchRL :class:`SnakeEnv` (batched torque control of the snake arm) and
 the shared task pieces; the Gymnasium env ``snake_rl/SnakeArm-v0`` is in :mod:`snake_rl.gym_env`."""
 
-from snake_rl.envs.config import (DISTURBANCES, EXTRA_OBS, GEARED_JOINTS, JOINT_PRESETS, LIGHT_JOINTS, SnakeArmConfig,
-                                  gravity_torque_bound)
+from snake_rl.envs.config import (
+    DISTURBANCES,
+    EXTRA_OBS,
+    GEARED_JOINTS,
+    JOINT_PRESETS,
+    LIGHT_JOINTS,
+    SnakeArmConfig,
+    gravity_torque_bound,
+)
 from snake_rl.envs.core import SnakeArmCore, snake_reward
 from snake_rl.envs.dataset_tracking import DatasetTrackingEnv
 from snake_rl.envs.snake_env import SnakeEnv

@@ -262,9 +262,7 @@ class SnakeArmConfig:
     @property
     def randomizes_model(self) -> bool:
         """Whether masses or lengths are resampled per env (a range wider than (1, 1))."""
-        return any(
-            any(x != 1.0 for x in lo + hi) for lo, hi in (self.mass_scale_range, self.length_scale_range)
-        )
+        return any(any(x != 1.0 for x in lo + hi) for lo, hi in (self.mass_scale_range, self.length_scale_range))
 
     def obs_sizes(self) -> dict[str, int]:
         """Sizes of the observation keys, in the order they are concatenated into ``observation``."""

@@ -73,8 +73,13 @@ class SnakeArmCore:
         self.n_links, self.n_dof = cfg.n_links, cfg.n_dof
         kw = dict(dtype=dtype, device=self.device)
         self.base_dynamics = SnakeDynamics(
-            cfg.params(), dtype=dtype, device=self.device, integrator=cfg.integrator, substeps=cfg.substeps,
-            compile=cfg.compile_dynamics, algorithm=cfg.dynamics_algorithm,
+            cfg.params(),
+            dtype=dtype,
+            device=self.device,
+            integrator=cfg.integrator,
+            substeps=cfg.substeps,
+            compile=cfg.compile_dynamics,
+            algorithm=cfg.dynamics_algorithm,
         )
         t = lambda v: torch.tensor(v, **kw)  # noqa: E731
         self.tau_max = t(cfg.tau_max)
@@ -225,8 +230,9 @@ class SnakeArmCore:
         if cfg.wrap_angles:  # exact: the dynamics see q only through sines and cosines
             q1 = wrap_angle(q1)
             # the angle error wrapped too: q_target + wrap(q1 - q_target) is q1's nearest copy
-            r = snake_reward(self.q_target + wrap_angle(q1 - self.q_target), qd1, tau, self.q_target,
-                             cfg.w_q, cfg.w_qd, cfg.w_tau)
+            r = snake_reward(
+                self.q_target + wrap_angle(q1 - self.q_target), qd1, tau, self.q_target, cfg.w_q, cfg.w_qd, cfg.w_tau
+            )
         else:
             r = snake_reward(q1, qd1, tau, self.q_target, cfg.w_q, cfg.w_qd, cfg.w_tau)
         # a finite but huge state can overflow a square: keep every part finite (and their sum)
@@ -242,10 +248,19 @@ class SnakeArmCore:
             truncated = torch.zeros_like(diverged)
         else:
             truncated = self.step_count >= cfg.max_steps
-        self.info = {"reward_q": r["reward_q"], "reward_qd": r["reward_qd"], "reward_tau": r["reward_tau"],
-                     "diverged": diverged}
-        return {"reward": reward, "terminated": diverged, "truncated": truncated,
-                "done": diverged | truncated, "tau": tau}
+        self.info = {
+            "reward_q": r["reward_q"],
+            "reward_qd": r["reward_qd"],
+            "reward_tau": r["reward_tau"],
+            "diverged": diverged,
+        }
+        return {
+            "reward": reward,
+            "terminated": diverged,
+            "truncated": truncated,
+            "done": diverged | truncated,
+            "tau": tau,
+        }
 
     # ------------------------------------------------------------------ outputs
     def observation(self) -> dict[str, torch.Tensor]:

@@ -34,8 +34,9 @@ class NumpyArmTask:
 
     def __init__(self, config: SnakeArmConfig) -> None:
         if config.n_links != numpy_arm.N_LINKS:
-            raise ValueError(f"backend='numpy' needs n_links = {numpy_arm.N_LINKS}, got {config.n_links}"
-                             " (use backend='torch')")
+            raise ValueError(
+                f"backend='numpy' needs n_links = {numpy_arm.N_LINKS}, got {config.n_links} (use backend='torch')"
+            )
         if config.compile_dynamics:
             raise ValueError("compile_dynamics=True is an option of backend='torch'")
         self.config = cfg = config
@@ -109,8 +110,9 @@ class NumpyArmTask:
 
     def _integrate(self, tau: list[float]):
         try:
-            q, qd = numpy_arm.step(self.q, self.qd, tau, self._qdd, self._h, self.config.substeps,
-                                   self.config.integrator)
+            q, qd = numpy_arm.step(
+                self.q, self.qd, tau, self._qdd, self._h, self.config.substeps, self.config.integrator
+            )
         except numpy_arm.FLOAT_ERRORS:
             return None
         if not math.isfinite(sum(q) + sum(qd)) and not all(map(math.isfinite, q + qd)):
@@ -135,8 +137,11 @@ class NumpyArmTask:
             err = [_wrap(x - t) for x, t in zip(q, qt)]
         else:
             err = [x - t for x, t in zip(q, qt)]
-        parts = (-cfg.w_q * sum(e * e for e in err), -cfg.w_qd * sum(v * v for v in qd),
-                 -cfg.w_tau * sum(t * t for t in tau))
+        parts = (
+            -cfg.w_q * sum(e * e for e in err),
+            -cfg.w_qd * sum(v * v for v in qd),
+            -cfg.w_tau * sum(t * t for t in tau),
+        )
         # a finite but huge state can overflow a square: keep every part finite (and their sum)
         r_q, r_qd, r_tau = (max(r, _REWARD_FLOOR) if r == r else _REWARD_FLOOR for r in parts)
         reward = r_q + r_qd + r_tau

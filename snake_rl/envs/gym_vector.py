@@ -48,9 +48,16 @@ class SnakeArmVectorEnv(VectorEnv):
 
     metadata = {"render_modes": [], "autoreset_mode": AutoresetMode.NEXT_STEP}
 
-    def __init__(self, num_envs: int, max_episode_steps: Optional[int] = 200, autoreset_mode=AutoresetMode.NEXT_STEP,
-                 dtype: str = "float32", device: str = "cpu", render_mode: Optional[str] = None,
-                 **options: Any) -> None:
+    def __init__(
+        self,
+        num_envs: int,
+        max_episode_steps: Optional[int] = 200,
+        autoreset_mode=AutoresetMode.NEXT_STEP,
+        dtype: str = "float32",
+        device: str = "cpu",
+        render_mode: Optional[str] = None,
+        **options: Any,
+    ) -> None:
         if render_mode is not None:
             raise ValueError(f"render_mode must be None (SnakeArm-v0 does not render), got {render_mode!r}")
         if "max_steps" in options:
@@ -60,8 +67,9 @@ class SnakeArmVectorEnv(VectorEnv):
         try:
             self.autoreset_mode = AutoresetMode(autoreset_mode)
         except ValueError:
-            raise ValueError(f"autoreset_mode must be one of {[m.value for m in AutoresetMode]}, "
-                             f"got {autoreset_mode!r}") from None
+            raise ValueError(
+                f"autoreset_mode must be one of {[m.value for m in AutoresetMode]}, got {autoreset_mode!r}"
+            ) from None
         torch_dtype = float_dtype(dtype)
         self.metadata = {**self.metadata, "autoreset_mode": self.autoreset_mode}
         self.config = SnakeArmConfig(max_steps=max_episode_steps, **options)

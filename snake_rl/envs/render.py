@@ -112,8 +112,17 @@ class ArmRenderer:
         line.set_data_3d(*_plot(points))
         return True
 
-    def frame(self, joints, *, target_joints=None, target_tip=None, desired_path=None, measured_path=None,
-              t: Optional[float] = None, text: str = "") -> np.ndarray:
+    def frame(
+        self,
+        joints,
+        *,
+        target_joints=None,
+        target_tip=None,
+        desired_path=None,
+        measured_path=None,
+        t: Optional[float] = None,
+        text: str = "",
+    ) -> np.ndarray:
         """The frame of an arm with joint positions ``joints`` ``(n_links + 1, 3)`` (base first).
 
         ``target_joints``: a target posture drawn dashed; ``target_tip`` (3,): a star;
@@ -125,8 +134,11 @@ class ArmRenderer:
             raise ValueError("joints must be finite (a diverged arm cannot be drawn)")
         shown = [self._arm]
         self._set(self._arm, joints)
-        for line, pts in ((self._target, target_joints), (self._desired, desired_path),
-                          (self._measured, measured_path)):
+        for line, pts in (
+            (self._target, target_joints),
+            (self._desired, desired_path),
+            (self._measured, measured_path),
+        ):
             if self._set(line, None if pts is None else _np(pts).reshape(-1, 3)):
                 shown.append(line)
         if self._set(self._target_tip, None if target_tip is None else _np(target_tip).reshape(1, 3)):
@@ -142,8 +154,15 @@ class ArmRenderer:
         self.fig.clear()
 
 
-def render_frame(core, row: int = 0, *, renderer: Optional[ArmRenderer] = None, measured_path=None,
-                 desired_path=None, config: RenderConfig = RenderConfig()) -> np.ndarray:
+def render_frame(
+    core,
+    row: int = 0,
+    *,
+    renderer: Optional[ArmRenderer] = None,
+    measured_path=None,
+    desired_path=None,
+    config: RenderConfig = RenderConfig(),
+) -> np.ndarray:
     """The frame of row ``row`` of a :class:`~snake_rl.envs.core.SnakeArmCore`: the arm at its
     ``q``, the target posture ``q_target`` and its tip, time = step count x ``dt``. Pass a
     ``renderer`` (:meth:`ArmRenderer.for_dynamics`) to reuse one figure across calls."""
@@ -156,8 +175,14 @@ def render_frame(core, row: int = 0, *, renderer: Optional[ArmRenderer] = None, 
         target = core.dynamics.forward_kinematics(core.q_target)[row]
     t = float(core.step_count[row]) * float(core.config.dt)
     try:
-        return renderer.frame(joints, target_joints=target, target_tip=target[-1], t=t,
-                              measured_path=measured_path, desired_path=desired_path)
+        return renderer.frame(
+            joints,
+            target_joints=target,
+            target_tip=target[-1],
+            t=t,
+            measured_path=measured_path,
+            desired_path=desired_path,
+        )
     finally:
         if own:
             renderer.close()
@@ -174,8 +199,10 @@ class HumanViewer:
 
     def __init__(self, title: str = "snake_rl") -> None:
         if not has_display():
-            raise RuntimeError("render_mode='human' needs a display (DISPLAY / WAYLAND_DISPLAY is unset); "
-                               "use render_mode='rgb_array' and save the frames instead")
+            raise RuntimeError(
+                "render_mode='human' needs a display (DISPLAY / WAYLAND_DISPLAY is unset); "
+                "use render_mode='rgb_array' and save the frames instead"
+            )
         self._plt = plt
         self.fig, self.ax = plt.subplots(num=title)
         self.ax.set_axis_off()
@@ -190,4 +217,3 @@ class HumanViewer:
 
     def close(self) -> None:
         self._plt.close(self.fig)
-

@@ -89,7 +89,9 @@ class SnakeEnv(EnvBase):
         try:
             device = torch.device(device)
         except (RuntimeError, TypeError):
-            raise ValueError(f"device must be a torch device or a string like 'cpu' / 'cuda:0', got {device!r}") from None
+            raise ValueError(
+                f"device must be a torch device or a string like 'cpu' / 'cuda:0', got {device!r}"
+            ) from None
         if seed is not None and (isinstance(seed, bool) or not isinstance(seed, int)):
             raise ValueError(f"seed must be an integer or None, got {seed!r}")
         super().__init__(device=device, batch_size=torch.Size([B]))
@@ -181,7 +183,7 @@ class SnakeEnv(EnvBase):
         if seed is not None:
             self.core.seed(seed)
 
-    def render_rows(self, rows: Sequence[int] = (0,), config=None) -> "np.ndarray":
+    def render_rows(self, rows: Sequence[int] = (0,), config=None) -> np.ndarray:
         """Frames ``(len(rows), H, W, 3)`` uint8 of the arms in ``rows``: each at its current
         ``q`` with its target posture, time stamp = step count x dt (:mod:`snake_rl.envs.render`)."""
         renderer = ArmRenderer.for_dynamics(self.core.dynamics, config or RenderConfig())

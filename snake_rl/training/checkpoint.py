@@ -37,8 +37,10 @@ CHECKPOINT_NAME = "last.pt"
 BEST_NAME = "best.pt"
 #: Version of the layout described in the module docstring; :func:`load` refuses any other.
 FORMAT_VERSION = 2
-KINDS = {"last": ("agent", "config", "arch", "buffer", "rng", "loop"),
-         "best": ("agent", "config", "arch", "episode", "metrics", "score")}
+KINDS = {
+    "last": ("agent", "config", "arch", "buffer", "rng", "loop"),
+    "best": ("agent", "config", "arch", "episode", "metrics", "score"),
+}
 #: Config fields a resume may change (they do not alter what the run computes up to its end).
 RESUME_FREE_KEYS = ("resume", "train.stop_after_episodes", "train.progress", "train.episodes")
 #: How many differing fields a mismatch message lists before "and N more".
@@ -87,8 +89,10 @@ def to_plain(obj: Any, where: str = "checkpoint") -> Any:
         if type(obj) in (list, tuple) and all(a is b for a, b in zip(items, obj)):
             return obj
         return items if isinstance(obj, list) else tuple(items)
-    raise TypeError(f"{where} is a {type(obj).__module__}.{type(obj).__qualname__}; a checkpoint holds only "
-                    "tensors, numbers, strings, None, lists, tuples and dicts")
+    raise TypeError(
+        f"{where} is a {type(obj).__module__}.{type(obj).__qualname__}; a checkpoint holds only "
+        "tensors, numbers, strings, None, lists, tuples and dicts"
+    )
 
 
 def save_atomic(obj, path: str) -> None:
@@ -116,10 +120,14 @@ def describe_agent(agent) -> dict:
     """The agent's architecture: algorithm, exploration, (in, out) of every Linear of the actor and
     the critic, and the actor's action bounds (what must match for its state dict to load)."""
     spec = agent.action_spec
-    return {"agent": agent.cfg.name, "exploration": agent.cfg.exploration,
-            "actor": [list(w) for w in linear_widths(agent.actor)],
-            "critic": [list(w) for w in linear_widths(agent.critic)],
-            "action_low": spec.space.low.flatten().tolist(), "action_high": spec.space.high.flatten().tolist()}
+    return {
+        "agent": agent.cfg.name,
+        "exploration": agent.cfg.exploration,
+        "actor": [list(w) for w in linear_widths(agent.actor)],
+        "critic": [list(w) for w in linear_widths(agent.critic)],
+        "action_low": spec.space.low.flatten().tolist(),
+        "action_high": spec.space.high.flatten().tolist(),
+    }
 
 
 def make_payload(kind: str, config: dict, agent, **parts) -> dict:
@@ -127,8 +135,14 @@ def make_payload(kind: str, config: dict, agent, **parts) -> dict:
     agent's architecture and state, and ``parts`` (the other keys of :data:`KINDS`)."""
     if kind not in KINDS:
         raise ValueError(f"checkpoint kind must be one of {sorted(KINDS)}, got {kind!r}")
-    payload = {"format_version": FORMAT_VERSION, "kind": kind, "config": config_text(config),
-               "arch": describe_agent(agent), "agent": agent.state_dict(), **parts}
+    payload = {
+        "format_version": FORMAT_VERSION,
+        "kind": kind,
+        "config": config_text(config),
+        "arch": describe_agent(agent),
+        "agent": agent.state_dict(),
+        **parts,
+    }
     missing = [k for k in KINDS[kind] if k not in payload]
     if missing:
         raise ValueError(f"a {kind!r} checkpoint needs {missing}")
@@ -148,13 +162,20 @@ def load(path: str, kind: Optional[str] = None) -> dict:
     path = str(path)
     again = "retrain the run (or copy the checkpoint again from its source)"
     if not os.path.exists(path):
-        raise CheckpointError(path, "no such file", "Check the run directory; a run writes checkpoints/last.pt "
-                              "at its checkpoint_every episodes and at its end, best.pt with train.keep_best")
+        raise CheckpointError(
+            path,
+            "no such file",
+            "Check the run directory; a run writes checkpoints/last.pt "
+            "at its checkpoint_every episodes and at its end, best.pt with train.keep_best",
+        )
     if not os.path.isfile(path):
         raise CheckpointError(path, "is not a file", "Pass the run directory, whose checkpoints/ holds the files")
     if not zipfile.is_zipfile(path):
-        raise CheckpointError(path, "is not a complete torch checkpoint (no zip directory: truncated, corrupted, "
-                              "or another kind of file)", again.capitalize())
+        raise CheckpointError(
+            path,
+            "is not a complete torch checkpoint (no zip directory: truncated, corrupted, or another kind of file)",
+            again.capitalize(),
+        )
     try:
         with zipfile.ZipFile(path) as zf:
             bad = zf.testzip()
@@ -165,23 +186,35 @@ def load(path: str, kind: Optional[str] = None) -> dict:
     try:
         payload = torch.load(path, map_location="cpu", weights_only=True)
     except pickle.UnpicklingError as exc:
-        reason = next((ln.strip().rstrip(".") for ln in str(exc).splitlines() if "GLOBAL" in ln or "Unpickler error" in ln), "")
+        reason = next(
+            (ln.strip().rstrip(".") for ln in str(exc).splitlines() if "GLOBAL" in ln or "Unpickler error" in ln), ""
+        )
         raise CheckpointError(
-            path, "contains objects other than tensors and plain data and was refused" + (f" ({reason})" if reason else ""),
+            path,
+            "contains objects other than tensors and plain data and was refused" + (f" ({reason})" if reason else ""),
             "It was not written by this snake_rl (checkpoint format 2) or was tampered with; loading it with "
-            "weights_only=False could run arbitrary code. Use a checkpoint from a trusted source or " + again) from exc
+            "weights_only=False could run arbitrary code. Use a checkpoint from a trusted source or " + again,
+        ) from exc
     except Exception as exc:  # a zip with the right CRCs but no readable torch pickle
         raise CheckpointError(path, f"cannot be read ({type(exc).__name__}: {exc})", again.capitalize()) from exc
     version = payload.get("format_version") if isinstance(payload, dict) else None
     if version != FORMAT_VERSION:
-        raise CheckpointError(path, f"has checkpoint format {version}, this snake_rl reads format {FORMAT_VERSION}",
-                              "Retrain the run with this snake_rl, or use the snake_rl version that wrote it")
+        raise CheckpointError(
+            path,
+            f"has checkpoint format {version}, this snake_rl reads format {FORMAT_VERSION}",
+            "Retrain the run with this snake_rl, or use the snake_rl version that wrote it",
+        )
     if kind is not None and payload.get("kind") != kind:
-        raise CheckpointError(path, f"is a {payload.get('kind')!r} checkpoint, a {kind!r} one was expected",
-                              f"Use checkpoints/{CHECKPOINT_NAME if kind == 'last' else BEST_NAME}")
+        raise CheckpointError(
+            path,
+            f"is a {payload.get('kind')!r} checkpoint, a {kind!r} one was expected",
+            f"Use checkpoints/{CHECKPOINT_NAME if kind == 'last' else BEST_NAME}",
+        )
     missing = [k for k in KINDS.get(payload.get("kind"), ()) if k not in payload]
     if payload.get("kind") not in KINDS or missing:
-        raise CheckpointError(path, f"lacks {missing or 'a valid kind'} (kind {payload.get('kind')!r})", again.capitalize())
+        raise CheckpointError(
+            path, f"lacks {missing or 'a valid kind'} (kind {payload.get('kind')!r})", again.capitalize()
+        )
     return payload
 
 
@@ -224,8 +257,11 @@ def check_agent(payload: dict, agent, path: str) -> None:
     the checkpoint and ``agent`` (its state dict would not load, or not mean the same)."""
     changes = config_changes(payload["arch"], describe_agent(agent), free=())
     if changes:
-        raise CheckpointError(path, f"was written by another agent ({_listed(changes)}; checkpoint -> now)",
-                              "Build the agent from the checkpoint's own config, or start a new run")
+        raise CheckpointError(
+            path,
+            f"was written by another agent ({_listed(changes)}; checkpoint -> now)",
+            "Build the agent from the checkpoint's own config, or start a new run",
+        )
 
 
 def check_resume(payload: dict, config: dict, agent, path: str, free: Iterable[str] = RESUME_FREE_KEYS) -> None:
@@ -233,9 +269,11 @@ def check_resume(payload: dict, config: dict, agent, path: str, free: Iterable[s
     from the checkpoint's (outside ``free``) or ``agent`` from its architecture (:func:`check_agent`)."""
     changes = config_changes(config_of(payload), config, free)
     if changes:
-        raise CheckpointError(path, f"was written with another config ({_listed(changes)}; checkpoint -> now)",
-                              "Resume with the run's own overrides (RUN_DIR/.hydra/overrides.yaml), or start "
-                              "a new run directory")
+        raise CheckpointError(
+            path,
+            f"was written with another config ({_listed(changes)}; checkpoint -> now)",
+            "Resume with the run's own overrides (RUN_DIR/.hydra/overrides.yaml), or start a new run directory",
+        )
     check_agent(payload, agent, path)
 
 
@@ -252,8 +290,13 @@ def rng_state(generators: Dict[str, torch.Generator]) -> dict:
     version, internal, gauss_next = random.getstate()
     state = {
         "torch": torch.get_rng_state(),
-        "numpy": {"name": name, "keys": torch.from_numpy(keys.astype(np.int64)), "pos": int(pos),
-                  "has_gauss": int(has_gauss), "cached_gaussian": float(cached)},
+        "numpy": {
+            "name": name,
+            "keys": torch.from_numpy(keys.astype(np.int64)),
+            "pos": int(pos),
+            "has_gauss": int(has_gauss),
+            "cached_gaussian": float(cached),
+        },
         "python": {"version": version, "state": torch.tensor(internal, dtype=torch.int64), "gauss_next": gauss_next},
         "env": {name: g.get_state() for name, g in generators.items()},
     }
@@ -266,8 +309,9 @@ def set_rng_state(state: dict, generators: Optional[Dict[str, torch.Generator]] 
     """Restore :func:`rng_state` (the env's generators too when given)."""
     torch.set_rng_state(state["torch"])
     n = state["numpy"]
-    np.random.set_state((n["name"], n["keys"].numpy().astype(np.uint32), n["pos"], n["has_gauss"],
-                         n["cached_gaussian"]))
+    np.random.set_state(
+        (n["name"], n["keys"].numpy().astype(np.uint32), n["pos"], n["has_gauss"], n["cached_gaussian"])
+    )
     p = state["python"]
     random.setstate((p["version"], tuple(int(x) for x in p["state"].tolist()), p["gauss_next"]))
     if "cuda" in state and torch.cuda.is_available():

@@ -26,20 +26,22 @@ from omegaconf import DictConfig
 from PIL import Image
 from torchrl.record.loggers import CSVLogger, TensorboardLogger, WandbLogger
 
+from snake_rl.errors import ConfigError
+
 METRICS_COLUMNS = (
-    "episode",          # 1-based count of completed episodes (over all batched envs)
-    "iteration",        # training iteration (one episode per env) that completed it
-    "env_index",        # which of the batched envs ran it (-1: mean over envs, offline mode)
-    "episode_reward",   # sum of the rewards of the episode
-    "average_reward",   # mean episode_reward over the last train.avg_window episodes
-    "episode_q0",       # critic's Q(s0, actor(s0)) at the episode's first observation
-    "episode_steps",    # steps of the episode
-    "loss_critic",      # last critic loss after the updates of the episode's iteration (nan: none yet)
-    "loss_actor",       # last actor loss (nan before any)
-    "frames",           # env steps collected so far (all envs)
-    "updates",          # gradient updates so far
+    "episode",  # 1-based count of completed episodes (over all batched envs)
+    "iteration",  # training iteration (one episode per env) that completed it
+    "env_index",  # which of the batched envs ran it (-1: mean over envs, offline mode)
+    "episode_reward",  # sum of the rewards of the episode
+    "average_reward",  # mean episode_reward over the last train.avg_window episodes
+    "episode_q0",  # critic's Q(s0, actor(s0)) at the episode's first observation
+    "episode_steps",  # steps of the episode
+    "loss_critic",  # last critic loss after the updates of the episode's iteration (nan: none yet)
+    "loss_actor",  # last actor loss (nan before any)
+    "frames",  # env steps collected so far (all envs)
+    "updates",  # gradient updates so far
     "steps_per_second",  # env steps / wall time of the iteration (collection + updates)
-    "wall_time",        # seconds since the start of the run (not reset by a resume)
+    "wall_time",  # seconds since the start of the run (not reset by a resume)
 )
 
 
@@ -102,7 +104,6 @@ def read_csv(path: str) -> list[dict]:
         return out
 
 
-
 # ----------------------------------------------------------------------------- naming and wandb set-up
 def hydra_job() -> Optional[dict]:
     """``{"multirun", "sweep_dir", "choices"}`` of the running Hydra job, or None outside one."""
@@ -110,8 +111,11 @@ def hydra_job() -> Optional[dict]:
         if not HydraConfig.initialized():
             return None
         h = HydraConfig.get()
-        return {"multirun": h.mode == RunMode.MULTIRUN, "sweep_dir": str(h.sweep.dir),
-                "choices": {str(k): v for k, v in h.runtime.choices.items()}}
+        return {
+            "multirun": h.mode == RunMode.MULTIRUN,
+            "sweep_dir": str(h.sweep.dir),
+            "choices": {str(k): v for k, v in h.runtime.choices.items()},
+        }
     except Exception:  # a Hydra config without the runtime node (compose in tests)
         return None
 
@@ -162,19 +166,41 @@ def wandb_settings():
     return wandb.Settings(console="off", silent=True)
 
 
-def init_wandb(*, project: str, group: str, job_type: str, name: str, save_dir: str, offline: bool = True,
-               config: Optional[dict] = None, entity: Optional[str] = None):
+def init_wandb(
+    *,
+    project: str,
+    group: str,
+    job_type: str,
+    name: str,
+    save_dir: str,
+    offline: bool = True,
+    config: Optional[dict] = None,
+    entity: Optional[str] = None,
+):
     """A plain wandb run with :func:`wandb_mode` / :func:`wandb_settings` (report and render runs)."""
     os.makedirs(save_dir, exist_ok=True)
-    return wandb.init(project=project, group=group, job_type=job_type, name=name, dir=save_dir, config=config,
-                      entity=entity, mode=wandb_mode(offline), settings=wandb_settings(), reinit="create_new")
+    return wandb.init(
+        project=project,
+        group=group,
+        job_type=job_type,
+        name=name,
+        dir=save_dir,
+        config=config,
+        entity=entity,
+        mode=wandb_mode(offline),
+        settings=wandb_settings(),
+        reinit="create_new",
+    )
 
 
 # ----------------------------------------------------------------------------- the run's logger
 def _finite_numbers(values: Mapping, prefix: str, skip: Iterable[str] = ()) -> dict:
     skip = set(skip)
-    return {f"{prefix}{k}": float(v) for k, v in values.items()
-            if k not in skip and isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)}
+    return {
+        f"{prefix}{k}": float(v)
+        for k, v in values.items()
+        if k not in skip and isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+    }
 
 
 class RunLogger:
@@ -202,18 +228,31 @@ class RunLogger:
             try:
                 import tensorboard  # noqa: F401  (torch.utils.tensorboard needs it)
             except ImportError:
-                raise ImportError("logger=tensorboard needs the tensorboard package: "
-                                  'pip install -e ".[dashboards]" (or pip install tensorboard)') from None
+                raise ImportError(
+                    "logger=tensorboard needs the tensorboard package: "
+                    'pip install -e ".[dashboards]" (or pip install tensorboard)'
+                ) from None
             self.logger = TensorboardLogger(exp_name=exp_name, log_dir=os.path.join(run_dir, "tensorboard"))
             # add_hparams takes scalars and strings only
-            self.logger.log_hparams({k: v if isinstance(v, (int, float, str, bool)) else str(v) for k, v in flat.items()})
+            self.logger.log_hparams(
+                {k: v if isinstance(v, (int, float, str, bool)) else str(v) for k, v in flat.items()}
+            )
         elif self.backend == "wandb":
             # offline=False: TorchRL's offline flag would set WANDB_MODE for the whole process;
             # the mode goes to wandb.init instead (wandb_mode)
             self.logger = WandbLogger(
-                exp_name=exp_name, offline=False, save_dir=run_dir, id=wandb_id, project=lg.project,
-                log_env_packages=False, config=flat, group=self.group, job_type=self.job_type,
-                tags=list(lg.tags) or None, entity=lg.entity, mode=self.mode,
+                exp_name=exp_name,
+                offline=False,
+                save_dir=run_dir,
+                id=wandb_id,
+                project=lg.project,
+                log_env_packages=False,
+                config=flat,
+                group=self.group,
+                job_type=self.job_type,
+                tags=list(lg.tags) or None,
+                entity=lg.entity,
+                mode=self.mode,
                 settings=wandb_settings(),
             )
             run = self.logger.experiment
@@ -236,8 +275,14 @@ class RunLogger:
         """Where the dashboards are (summary.json's ``logger`` entry)."""
         out = {"backend": self.backend}
         if self.backend == "wandb":
-            out.update(group=self.group, job_type=self.job_type, project=self.project, id=self.wandb_id,
-                       mode=self.mode, dir=getattr(self.wandb_run, "dir", None))
+            out.update(
+                group=self.group,
+                job_type=self.job_type,
+                project=self.project,
+                id=self.wandb_id,
+                mode=self.mode,
+                dir=getattr(self.wandb_run, "dir", None),
+            )
         elif self.backend == "tensorboard":
             out["dir"] = os.path.join(self.run_dir, "tensorboard")
         return out
@@ -298,8 +343,13 @@ def baseline_score(task, cfg, device, seed: int, metrics: Optional[Mapping]) -> 
         base = task.baseline_metrics(cfg, device, seed)
     except ConfigError as exc:  # e.g. a regulator needs a fixed target
         return {"skipped": str(exc)}
-    return {"metric": key, "learned": float(metrics[key]), "baseline": float(base[key]),
-            "label": task.baseline_name, "higher_is_better": bool(task.higher_is_better)}
+    return {
+        "metric": key,
+        "learned": float(metrics[key]),
+        "baseline": float(base[key]),
+        "label": task.baseline_name,
+        "higher_is_better": bool(task.higher_is_better),
+    }
 
 
 def _duration(seconds: float) -> str:
@@ -314,8 +364,10 @@ def format_summary(summary: Mapping, run_name: str = "") -> str:
     b, ev = summary.get("baseline") or {}, summary.get("last_eval") or {}
     if "learned" in b:
         better = (b["learned"] > b["baseline"]) == b["higher_is_better"]
-        lines.append(f"final greedy score  {b['metric']} {b['learned']:.6g}, baseline ({b['label']}, same evaluation) "
-                     f"{b['baseline']:.6g}: {'better' if better else 'not better'}")
+        lines.append(
+            f"final greedy score  {b['metric']} {b['learned']:.6g}, baseline ({b['label']}, same evaluation) "
+            f"{b['baseline']:.6g}: {'better' if better else 'not better'}"
+        )
     elif ev:
         lines.append("final evaluation    " + ", ".join(f"{k} {v:.4g}" for k, v in list(ev.items())[:4]))
     else:

@@ -61,15 +61,22 @@ class Trainer:
     # ----------------------------------------------------------------- set-up
     def setup(self) -> Optional[dict]:
         cfg, t = self.cfg, self.t
-        existing = [f for f in ("metrics.csv", os.path.join(ckpt.CHECKPOINT_DIR, ckpt.CHECKPOINT_NAME))
-                    if os.path.exists(os.path.join(self.run_dir, f))]
+        existing = [
+            f
+            for f in ("metrics.csv", os.path.join(ckpt.CHECKPOINT_DIR, ckpt.CHECKPOINT_NAME))
+            if os.path.exists(os.path.join(self.run_dir, f))
+        ]
         if not cfg.resume and existing:  # a new run never overwrites an old one
-            raise UserError(f"run directory {self.run_dir} already holds a run ({', '.join(existing)}): continue it "
-                            "with resume=true, or choose another hydra.run.dir")
+            raise UserError(
+                f"run directory {self.run_dir} already holds a run ({', '.join(existing)}): continue it "
+                "with resume=true, or choose another hydra.run.dir"
+            )
         if cfg.resume and not os.path.exists(self.ckpt_path):  # refuse before anything is written
-            raise UserError(f"resume=true: {self.ckpt_path} does not exist, so there is nothing to resume and "
-                            f"the run directory {self.run_dir} is left as it is; to start afresh, drop resume=true "
-                            "or choose another hydra.run.dir")
+            raise UserError(
+                f"resume=true: {self.ckpt_path} does not exist, so there is nothing to resume and "
+                f"the run directory {self.run_dir} is left as it is; to start afresh, drop resume=true "
+                "or choose another hydra.run.dir"
+            )
         self._threads_before = torch.get_num_threads()
         self._apply_threads()
         seed_everything(cfg.seed)
@@ -77,8 +84,7 @@ class Trainer:
         self.T = self.task.episode_steps(cfg.env)
         self.env = make_env(cfg, t.num_envs, self.device, cfg.seed)
         obs_dim = int(self.env.observation_spec["observation"].shape[-1])
-        self.agent = Agent(cfg, obs_dim, self.env.action_spec_unbatched, self.device,
-                           dt=self.task.sample_time(cfg.env))
+        self.agent = Agent(cfg, obs_dim, self.env.action_spec_unbatched, self.device, dt=self.task.sample_time(cfg.env))
         if t.offline:
             data = self.task.offline_data(cfg, self.device).select(*TRANSITION_KEYS, strict=False)
             self.rb = make_buffer(cfg, self.device, capacity=data.shape[0])
@@ -87,8 +93,13 @@ class Trainer:
         else:
             self.rb = make_buffer(cfg, self.device)
             self.collector = Collector(
-                self.env, self.agent.policy, frames_per_batch=t.num_envs * self.T, total_frames=-1,
-                reset_at_each_iter=True, device=self.device, exploration_type=ExplorationType.RANDOM,
+                self.env,
+                self.agent.policy,
+                frames_per_batch=t.num_envs * self.T,
+                total_frames=-1,
+                reset_at_each_iter=True,
+                device=self.device,
+                exploration_type=ExplorationType.RANDOM,
             )
         resumed = None
         if cfg.resume:
@@ -128,9 +139,15 @@ class Trainer:
         self.state.last_ckpt_episode = self.state.episodes
         loop = self.state.state_dict()
         loop["wall_offset"] = self._wall()  # a resumed run's clock continues from here
-        ckpt.save(self.ckpt_path, "last", self.config_dict, self.agent,
-                  buffer=None if self.t.offline else ckpt.buffer_state(self.rb),
-                  rng=ckpt.rng_state(generators(self.env)), loop=loop)
+        ckpt.save(
+            self.ckpt_path,
+            "last",
+            self.config_dict,
+            self.agent,
+            buffer=None if self.t.offline else ckpt.buffer_state(self.rb),
+            rng=ckpt.rng_state(generators(self.env)),
+            loop=loop,
+        )
 
     def _wall(self) -> float:
         return self.state.wall_offset + (time.time() - self.t0)
@@ -144,8 +161,9 @@ class Trainer:
         if not due:
             return
         tic = time.time()
-        metrics = self.task.evaluate(self.agent.actor, self.cfg, self.device, eval_seed(self.cfg),
-                                     episode=st.episodes, run_dir=self.run_dir)
+        metrics = self.task.evaluate(
+            self.agent.actor, self.cfg, self.device, eval_seed(self.cfg), episode=st.episodes, run_dir=self.run_dir
+        )
         self._apply_threads()
         if self.eval_table is None:
             self.eval_table = CsvTable(self._eval_path, ["episode", "requested", *metrics])
@@ -162,7 +180,9 @@ class Trainer:
         the evaluator wrote below the run directory since ``since`` (e.g. Figure 12)."""
         if not self.t.plots:
             return {}
-        out = {os.path.splitext(os.path.basename(p))[0]: p for p in plot_training(self.run_dir, title=self.cfg.run_name)}
+        out = {
+            os.path.splitext(os.path.basename(p))[0]: p for p in plot_training(self.run_dir, title=self.cfg.run_name)
+        }
         for root, dirs, files in os.walk(self.run_dir):
             dirs[:] = [d for d in dirs if d not in LOGGER_DIRS]
             for f in sorted(files):
@@ -179,8 +199,15 @@ class Trainer:
         if score is None or (st.best_score is not None and score <= st.best_score):
             return
         st.best_score, st.best_episode = score, st.episodes
-        ckpt.save(ckpt.best_checkpoint_path(self.run_dir), "best", self.config_dict, self.agent,
-                  episode=st.episodes, metrics=dict(metrics), score=score)
+        ckpt.save(
+            ckpt.best_checkpoint_path(self.run_dir),
+            "best",
+            self.config_dict,
+            self.agent,
+            episode=st.episodes,
+            metrics=dict(metrics),
+            score=score,
+        )
 
     def _due_checkpoint(self) -> bool:
         k = self.t.checkpoint_every
@@ -211,9 +238,15 @@ class Trainer:
             st.episodes += 1
             st.rewards.append(row["episode_reward"])
             row.update(
-                episode=st.episodes, iteration=st.iteration, average_reward=float(np.mean(st.rewards)),
-                loss_critic=losses.get("loss_critic", NAN), loss_actor=losses.get("loss_actor", NAN),
-                frames=st.frames, updates=self.agent.n_updates, steps_per_second=sps, wall_time=self._wall(),
+                episode=st.episodes,
+                iteration=st.iteration,
+                average_reward=float(np.mean(st.rewards)),
+                loss_critic=losses.get("loss_critic", NAN),
+                loss_actor=losses.get("loss_actor", NAN),
+                frames=st.frames,
+                updates=self.agent.n_updates,
+                steps_per_second=sps,
+                wall_time=self._wall(),
             )
             self.metrics.write(row)
             self.logger.log_episode(row)
@@ -232,8 +265,15 @@ class Trainer:
         rows = []
         for t, b in sorted((int(t), int(b)) for b, t in done.nonzero().tolist()):
             s = int(start[b, t])
-            rows.append({"end_step": t, "env_index": b, "episode_reward": float(ep_reward[b, t]),
-                         "episode_q0": float(q_all[b, s]), "episode_steps": t - s + 1})
+            rows.append(
+                {
+                    "end_step": t,
+                    "env_index": b,
+                    "episode_reward": float(ep_reward[b, t]),
+                    "episode_q0": float(q_all[b, s]),
+                    "episode_steps": t - s + 1,
+                }
+            )
         return rows
 
     def _progress_error(self, batch) -> float:
@@ -274,16 +314,26 @@ class Trainer:
         q0 = self.agent.q_value(td[:, 0])
         frames = int(mask.sum())
         self.state.frames += frames
-        row = {"env_index": -1, "episode_reward": float(reward.mean()), "episode_q0": float(q0.mean()),
-               "episode_steps": float(mask.sum(1).to(torch.float64).mean())}
+        row = {
+            "env_index": -1,
+            "episode_reward": float(reward.mean()),
+            "episode_q0": float(q0.mean()),
+            "episode_steps": float(mask.sum(1).to(torch.float64).mean()),
+        }
         self._write_rows([row], frames / max(time.time() - tic, 1e-9))
         return frames / max(time.time() - tic, 1e-9), td
 
     def run(self) -> dict:
         resumed = self.setup()
         st, t = self.state, self.t
-        bar = tqdm(total=t.episodes, initial=min(st.episodes, t.episodes), disable=not t.progress,
-                   desc=self.cfg.run_name, unit="ep", dynamic_ncols=True)
+        bar = tqdm(
+            total=t.episodes,
+            initial=min(st.episodes, t.episodes),
+            disable=not t.progress,
+            desc=self.cfg.run_name,
+            unit="ep",
+            dynamic_ncols=True,
+        )
         self.last_eval = None
         killed = False
         try:
@@ -297,8 +347,11 @@ class Trainer:
                 else:
                     sps, batch = self._offline_iteration()
                 bar.update(min(st.episodes, t.episodes) - min(before, t.episodes))
-                bar.set_postfix(reward=f"{st.rewards[-1]:.3g}", avg=f"{np.mean(st.rewards):.3g}",
-                                error=f"{self._progress_error(batch):.3g}")
+                bar.set_postfix(
+                    reward=f"{st.rewards[-1]:.3g}",
+                    avg=f"{np.mean(st.rewards):.3g}",
+                    error=f"{self._progress_error(batch):.3g}",
+                )
                 self._maybe_evaluate()
                 if self._due_checkpoint():
                     self._checkpoint()
@@ -326,11 +379,18 @@ class Trainer:
     def _summary(self, resumed: Optional[dict], killed: bool) -> dict:
         st = self.state
         return {
-            "run_dir": self.run_dir, "episodes": st.episodes, "iterations": st.iteration, "frames": st.frames,
-            "updates": self.agent.n_updates, "stopped_by_reward": st.stopped_by_reward, "killed": killed,
+            "run_dir": self.run_dir,
+            "episodes": st.episodes,
+            "iterations": st.iteration,
+            "frames": st.frames,
+            "updates": self.agent.n_updates,
+            "stopped_by_reward": st.stopped_by_reward,
+            "killed": killed,
             "resumed_from_episode": None if resumed is None else resumed["loop"]["episodes"],
             "final_average_reward": float(np.mean(st.rewards)) if st.rewards else NAN,
-            "last_eval": self.last_eval, "best_episode": st.best_episode, "wall_time": self._wall(),
+            "last_eval": self.last_eval,
+            "best_episode": st.best_episode,
+            "wall_time": self._wall(),
             "logger": self.logger.info(),
         }
 
@@ -346,7 +406,9 @@ class Trainer:
             json.dump(jsonable(summary), fh, indent=2)
         os.replace(path + ".tmp", path)
         outputs = [self.ckpt_path, ckpt.best_checkpoint_path(self.run_dir), path]
-        self.logger.log_outputs(outputs, metadata=jsonable({"episodes": summary["episodes"], "last_eval": self.last_eval}))
+        self.logger.log_outputs(
+            outputs, metadata=jsonable({"episodes": summary["episodes"], "last_eval": self.last_eval})
+        )
         if self.cfg.logger.summary:
             print(format_summary(summary, self.cfg.run_name), flush=True)
 

@@ -14,8 +14,16 @@ from omegaconf import DictConfig
 from torchrl.data import LazyMemmapStorage, LazyTensorStorage, TensorDictReplayBuffer
 
 #: The keys of a stored transition.
-TRANSITION_KEYS = ("observation", "action", ("next", "observation"), ("next", "reward"),
-                   ("next", "done"), ("next", "terminated"), ("next", "truncated"))
+TRANSITION_KEYS = (
+    "observation",
+    "action",
+    ("next", "observation"),
+    ("next", "reward"),
+    ("next", "done"),
+    ("next", "terminated"),
+    ("next", "truncated"),
+)
+
 
 def seed_everything(seed: int) -> None:
     torch.manual_seed(seed)

@@ -27,7 +27,11 @@ Its points lie sqrt(0.65^2 + 0.3^2) = 0.716 m from the base.
 """
 
 from snake_rl.trajectories.base import (
-    DEFAULT_CHECK_SAMPLES, DEFAULT_REACH_MARGIN, MAX_REDRAWS, Trajectory, plane_axes,
+    DEFAULT_CHECK_SAMPLES,
+    DEFAULT_REACH_MARGIN,
+    MAX_REDRAWS,
+    Trajectory,
+    plane_axes,
 )
 from snake_rl.trajectories.planar import Circle, Ellipse, FigureEight, Helix, Lissajous
 from snake_rl.trajectories.splines import CatmullRom, RandomSpline, Waypoints
@@ -57,7 +61,20 @@ def paper_circle(**overrides) -> Circle:
 
 
 __all__ = [
-    "Trajectory", "Ellipse", "Circle", "Lissajous", "FigureEight", "Helix", "Waypoints", "CatmullRom",
-    "RandomSpline", "TRAJECTORIES", "make_trajectory", "paper_circle", "plane_axes",
-    "DEFAULT_REACH_MARGIN", "DEFAULT_CHECK_SAMPLES", "MAX_REDRAWS",
+    "Trajectory",
+    "Ellipse",
+    "Circle",
+    "Lissajous",
+    "FigureEight",
+    "Helix",
+    "Waypoints",
+    "CatmullRom",
+    "RandomSpline",
+    "TRAJECTORIES",
+    "make_trajectory",
+    "paper_circle",
+    "plane_axes",
+    "DEFAULT_REACH_MARGIN",
+    "DEFAULT_CHECK_SAMPLES",
+    "MAX_REDRAWS",
 ]

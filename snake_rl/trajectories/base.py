@@ -106,7 +106,7 @@ class Trajectory:
         floor: Optional[float] = None,
         horizon: Optional[float] = None,
         n_samples: int = DEFAULT_CHECK_SAMPLES,
-    ) -> "Trajectory":
+    ) -> Trajectory:
         """Raise ``ValueError`` if a point is farther from the base than ``margin * reach``.
 
         Args:
@@ -139,5 +139,7 @@ class Trajectory:
         if floor is not None:
             lowest = float(p[..., 1].min())
             if lowest < floor:
-                raise ValueError(f"{type(self).__name__} is not reachable: it goes down to y = {lowest:.4f} m, below the floor y = {floor} m")
+                raise ValueError(
+                    f"{type(self).__name__} is not reachable: it goes down to y = {lowest:.4f} m, below the floor y = {floor} m"
+                )
         return self

@@ -79,8 +79,15 @@ class Ellipse(_Planar):
         direction: +1 counterclockwise seen from the tip of the normal, -1 clockwise.
     """
 
-    def __init__(self, center=(0.0, 0.65, 0.0), semi_axes=(0.3, 0.15), period: Number = 100.0,
-                 phase: Number = 0.0, plane="xz", direction: int = 1) -> None:
+    def __init__(
+        self,
+        center=(0.0, 0.65, 0.0),
+        semi_axes=(0.3, 0.15),
+        period: Number = 100.0,
+        phase: Number = 0.0,
+        plane="xz",
+        direction: int = 1,
+    ) -> None:
         super().__init__(center, period, phase, plane, direction)
         if len(semi_axes) != 2:
             raise ValueError(f"semi_axes must be two lengths (a, b), got {semi_axes!r}")
@@ -99,8 +106,15 @@ class Circle(Ellipse):
     Args: as :class:`Ellipse`, with ``radius`` (> 0) instead of ``semi_axes``.
     """
 
-    def __init__(self, center=(0.0, 0.65, 0.0), radius: Number = 0.3, period: Number = 100.0,
-                 phase: Number = 0.0, plane="xz", direction: int = 1) -> None:
+    def __init__(
+        self,
+        center=(0.0, 0.65, 0.0),
+        radius: Number = 0.3,
+        period: Number = 100.0,
+        phase: Number = 0.0,
+        plane="xz",
+        direction: int = 1,
+    ) -> None:
         _positive("radius", radius)
         super().__init__(center, (radius, radius), period, phase, plane, direction)
         self.radius = radius
@@ -118,8 +132,17 @@ class Lissajous(_Planar):
         delta: phase offset of the u component, radians.
     """
 
-    def __init__(self, center=(0.0, 0.65, 0.0), amplitudes=(0.3, 0.15), freqs=(1, 2), delta: float = 0.0,
-                 period: Number = 100.0, phase: Number = 0.0, plane="xz", direction: int = 1) -> None:
+    def __init__(
+        self,
+        center=(0.0, 0.65, 0.0),
+        amplitudes=(0.3, 0.15),
+        freqs=(1, 2),
+        delta: float = 0.0,
+        period: Number = 100.0,
+        phase: Number = 0.0,
+        plane="xz",
+        direction: int = 1,
+    ) -> None:
         super().__init__(center, period, phase, plane, direction)
         if len(amplitudes) != 2:
             raise ValueError(f"amplitudes must be two lengths (a, b), got {amplitudes!r}")
@@ -140,8 +163,15 @@ class Lissajous(_Planar):
 class FigureEight(Lissajous):
     """Figure-eight: :class:`Lissajous` with freqs (1, 2) (``amplitudes`` = half width, half height)."""
 
-    def __init__(self, center=(0.0, 0.65, 0.0), amplitudes=(0.3, 0.15), period: Number = 100.0,
-                 phase: Number = 0.0, plane="xz", direction: int = 1) -> None:
+    def __init__(
+        self,
+        center=(0.0, 0.65, 0.0),
+        amplitudes=(0.3, 0.15),
+        period: Number = 100.0,
+        phase: Number = 0.0,
+        plane="xz",
+        direction: int = 1,
+    ) -> None:
         super().__init__(center, amplitudes, (1, 2), 0.0, period, phase, plane, direction)
 
 
@@ -151,8 +181,17 @@ class Helix(Circle):
     ``duration`` (seconds, > 0) is the span checked for reachability (the helix is not periodic).
     """
 
-    def __init__(self, center=(0.0, 0.5, 0.0), radius: Number = 0.3, pitch: Number = 0.1, period: Number = 50.0,
-                 phase: Number = 0.0, plane="xz", direction: int = 1, duration: float = 100.0) -> None:
+    def __init__(
+        self,
+        center=(0.0, 0.5, 0.0),
+        radius: Number = 0.3,
+        pitch: Number = 0.1,
+        period: Number = 50.0,
+        phase: Number = 0.0,
+        plane="xz",
+        direction: int = 1,
+        duration: float = 100.0,
+    ) -> None:
         super().__init__(center, radius, period, phase, plane, direction)
         self.pitch = _finite("pitch", pitch)
         self.horizon = float(_positive("duration", duration))

@@ -49,7 +49,9 @@ class Waypoints(_Piecewise):
         loop: append the first waypoint at the end (closed polygon).
     """
 
-    def __init__(self, points, segment_time: float = 10.0, times: Optional[Sequence[float]] = None, loop: bool = False) -> None:
+    def __init__(
+        self, points, segment_time: float = 10.0, times: Optional[Sequence[float]] = None, loop: bool = False
+    ) -> None:
         pts = _vec3("points", points)
         if pts.dim() != 2 or pts.shape[0] < 2:
             raise ValueError(f"points must have shape (K, 3) with K >= 2, got {tuple(pts.shape)}")
@@ -79,7 +81,6 @@ class Waypoints(_Piecewise):
         else:
             sig = 60 * s * (1 - s) * (1 - 2 * s) / (h * h)
         return (sig * inside).unsqueeze(-1) * d
-
 
 
 class CatmullRom(_Piecewise):
@@ -119,7 +120,6 @@ class CatmullRom(_Piecewise):
         return out * scale.unsqueeze(-1)
 
 
-
 class RandomSpline(CatmullRom):
     """A seeded random smooth trajectory: a :class:`CatmullRom` spline through random points in a shell.
 
@@ -140,9 +140,19 @@ class RandomSpline(CatmullRom):
         start: optional (3,) first point.
     """
 
-    def __init__(self, duration: float = 100.0, knot_dt: float = 10.0, reach: float = 1.0, r_min: float = 0.45,
-                 r_max: float = 0.85, elevation_min: float = 0.3, elevation_max: float = 1.3,
-                 max_step: float = 0.25, seed: int = 0, start=None) -> None:
+    def __init__(
+        self,
+        duration: float = 100.0,
+        knot_dt: float = 10.0,
+        reach: float = 1.0,
+        r_min: float = 0.45,
+        r_max: float = 0.85,
+        elevation_min: float = 0.3,
+        elevation_max: float = 1.3,
+        max_step: float = 0.25,
+        seed: int = 0,
+        start=None,
+    ) -> None:
         _positive("duration", duration)
         _positive("knot_dt", knot_dt)
         _positive("reach", reach)
@@ -150,15 +160,21 @@ class RandomSpline(CatmullRom):
         if not (0.0 <= r_min < r_max <= 1.0):
             raise ValueError(f"need 0 <= r_min < r_max <= 1 (fractions of reach), got r_min={r_min}, r_max={r_max}")
         if not (-math.pi / 2 <= elevation_min <= elevation_max <= math.pi / 2):
-            raise ValueError(f"need -pi/2 <= elevation_min <= elevation_max <= pi/2, got {elevation_min}, {elevation_max}")
+            raise ValueError(
+                f"need -pi/2 <= elevation_min <= elevation_max <= pi/2, got {elevation_min}, {elevation_max}"
+            )
         g = torch.Generator().manual_seed(int(seed))
         k = int(math.ceil(duration / knot_dt)) + 1
 
         def draw() -> torch.Tensor:
-            r, el, az = (lo + (hi - lo) * float(torch.rand(1, generator=g, dtype=torch.float64))
-                         for lo, hi in ((r_min * reach, r_max * reach), (elevation_min, elevation_max), (0.0, 2 * math.pi)))
-            return torch.tensor([r * math.cos(el) * math.cos(az), r * math.sin(el), -r * math.cos(el) * math.sin(az)],
-                                dtype=torch.float64)
+            r, el, az = (
+                lo + (hi - lo) * float(torch.rand(1, generator=g, dtype=torch.float64))
+                for lo, hi in ((r_min * reach, r_max * reach), (elevation_min, elevation_max), (0.0, 2 * math.pi))
+            )
+            return torch.tensor(
+                [r * math.cos(el) * math.cos(az), r * math.sin(el), -r * math.cos(el) * math.sin(az)],
+                dtype=torch.float64,
+            )
 
         def inside(p: torch.Tensor) -> bool:
             r = float(p.norm())
