@@ -11,7 +11,11 @@ kind: dataset_tracking
 # built automatically (python -m snake_rl.data.build) when missing; or a database directory.
 database: null
 build_n_trajectories: 8
-build_overrides: {}
+# The default database: the realistic robot (conf/plant/realistic.yaml, plant_seed 0) under the
+# joint-space PID (FWA-BPNN-PID drifts off 8 of the 9 default paths on this robot: docs/results.md,
+# "Data-driven in closed loop"); rows whose tip error passes 0.2 m are dropped. {} = the ideal plant
+# and FWA-BPNN-PID of the earlier tables.
+build_overrides: {plant: realistic, controller: pid, failures.max_tip_error: 0.2}
 samples_per_episode: 100
 start: random
 # rows of the database: 0 is the paper's circle, then the varied trajectories.

@@ -27,6 +27,7 @@ from typing import Callable, Optional, Sequence
 import torch
 
 from snake_rl.controllers import closed_loop
+from snake_rl.controllers.ilc import ILCConfig, SetpointILC
 from snake_rl.envs.dataset_tracking import CorrectorSpec
 from snake_rl.evaluation.dataset import Actor, apply_actor
 from snake_rl.evaluation.metrics import error_stats, tip_errors
@@ -267,3 +268,24 @@ def methods_table(result: dict, baseline: str = "pid") -> str:
             lines.append(f"| {entry['name']} | {m} | {1e3 * s['mean_error']:.3f} | {1e3 * s['rms_error']:.3f} | "
                          f"{1e3 * s['max_error']:.3f} | {s['effort']:.3f} | {ratio} |")
     return "\n".join(lines)
+
+
+def run_ilc(dyn, plant, make_controller: Callable, trajectories: Sequence, duration: float, control_dt: float,
+            sample_dt: float, config=None, **closed_loop_kw) -> list[dict]:
+    """Iterative learning control (:class:`~snake_rl.controllers.ilc.SetpointILC`) on repeated trials of
+    ``trajectories`` (one batch row each, all in one closed loop per trial) on a fresh ``plant(n_rows)``
+    per trial. Returns per trial (the first is the plain controller) the pooled true-tip ``mean_error``,
+    ``rms_error``, ``max_error`` (m) and ``effort`` (N m)."""
+    trajectories = list(trajectories)
+    n_samples = int(round(duration / sample_dt)) + 1
+    ilc = SetpointILC(len(trajectories), n_samples, sample_dt, config or ILCConfig())
+    out = []
+    for _ in range(ilc.config.iterations + 1):
+        robot = plant(len(trajectories))
+        td = closed_loop(dyn, make_controller(dyn), trajectories, duration, control_dt=control_dt, sample_dt=sample_dt,
+                         setpoint_fn=ilc, plant=robot, **closed_loop_kw)
+        e, u = tip_errors(td.get("x_tip"), td.get("x_des")), td.get("torque")
+        out.append({"mean_error": float(e.mean()), "rms_error": float(e.pow(2).mean().sqrt()),
+                    "max_error": float(e.max()), "effort": float(u.pow(2).mean().sqrt())})
+        ilc.update(td.get("x_meas").to(torch.float64), td.get("x_des").to(torch.float64))
+    return out

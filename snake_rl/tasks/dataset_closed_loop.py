@@ -14,7 +14,9 @@ ONE batched closed loop (:func:`snake_rl.evaluation.closed_loop.compare_methods`
 
 The trajectories: a YAML list of ``{name: <make_trajectory name>, duration: s, <keyword arguments>}``
 (default :data:`DEFAULT_TRAJECTORIES`), or database rows (``--rows``). ``--seeds N`` repeats every
-trajectory under N tracker-noise draws (pooled).
+trajectory under N tracker-noise draws (pooled). ``--sample-dt``: how often the set-point methods
+are queried and the errors sampled (default 0.1 s: a corrector held over the database's 1 s would
+lag the path by up to a sample).
 """
 
 from __future__ import annotations
@@ -35,6 +37,8 @@ from snake_rl.trajectories import make_trajectory
 #: The shipped held-out set (``conf/trajectories/heldout.yaml``, in the package as ``snake_rl.conf``).
 DEFAULT_TRAJECTORIES = Path(str(importlib.resources.files("snake_rl.conf"))) / "trajectories" / "heldout.yaml"
 METHODS = ("pid", "calibrated", "corrector", "calibrated+corrector")
+#: Default seconds between set-point queries (and error samples) in closed loop.
+QUERY_DT = 0.1
 
 
 def load_trajectory_file(path: Path) -> list[tuple[str, Any, float]]:
@@ -88,13 +92,14 @@ def evaluate_methods(actor, spec, low, high, db, train_rows: list[int], trajecto
     if any("calibrated" in m for m in chosen):
         model = calibrate(dyn, s.get("q"), s.get("x_meas"))
     cal = calibrated_setpoint(model) if model is not None else None
-    sample_dt = float(build["sample_dt"])
+    sample_dt = float(build["sample_dt"])  # the corrector's velocity feature uses the training sample time
+    query_dt = float(args.sample_dt or sample_dt)
     cor = lambda base=None: corrector_setpoint(actor, spec, trs, duration, sample_dt, low, high, base=base)  # noqa: E731
     table = {"pid": None, "calibrated": cal, "corrector": cor(), "calibrated+corrector": cor(cal) if cal else None}
     methods = {m: table[m] for m in chosen}
     res = compare_methods(methods, dyn, robot_factory(build, seed),
                           lambda m: make_controller(build["controller"], m, build["control_dt"], build.get("controller_params"))[0],
-                          trs, duration, build["control_dt"], sample_dt, names=names, durations=durs,
+                          trs, duration, build["control_dt"], query_dt, names=names, durations=durs,
                           generator=torch.Generator().manual_seed(int(args.noise_seed)))
     res["robot"] = {"plant": dict(build.get("plant") or {}).get("name", "ideal"),
                     "plant_seed": seed, "database_plant_seed": int(build.get("plant_seed", 0))}
@@ -103,10 +108,10 @@ def evaluate_methods(actor, spec, low, high, db, train_rows: list[int], trajecto
         res["calibration"] = model.to_dict()
     text = (f"Closed loop on robot plant_seed={seed} ({res['robot']['plant']} plant; the database's robot is "
             f"plant_seed={res['robot']['database_plant_seed']}), {build['controller']}, {duration:g} s, "
-            f"{n_seeds} tracker-noise draw(s) per trajectory, corrector input={spec.inputs} action={spec.action}"
+            f"set-points and samples every {query_dt:g} s, {n_seeds} tracker-noise draw(s) per trajectory, corrector input={spec.inputs} action={spec.action}"
             + (f"; calibration residual {1e3 * model.rms_before:.3f} -> {1e3 * model.rms_after:.3f} mm RMS per axis"
                if model is not None else "") + "\n\n" + methods_table(res) + "\n")
     return text, res
 
 
-__all__ = ["DEFAULT_TRAJECTORIES", "METHODS", "load_trajectory_file", "evaluate_methods", "robot_factory"]
+__all__ = ["DEFAULT_TRAJECTORIES", "METHODS", "QUERY_DT", "load_trajectory_file", "evaluate_methods", "robot_factory"]

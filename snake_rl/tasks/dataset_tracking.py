@@ -37,7 +37,13 @@ from snake_rl.envs.dataset_tracking import (
 from snake_rl.errors import ConfigError
 from snake_rl.evaluation.dataset import evaluate_dataset, plot_dataset_eval
 from snake_rl.tasks.base import EnvConfig, Task
-from snake_rl.tasks.dataset_closed_loop import DEFAULT_TRAJECTORIES, METHODS, evaluate_methods, load_trajectory_file
+from snake_rl.tasks.dataset_closed_loop import (
+    DEFAULT_TRAJECTORIES,
+    METHODS,
+    QUERY_DT,
+    evaluate_methods,
+    load_trajectory_file,
+)
 from snake_rl.trajectories import CatmullRom
 
 #: Directory (below the run directory) of the Figure-12 plots of the evaluations.
@@ -286,6 +292,9 @@ class DatasetTrackingTask(Task):
         group.add_argument("--methods", default=None, help=f"comma-separated subset of {','.join(METHODS)} (default all)")
         group.add_argument("--duration", type=float, default=None,
                            help="seconds (default: the longest trajectory's; --rows: the database's duration)")
+        group.add_argument("--sample-dt", type=float, default=QUERY_DT,
+                           help=f"seconds between set-point queries and error samples (default {QUERY_DT}; "
+                                "a multiple of the control period dividing the duration)")
 
     def evaluate_closed_loop(self, actor, cfg, env, args) -> tuple[str, Any]:
         """The methods of :mod:`snake_rl.tasks.dataset_closed_loop` on the run's robot (``--conditions`` does not apply)."""
