@@ -10,6 +10,8 @@ on the database's train rows, :mod:`snake_rl.controllers.calibration`) and, per 
 and ``calibrated+corrector[<run>]`` (:mod:`snake_rl.tasks.dataset_closed_loop`). Prints one Markdown
 table per robot (pooled over the trajectories) with every method's mean tip error over the PID's and
 over the calibrated PID's, and writes the per-trajectory tables and the JSON beside ``--out``.
+``--ilc N``: also iterative learning control (:mod:`snake_rl.controllers.ilc`) with N trials after the
+first on each evaluated path itself, the repeated-trajectory upper bound that does not generalise.
 """
 
 from __future__ import annotations
@@ -25,8 +27,15 @@ import torch
 def main(argv=None) -> None:
     from snake_rl.cli.runs import load_run
     from snake_rl.controllers.calibration import calibrate
+    from snake_rl.controllers.ilc import ILCConfig
     from snake_rl.data.build import make_arm, make_controller
-    from snake_rl.evaluation.closed_loop import calibrated_setpoint, compare_methods, corrector_setpoint, methods_table
+    from snake_rl.evaluation.closed_loop import (
+        calibrated_setpoint,
+        compare_methods,
+        corrector_setpoint,
+        methods_table,
+        run_ilc,
+    )
     from snake_rl.tasks.dataset_closed_loop import DEFAULT_TRAJECTORIES, QUERY_DT, load_trajectory_file, robot_factory
     from snake_rl.tasks.dataset_tracking import corrector_spec, database, rows
 
@@ -38,6 +47,8 @@ def main(argv=None) -> None:
     p.add_argument("--duration", type=float, default=None)
     p.add_argument("--sample-dt", type=float, default=QUERY_DT, help="set-point query and error sample period (s)")
     p.add_argument("--out", type=Path, default=Path("data_driven_closed_loop.md"))
+    p.add_argument("--ilc", type=int, default=0, help="ILC trials after the first on each trajectory (0: no ILC)")
+    p.add_argument("--ilc-gain", type=float, default=0.8)
     p.add_argument("--threads", type=int, default=1)
     args = p.parse_args(argv)
     torch.set_num_threads(args.threads)
@@ -61,6 +72,10 @@ def main(argv=None) -> None:
     sample_dt = float(build["sample_dt"])
     cal = calibrated_setpoint(model)
     methods = {"pid": None, "calibrated": cal}
+
+    def make_ctrl(m):
+        return make_controller(build["controller"], m, build["control_dt"], build.get("controller_params"))[0]
+
     for path, r in zip(args.runs, runs):
         spec = corrector_spec(r.cfg.env)
         methods[f"corrector[{path.name}]"] = corrector_setpoint(r.actor, spec, trs, duration, sample_dt, r.env.action_low, r.env.action_high)
@@ -70,9 +85,7 @@ def main(argv=None) -> None:
                           f"({cal_s:.0f} s CPU)\n"]
     for seed in args.robots or [int(build.get("plant_seed", 0))]:
         wall, cpu = time.perf_counter(), time.process_time()
-        res = compare_methods(methods, dyn, robot_factory(build, seed),
-                              lambda m: make_controller(build["controller"], m, build["control_dt"], build.get("controller_params"))[0],
-                              trs, duration, build["control_dt"], args.sample_dt, names=names, durations=durs,
+        res = compare_methods(methods, dyn, robot_factory(build, seed), make_ctrl, trs, duration, build["control_dt"], args.sample_dt, names=names, durations=durs,
                               generator=torch.Generator().manual_seed(0))
         res["timing"] = {"wall_s": time.perf_counter() - wall, "cpu_s": time.process_time() - cpu, "rows": len(methods) * len(trs)}
         out_json[str(seed)] = res
@@ -87,6 +100,21 @@ def main(argv=None) -> None:
                         f"{st['effort']:.3f} | {st['mean_error'] / pid:.3f} | {st['mean_error'] / calm:.3f} |")
         text.append("\nPer trajectory:\n\n" + methods_table(res) + "\n")
         print("\n".join(text[-3 - len(res["methods"]):]), flush=True)
+        if args.ilc:  # the repeated-trajectory upper bound: ILC practises on each evaluated path
+            wall = time.perf_counter()
+            trials = run_ilc(dyn, robot_factory(build, seed), make_ctrl, [t for _, t, _ in entries], duration,
+                             build["control_dt"], args.sample_dt, ILCConfig(gain=args.ilc_gain, iterations=args.ilc),
+                             generator=torch.Generator().manual_seed(0))
+            res["ilc"] = trials
+            text.append(f"ILC (gain {args.ilc_gain}, lead 1 sample), pooled over the trajectories, "
+                        f"{time.perf_counter() - wall:.0f} s wall:\n")
+            text.append("| trial | mean (mm) | RMS (mm) | max (mm) | effort (N m) | mean / pid (trial 0) |")
+            text.append("|---|---:|---:|---:|---:|---:|")
+            for j, st in enumerate(trials):
+                text.append(f"| {j} | {1e3 * st['mean_error']:.3f} | {1e3 * st['rms_error']:.3f} | {1e3 * st['max_error']:.3f} | "
+                            f"{st['effort']:.3f} | {st['mean_error'] / trials[0]['mean_error']:.3f} |")
+            text.append("")
+            print("\n".join(text[-len(trials) - 4:]), flush=True)
     out_json["calibration"] = model.to_dict()
     args.out.write_text("\n".join(text) + "\n")
     args.out.with_suffix(".json").write_text(json.dumps(out_json, indent=2))
