@@ -5,7 +5,7 @@ import pytest
 import torch
 
 from snake_rl.config import compose
-from snake_rl.controllers.regulators import PDGravity, PIDGravity
+from snake_rl.controllers.regulators import PD_KD, PD_KP, PDGravity, PIDGravity
 from snake_rl.tasks import TASKS, eval_seed
 from snake_rl.tasks.snake_arm import pd_gravity_policy, pid_gravity_policy
 
@@ -30,7 +30,7 @@ def test_integral_action_removes_the_constant_disturbance_offset():
 
 def test_without_integral_gain_it_is_pd_gravity():
     cfg = compose(["+experiment=model_based"])
-    pid, pd = _module(cfg, ki=0.0), pd_gravity_policy(cfg).module
+    pid, pd = _module(cfg, kp=PD_KP, kd=PD_KD, ki=0.0), pd_gravity_policy(cfg).module
     assert isinstance(pd, PDGravity) and not isinstance(pd, PIDGravity)
     q, qd = torch.randn(5, 4), torch.randn(5, 4)
     for _ in range(3):

@@ -16,9 +16,9 @@ from snake_rl.dynamics import wrap_angle
 PD_KP, PD_KD = 8.0, 1.5
 #: Computed-torque gains (1/s^2, 1/s): critically damped at 5 rad/s, the best of a measured grid.
 CT_KP, CT_KD = 25.0, 10.0
-#: PID + gravity gains (N m / rad, N m s / rad, N m / (rad s)), the best of the grid of
-#: ``scripts/model_based_pid_grid.py`` under the constant 1 N m disturbance (``docs/evaluation.md``).
-PID_KP, PID_KD, PID_KI = 8.0, 1.5, 4.0
+#: PID + gravity gains (N m / rad, N m s / rad, N m / (rad s)), the best of a measured grid under
+#: the constant 1 N m disturbance (``scripts/model_based_pid_grid.py``, ``docs/evaluation.md``).
+PID_KP, PID_KD, PID_KI = 12.0, 3.0, 4.0
 #: Anti-windup: the integral term's bound, as a fraction of ``tau_max``.
 PID_I_LIMIT = 0.5
 

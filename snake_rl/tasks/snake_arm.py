@@ -173,6 +173,7 @@ class SnakeArmTask(Task):
         seed = args.start_seed if args.start_seed is not None else "of the run"
         text = (f"Closed loop, model-based run `{args.run_dir}` ({args.checkpoint} checkpoint; env disturbance "
                 f"{cfg.env.disturbance}, starts in {list(cfg.env.init_q_range)} rad in training): the greedy actor "
-                f"against PD + gravity compensation (nominal model), {n} random starts per condition (seed {seed}), "
+                f"against PD + gravity, PID + gravity and computed torque (nominal model), {n} random starts per "
+                f"condition (seed {seed}), "
                 f"{int(cfg.env.max_steps)} steps of {cfg.env.dt} s\n\n" + plant_conditions_table(rows) + "\n")
         return text, rows
