@@ -1,9 +1,10 @@
 """The data-driven pipeline in one command: build the realistic database, train the corrector, evaluate it in closed loop.
 
     python scripts/data_driven_pipeline.py OUT_DIR [--experiment data_driven] [--n-trajectories 8]
-        [--episodes 3000] [--plant realistic] [--seeds 1] [--train-override KEY=VALUE ...]
+        [--episodes 3000] [--build-override KEY=VALUE ...] [--seeds 1] [--train-override KEY=VALUE ...]
 
-1. ``python -m snake_rl.data.build out=OUT_DIR/db n_trajectories=N plant=PLANT`` (skipped when
+1. ``python -m snake_rl.data.build out=OUT_DIR/db n_trajectories=N <env.build_overrides>`` (the data-driven
+   default: the realistic robot under the joint-space PID, ``conf/env/dataset_tracking.yaml``; skipped when
    ``OUT_DIR/db`` already holds a database);
 2. ``python -m snake_rl.train +experiment=EXPERIMENT env.database=OUT_DIR/db train.episodes=E``
    into ``OUT_DIR/run`` (plus ``--train-override``s);
@@ -27,6 +28,7 @@ def main(argv=None) -> None:
     from snake_rl.cli.evaluate import main as evaluate
     from snake_rl.config import compose, register_configs
     from snake_rl.data.build import build_database, default_config
+    from snake_rl.data.cache import build_overrides
     from snake_rl.data.storage import is_database_dir
     from snake_rl.training import train
 
@@ -34,7 +36,6 @@ def main(argv=None) -> None:
     p.add_argument("out", type=Path)
     p.add_argument("--experiment", default="data_driven")
     p.add_argument("--n-trajectories", type=int, default=8)
-    p.add_argument("--plant", default="realistic", help="conf/plant group of the build")
     p.add_argument("--build-override", action="append", default=[], help="extra key=value of the build")
     p.add_argument("--episodes", type=int, default=3000)
     p.add_argument("--train-override", action="append", default=[], help="extra key=value of the training")
@@ -52,12 +53,13 @@ def main(argv=None) -> None:
         print(f"[{name}] {times[name]['wall_s']:.0f} s wall, {times[name]['cpu_s']:.0f} s CPU", flush=True)
         return out
 
+    register_configs()
     db = args.out / "db"
+    env_cfg = compose([f"+experiment={args.experiment}"]).env
     if not is_database_dir(db):
-        cfg = default_config([f"out={db}", f"n_trajectories={args.n_trajectories}", f"plant={args.plant}",
+        cfg = default_config([f"out={db}", f"n_trajectories={args.n_trajectories}", *build_overrides(env_cfg.build_overrides),
                               "progress=false", *args.build_override])
         step("build", lambda: build_database(cfg))
-    register_configs()
     run = args.out / "run"
     tcfg = compose([f"+experiment={args.experiment}", f"env.database={db}", f"train.episodes={args.episodes}",
                     f"train.eval_at=[{args.episodes}]", "train.progress=false", *args.train_override])
