@@ -66,10 +66,14 @@ def ref_agent_class(ref: str):
     return importlib.import_module(pkg).Agent
 
 
-SAME_BITS_CONFIGS = ([], ["agent.reward_scale=0.1", "agent.grad_clip=0.5", "network.actor_extra_hidden=[16]"],
-                     ["agent.loss_function=smooth_l1", "agent.policy_delay=2"], ["agent=td3"],
-                     ["agent=td3", "agent.grad_clip=0.3", "agent.loss_function=l1", "agent.reward_scale=0.5"],
-                     ["agent=td3bc"])
+SAME_BITS_CONFIGS = (
+    [],
+    ["agent.reward_scale=0.1", "agent.grad_clip=0.5", "network.actor_extra_hidden=[16]"],
+    ["agent.loss_function=smooth_l1", "agent.policy_delay=2"],
+    ["agent=td3"],
+    ["agent=td3", "agent.grad_clip=0.3", "agent.loss_function=l1", "agent.reward_scale=0.5"],
+    ["agent=td3bc"],
+)
 
 
 def same_bits_as(ref_cls) -> list[str]:
@@ -86,10 +90,18 @@ def same_bits_as(ref_cls) -> list[str]:
     spec = Bounded(torch.tensor([-1.0, 0.0, -3.0, -5.0]), torch.tensor([1.0, 2.0, 3.0, 5.0]), shape=(4,))
     g = torch.Generator().manual_seed(3)
     n = 500
-    data = TensorDict({"observation": torch.randn(n, 8, generator=g), "action": torch.rand(n, 4, generator=g) * 4 - 2,
-                       "next": {"observation": torch.randn(n, 8, generator=g),
-                                "reward": -torch.rand(n, 1, generator=g) * 5,
-                                "done": torch.rand(n, 1, generator=g) < 0.1}}, [n])
+    data = TensorDict(
+        {
+            "observation": torch.randn(n, 8, generator=g),
+            "action": torch.rand(n, 4, generator=g) * 4 - 2,
+            "next": {
+                "observation": torch.randn(n, 8, generator=g),
+                "reward": -torch.rand(n, 1, generator=g) * 5,
+                "done": torch.rand(n, 1, generator=g) < 0.1,
+            },
+        },
+        [n],
+    )
     data["next", "terminated"] = data["next", "done"].clone()
 
     def final_state(cls, cfg, fast, adam):
@@ -119,8 +131,16 @@ def same_bits_as(ref_cls) -> list[str]:
     return differ
 
 
-def ours_updater(cfg, fast_update: bool, adam_impl: str, warmup: int = 50, chunked: bool = True, agent_name: str = "ddpg",
-                 agent_cls=None, **agent_kwargs):
+def ours_updater(
+    cfg,
+    fast_update: bool,
+    adam_impl: str,
+    warmup: int = 50,
+    chunked: bool = True,
+    agent_name: str = "ddpg",
+    agent_cls=None,
+    **agent_kwargs,
+):
     """A callable running n of our updates on a filled TorchRL replay buffer (8 envs x 200 steps):
     ``Agent.update_from(rb, n)`` as the training loop calls it (``chunked``: minibatches of
     ``buffer.sample_chunk`` updates per buffer sample call), or one ``rb.sample()`` per update.
@@ -138,13 +158,28 @@ def ours_updater(cfg, fast_update: bool, adam_impl: str, warmup: int = 50, chunk
         cfg = compose([f"agent={agent_name}"])
     env = make_base_env(cfg, 8, seed=0)
     torch.manual_seed(0)
-    agent = Agent(cfg, int(env.observation_spec["observation"].shape[-1]), env.action_spec[0],
-                  fast_update=fast_update, adam_impl=adam_impl, **agent_kwargs)
+    agent = Agent(
+        cfg,
+        int(env.observation_spec["observation"].shape[-1]),
+        env.action_spec[0],
+        fast_update=fast_update,
+        adam_impl=adam_impl,
+        **agent_kwargs,
+    )
     with torch.no_grad():
         td = env.rollout(200, break_when_any_done=False).reshape(-1)
     rb = TensorDictReplayBuffer(storage=LazyTensorStorage(len(td)), batch_size=int(cfg.agent.batch_size))
-    rb.extend(td.select("observation", "action", ("next", "observation"), ("next", "reward"), ("next", "done"),
-                        ("next", "terminated"), ("next", "truncated")))
+    rb.extend(
+        td.select(
+            "observation",
+            "action",
+            ("next", "observation"),
+            ("next", "reward"),
+            ("next", "done"),
+            ("next", "terminated"),
+            ("next", "truncated"),
+        )
+    )
 
     chunk = None if chunked else 1  # None: the config's buffer.sample_chunk
 
@@ -205,9 +240,21 @@ def make_sb3(batch_size: int, learning_starts: int, seed: int = 0, algo: str = "
     env = gym.make("snake_rl/SnakeArm-v0")
     n_act = env.action_space.shape[0]
     noise = OrnsteinUhlenbeckActionNoise(np.zeros(n_act), 0.3 * np.ones(n_act), theta=0.15, dt=0.05)
-    kwargs = dict(learning_rate=1e-3, buffer_size=1_000_000, learning_starts=learning_starts,
-                  batch_size=batch_size, tau=0.01, gamma=0.99, train_freq=1, gradient_steps=1, action_noise=noise,
-                  policy_kwargs=dict(net_arch=dict(pi=[128, 200], qf=[128, 200])), device="cpu", seed=seed, verbose=0)
+    kwargs = dict(
+        learning_rate=1e-3,
+        buffer_size=1_000_000,
+        learning_starts=learning_starts,
+        batch_size=batch_size,
+        tau=0.01,
+        gamma=0.99,
+        train_freq=1,
+        gradient_steps=1,
+        action_noise=noise,
+        policy_kwargs=dict(net_arch=dict(pi=[128, 200], qf=[128, 200])),
+        device="cpu",
+        seed=seed,
+        verbose=0,
+    )
     if algo == "td3":
         model = TD3("MlpPolicy", env, policy_delay=2, target_policy_noise=0.2, target_noise_clip=0.5, **kwargs)
     else:
@@ -228,9 +275,18 @@ def ours_loop_rate(num_envs: int, n_steps: int) -> tuple[float, float]:
     from snake_rl.training import train
 
     episodes = max(num_envs, (n_steps // 200) // num_envs * num_envs)
-    over = [f"train.episodes={episodes}", f"train.num_envs={num_envs}", f"train.updates_per_batch={200 * num_envs}",
-            "train.warmup_frames=64", "train.eval_at=[]", "train.eval_final=false", "train.checkpoint_every=0",
-            "train.progress=false", "train.plots=false", "logger=csv"]
+    over = [
+        f"train.episodes={episodes}",
+        f"train.num_envs={num_envs}",
+        f"train.updates_per_batch={200 * num_envs}",
+        "train.warmup_frames=64",
+        "train.eval_at=[]",
+        "train.eval_final=false",
+        "train.checkpoint_every=0",
+        "train.progress=false",
+        "train.plots=false",
+        "logger=csv",
+    ]
     cfg = compose(over)
     with tempfile.TemporaryDirectory() as d:
         s = train(cfg, d)
@@ -286,15 +342,20 @@ def main(argv=None) -> None:
     cfg = compose([])
     bs = int(cfg.agent.batch_size)
     print("# command: python " + " ".join([sys.argv[0], *(argv if argv is not None else sys.argv[1:])]))
-    print(f"# torch threads {torch.get_num_threads()} (both sides), batch size {bs}, networks actor "
-          f"{list(cfg.network.actor_layers)}, critic {list(cfg.network.critic_obs_layers)}/{cfg.network.critic_action_layer}, "
-          f"load average {os.getloadavg()[0]:.1f} at start, best of {args.rounds} interleaved rounds of {args.updates}")
+    print(
+        f"# torch threads {torch.get_num_threads()} (both sides), batch size {bs}, networks actor "
+        f"{list(cfg.network.actor_layers)}, critic {list(cfg.network.critic_obs_layers)}/{cfg.network.critic_action_layer}, "
+        f"load average {os.getloadavg()[0]:.1f} at start, best of {args.rounds} interleaved rounds of {args.updates}"
+    )
     if args.ref:
         ref_cls = ref_agent_class(args.ref)
         differ = same_bits_as(ref_cls)
-        print(f"# same bits as {args.ref}: {3 * 2 * len(SAME_BITS_CONFIGS) - len(differ)} of "
-              f"{3 * 2 * len(SAME_BITS_CONFIGS)} configurations (parameters, targets, Adam state, losses)"
-              + "".join(f"\n#   differs: {d}" for d in differ), flush=True)
+        print(
+            f"# same bits as {args.ref}: {3 * 2 * len(SAME_BITS_CONFIGS) - len(differ)} of "
+            f"{3 * 2 * len(SAME_BITS_CONFIGS)} configurations (parameters, targets, Adam state, losses)"
+            + "".join(f"\n#   differs: {d}" for d in differ),
+            flush=True,
+        )
         if args.same_bits_only:
             return
     print(f"{'measurement':<62}  {'snake_rl':>10}  {'SB3':>10}  {'ratio':>6}")
@@ -303,10 +364,10 @@ def main(argv=None) -> None:
         print(f"{name:<62}  {a:>10.1f}  {b:>10.1f}  {a / b:>6.2f}", flush=True)
 
     runners = {
-        "fast": ours_updater(cfg, True, "fused"),           # the default Agent (fast DDPG update, fused Adam)
+        "fast": ours_updater(cfg, True, "fused"),  # the default Agent (fast DDPG update, fused Adam)
         "fast_per_call": ours_updater(cfg, True, "fused", chunked=False),  # one rb.sample() per update
         "fast_autograd": ours_updater(cfg, True, "fused", fast_backward="autograd"),  # autograd, same tensors
-        "torchrl": ours_updater(cfg, False, "fused"),       # DDPGLoss + SoftUpdate calls, fused Adam
+        "torchrl": ours_updater(cfg, False, "fused"),  # DDPGLoss + SoftUpdate calls, fused Adam
         "torchrl_loop_adam": ours_updater(cfg, False, "loop"),  # the previous default (per-tensor Adam)
         "sb3": sb3_updater(bs),
         "td3_fast": ours_updater(cfg, True, "fused", agent_name="td3"),
@@ -315,8 +376,12 @@ def main(argv=None) -> None:
         "sb3_td3": sb3_updater(bs, algo="td3"),
     }
     if args.ref:
-        for name, fast, agent_name in (("fast", True, "ddpg"), ("torchrl", False, "ddpg"), ("td3_fast", True, "td3"),
-                                       ("td3_torchrl", False, "td3")):
+        for name, fast, agent_name in (
+            ("fast", True, "ddpg"),
+            ("torchrl", False, "ddpg"),
+            ("td3_fast", True, "td3"),
+            ("td3_torchrl", False, "td3"),
+        ):
             runners[f"ref_{name}"] = ours_updater(cfg, fast, "fused", agent_name=agent_name, agent_cls=ref_cls)
     rates = best_rates(runners, args.updates, args.rounds)
     sb3 = rates["sb3"]
@@ -328,17 +393,24 @@ def main(argv=None) -> None:
     row("TD3 gradient updates/s, default (fast TD3 update) vs SB3 TD3", rates["td3_fast"], rates["sb3_td3"])
     row("TD3 gradient updates/s, fast TD3 update, autograd backward", rates["td3_fast_autograd"], rates["sb3_td3"])
     row("TD3 gradient updates/s, TorchRL TD3Loss path vs SB3 TD3", rates["td3_torchrl"], rates["sb3_td3"])
-    pairs = {"DDPG, hand-written / autograd backward": ("fast", "fast_autograd"),
-             "TD3, hand-written / autograd backward": ("td3_fast", "td3_fast_autograd")}
+    pairs = {
+        "DDPG, hand-written / autograd backward": ("fast", "fast_autograd"),
+        "TD3, hand-written / autograd backward": ("td3_fast", "td3_fast_autograd"),
+    }
     if args.ref:
-        pairs.update({f"DDPG fast, this tree / {args.ref}": ("fast", "ref_fast"),
-                      f"DDPG TorchRL loss, this tree / {args.ref}": ("torchrl", "ref_torchrl"),
-                      f"TD3 fast, this tree / {args.ref}": ("td3_fast", "ref_td3_fast"),
-                      f"TD3 TorchRL loss, this tree / {args.ref}": ("td3_torchrl", "ref_td3_torchrl")})
-    ratios = paired_ratios({k: (runners[a], runners[b]) for k, (a, b) in pairs.items()}, args.updates,
-                           args.pair_rounds)
-    print(f"{'paired updates/s ratios (' + str(args.pair_rounds) + ' rounds a,b,b,a)':<62}  {'median':>10}  "
-          f"{'min':>10}  {'max':>6}")
+        pairs.update(
+            {
+                f"DDPG fast, this tree / {args.ref}": ("fast", "ref_fast"),
+                f"DDPG TorchRL loss, this tree / {args.ref}": ("torchrl", "ref_torchrl"),
+                f"TD3 fast, this tree / {args.ref}": ("td3_fast", "ref_td3_fast"),
+                f"TD3 TorchRL loss, this tree / {args.ref}": ("td3_torchrl", "ref_td3_torchrl"),
+            }
+        )
+    ratios = paired_ratios({k: (runners[a], runners[b]) for k, (a, b) in pairs.items()}, args.updates, args.pair_rounds)
+    print(
+        f"{'paired updates/s ratios (' + str(args.pair_rounds) + ' rounds a,b,b,a)':<62}  {'median':>10}  "
+        f"{'min':>10}  {'max':>6}"
+    )
     for k, r in ratios.items():
         print(f"{k:<62}  {float(np.median(r)):>10.3f}  {min(r):>10.3f}  {max(r):>6.3f}", flush=True)
     print(f"# load average {os.getloadavg()[0]:.1f} after the update timings", flush=True)

@@ -56,8 +56,14 @@ def main() -> None:
     p.add_argument("--zero", action="store_true", help="also print the zero-torque episode reward")
     a = p.parse_args()
     torch.set_num_threads(1)
-    cfg = SnakeArmConfig(armature=a.armature, damping=a.damping, substeps=10, wrap_angles=True, disturbance=a.disturbance,
-                         init_q_range=(-a.init_q, a.init_q))
+    cfg = SnakeArmConfig(
+        armature=a.armature,
+        damping=a.damping,
+        substeps=10,
+        wrap_angles=True,
+        disturbance=a.disturbance,
+        init_q_range=(-a.init_q, a.init_q),
+    )
     runs = [("pd_gravity", a.kp, a.kd)] + ([("zero_torque", None, None)] if a.zero else [])
     for name, kp, kd in runs:
         core = SnakeArmCore(cfg, a.episodes, seed=a.seed)
@@ -72,9 +78,11 @@ def main() -> None:
         else:
             res = pd_gravity_episode(core, kp, kd)
         r = res["reward"]
-        print(f"{name} (kp={kp}, kd={kd}) armature={a.armature} damping={a.damping} disturbance={a.disturbance}: "
-              f"episode reward mean {r.mean():.1f} median {r.median():.1f}, diverged {res['diverged'].float().mean():.2f}, "
-              f"final |q| mean {res['final_q'].mean():.4f} median {res['final_q'].median():.4f} rad over {a.episodes} starts")
+        print(
+            f"{name} (kp={kp}, kd={kd}) armature={a.armature} damping={a.damping} disturbance={a.disturbance}: "
+            f"episode reward mean {r.mean():.1f} median {r.median():.1f}, diverged {res['diverged'].float().mean():.2f}, "
+            f"final |q| mean {res['final_q'].mean():.4f} median {res['final_q'].median():.4f} rad over {a.episodes} starts"
+        )
 
 
 if __name__ == "__main__":

@@ -38,13 +38,16 @@ def main() -> None:
     p.add_argument("overrides", nargs="*")
     a = p.parse_args()
     torch.set_num_threads(1)
-    cfg = compose([f"+experiment={a.experiment}", "train.progress=false", "train.plots=false",
-                   "train.eval_at=[]", *a.overrides])
+    cfg = compose(
+        [f"+experiment={a.experiment}", "train.progress=false", "train.plots=false", "train.eval_at=[]", *a.overrides]
+    )
     tr = Trainer(cfg, tempfile.mkdtemp(prefix="mbdiag_"))
     tr.setup()
     it = iter(tr.collector)
     gamma, tmax = float(cfg.agent.gamma), float(cfg.env.tau_max)
-    print(f"{'it':>3} {'upd':>6} {'ep_rew':>9} {'Q0':>9} {'Qa0':>9} {'MC0':>9} {'sat':>5} {'|qd|':>6} {'eval':>9} {'fin_q':>6} {'s':>5}")
+    print(
+        f"{'it':>3} {'upd':>6} {'ep_rew':>9} {'Q0':>9} {'Qa0':>9} {'MC0':>9} {'sat':>5} {'|qd|':>6} {'eval':>9} {'fin_q':>6} {'s':>5}"
+    )
     tic = time.time()
     for i in range(1, a.iterations + 1):
         tr.state.iteration = i
@@ -64,8 +67,11 @@ def main() -> None:
             m = get_task(cfg.env.kind).evaluate(tr.agent.actor, cfg, tr.device, eval_seed(cfg))
             tr._apply_threads()
             ev = f"{m['eval_reward']:9.1f} {m['final_q']:6.3f}"
-        print(f"{i:3d} {tr.agent.n_updates:6d} {r.sum(-1).mean():9.1f} {q0:9.1f} {qa0:9.1f} {mc:9.1f} {sat:5.2f} {qd:6.2f} "
-              f"{ev:>16} {time.time() - tic:5.0f}", flush=True)
+        print(
+            f"{i:3d} {tr.agent.n_updates:6d} {r.sum(-1).mean():9.1f} {q0:9.1f} {qa0:9.1f} {mc:9.1f} {sat:5.2f} {qd:6.2f} "
+            f"{ev:>16} {time.time() - tic:5.0f}",
+            flush=True,
+        )
     tr.collector.shutdown()
 
 

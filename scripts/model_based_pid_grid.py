@@ -32,20 +32,26 @@ def main() -> None:
     a = p.parse_args()
     torch.set_num_threads(1)
     task = TASKS["snake_arm"]
-    cfgs = {name: compose([f"+experiment={name}", f"train.eval_envs={a.starts}"])
-            for name in ("model_based_disturbed", "model_based")}
+    cfgs = {
+        name: compose([f"+experiment={name}", f"train.eval_envs={a.starts}"])
+        for name in ("model_based_disturbed", "model_based")
+    }
     rows = []
     for kp, kd, ki in itertools.product(KP, KD, KI):
-        m = {name: task.evaluate(pid_gravity_policy(cfg, kp, kd, ki), cfg, "cpu", a.start_seed)
-             for name, cfg in cfgs.items()}
+        m = {
+            name: task.evaluate(pid_gravity_policy(cfg, kp, kd, ki), cfg, "cpu", a.start_seed)
+            for name, cfg in cfgs.items()
+        }
         rows.append((kp, kd, ki, m["model_based_disturbed"], m["model_based"]))
     rows.sort(key=lambda r: -r[3]["eval_reward"])
     print(f"{a.starts} starts, seed {a.start_seed}\n")
     print("| kp | kd | ki | reward, 1 N m | final abs(q), 1 N m | settled, 1 N m | reward, none | final abs(q), none |")
     print("|---|---|---|---|---|---|---|---|")
     for kp, kd, ki, d, n in rows:
-        print(f"| {kp:g} | {kd:g} | {ki:g} | {d['eval_reward']:.1f} | {d['final_q']:.3f} | {d['settled_frac']:.2f} "
-              f"| {n['eval_reward']:.1f} | {n['final_q']:.3f} |")
+        print(
+            f"| {kp:g} | {kd:g} | {ki:g} | {d['eval_reward']:.1f} | {d['final_q']:.3f} | {d['settled_frac']:.2f} "
+            f"| {n['eval_reward']:.1f} | {n['final_q']:.3f} |"
+        )
 
 
 if __name__ == "__main__":

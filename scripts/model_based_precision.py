@@ -85,13 +85,19 @@ def main() -> None:
     grad = a_req.grad.norm(dim=-1)
     tol = float(cfg.train.settle_tol)
     print(f"run {a.run_dir}: {a.starts} starts (seed {a.start_seed}), {a.steps} greedy steps")
-    print(f"end state: mean |q| {q_end.norm(dim=-1).mean():.4f} rad, mean |qd| {qd_end.norm(dim=-1).mean():.4f} rad/s, "
-          f"within {tol} rad: {(q_end.norm(dim=-1) <= tol).double().mean():.2f}")
-    print(f"chatter (last {CHATTER_STEPS} steps): mean |a_t - a_t-1| {da.norm(dim=-1).mean():.4f} N m, "
-          f"period-2 steps {float(flips):.2f}")
+    print(
+        f"end state: mean |q| {q_end.norm(dim=-1).mean():.4f} rad, mean |qd| {qd_end.norm(dim=-1).mean():.4f} rad/s, "
+        f"within {tol} rad: {(q_end.norm(dim=-1) <= tol).double().mean():.2f}"
+    )
+    print(
+        f"chatter (last {CHATTER_STEPS} steps): mean |a_t - a_t-1| {da.norm(dim=-1).mean():.4f} N m, "
+        f"period-2 steps {float(flips):.2f}"
+    )
     print(f"holding torque error: |mu(s*) - G(q*)| {hold_end.mean():.4f} N m, |mu(0) - G(0)| {hold_0.mean():.4f} N m")
-    print(f"critic: Q(s*, mu) - Q(0, mu) = {dq_critic.mean():.2f} (true cost of holding the offset "
-          f"{dq_true.mean():.2f}), |dQ/da| at s* {grad.mean():.3f} (reward units per N m)")
+    print(
+        f"critic: Q(s*, mu) - Q(0, mu) = {dq_critic.mean():.2f} (true cost of holding the offset "
+        f"{dq_true.mean():.2f}), |dQ/da| at s* {grad.mean():.3f} (reward units per N m)"
+    )
 
 
 if __name__ == "__main__":

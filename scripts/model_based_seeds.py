@@ -47,10 +47,18 @@ def run_row(run: Path, last: int) -> dict:
     hit = next((e["episode"] for e in evals if e["eval_reward"] >= pd), None)
     wall = {int(m["episode"]): m["wall_time"] for m in metrics}
     t_pd = wall.get(int(hit)) if hit is not None else None
-    return {"run": run.name, "reward": rows["learned"]["eval_reward"], "final_q": rows["learned"]["final_q"],
-            "settled": rows["learned"]["settled_frac"], "pd": rows["pd_gravity"]["eval_reward"],
-            "pid": rows["pid_gravity"]["eval_reward"], "swing": swing, "pd_episode": hit, "t_pd": t_pd,
-            "wall": metrics[-1]["wall_time"]}
+    return {
+        "run": run.name,
+        "reward": rows["learned"]["eval_reward"],
+        "final_q": rows["learned"]["final_q"],
+        "settled": rows["learned"]["settled_frac"],
+        "pd": rows["pd_gravity"]["eval_reward"],
+        "pid": rows["pid_gravity"]["eval_reward"],
+        "swing": swing,
+        "pd_episode": hit,
+        "t_pd": t_pd,
+        "wall": metrics[-1]["wall_time"],
+    }
 
 
 def main() -> None:
@@ -60,20 +68,28 @@ def main() -> None:
     a = p.parse_args()
     torch.set_num_threads(1)
     rows = [run_row(r, a.last) for r in a.runs]
-    print("| run | greedy reward | final abs(q) (rad) | settled | PD + gravity | PID + gravity "
-          f"| swing, last {a.last} ep. | PD level at episode (wall s) | run wall s |")
+    print(
+        "| run | greedy reward | final abs(q) (rad) | settled | PD + gravity | PID + gravity "
+        f"| swing, last {a.last} ep. | PD level at episode (wall s) | run wall s |"
+    )
     print("|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         t = "never" if r["pd_episode"] is None else f"{int(r['pd_episode'])} ({r['t_pd']:.0f})"
-        print(f"| {r['run']} | {r['reward']:.1f} | {r['final_q']:.3f} | {r['settled']:.2f} | {r['pd']:.1f} "
-              f"| {r['pid']:.1f} | {100 * r['swing']:.0f} % | {t} | {r['wall']:.0f} |")
+        print(
+            f"| {r['run']} | {r['reward']:.1f} | {r['final_q']:.3f} | {r['settled']:.2f} | {r['pd']:.1f} "
+            f"| {r['pid']:.1f} | {100 * r['swing']:.0f} % | {t} | {r['wall']:.0f} |"
+        )
     if len(rows) > 1:
-        ms = {k: (np.mean([r[k] for r in rows]), np.std([r[k] for r in rows]))
-              for k in ("reward", "final_q", "settled", "pd", "pid", "swing", "wall")}
+        ms = {
+            k: (np.mean([r[k] for r in rows]), np.std([r[k] for r in rows]))
+            for k in ("reward", "final_q", "settled", "pd", "pid", "swing", "wall")
+        }
         f = lambda k, fmt: f"{ms[k][0]:{fmt}} ± {ms[k][1]:{fmt}}"  # noqa: E731
-        print(f"| mean ± std | {f('reward', '.1f')} | {f('final_q', '.3f')} | {f('settled', '.2f')} | "
-              f"{f('pd', '.1f')} | {f('pid', '.1f')} | {100 * ms['swing'][0]:.0f} ± {100 * ms['swing'][1]:.0f} % "
-              f"| | {f('wall', '.0f')} |")
+        print(
+            f"| mean ± std | {f('reward', '.1f')} | {f('final_q', '.3f')} | {f('settled', '.2f')} | "
+            f"{f('pd', '.1f')} | {f('pid', '.1f')} | {100 * ms['swing'][0]:.0f} ± {100 * ms['swing'][1]:.0f} % "
+            f"| | {f('wall', '.0f')} |"
+        )
 
 
 if __name__ == "__main__":

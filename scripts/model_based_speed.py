@@ -24,15 +24,27 @@ PAPER_EPISODES = 1800
 #: (name, overrides of +experiment=model_based): the settings before issue 10, then the parts of
 #: the fast setting one by one (written out, so the table does not depend on the YAML's defaults).
 VARIANTS = (
-    ("before: batch 64, 1600 updates/iter, default dynamics",
-     ["agent.batch_size=64", "train.updates_per_batch=1600", "env.dynamics_algorithm=auto"]),
-    ("closed-form dynamics only", ["agent.batch_size=64", "train.updates_per_batch=1600",
-                                   "env.dynamics_algorithm=closed_form"]),
-    ("batch 128, 400 updates/iter, closed-form dynamics", ["agent.batch_size=128", "train.updates_per_batch=400",
-                                                         "env.dynamics_algorithm=closed_form"]),
+    (
+        "before: batch 64, 1600 updates/iter, default dynamics",
+        ["agent.batch_size=64", "train.updates_per_batch=1600", "env.dynamics_algorithm=auto"],
+    ),
+    (
+        "closed-form dynamics only",
+        ["agent.batch_size=64", "train.updates_per_batch=1600", "env.dynamics_algorithm=closed_form"],
+    ),
+    (
+        "batch 128, 400 updates/iter, closed-form dynamics",
+        ["agent.batch_size=128", "train.updates_per_batch=400", "env.dynamics_algorithm=closed_form"],
+    ),
 )
-QUIET = ["train.eval_at=[]", "train.eval_final=false", "train.checkpoint_every=0", "train.keep_best=false",
-         "train.plots=false", "train.progress=false"]
+QUIET = [
+    "train.eval_at=[]",
+    "train.eval_final=false",
+    "train.checkpoint_every=0",
+    "train.keep_best=false",
+    "train.plots=false",
+    "train.progress=false",
+]
 
 
 def main() -> None:

@@ -34,8 +34,9 @@ pytestmark = pytest.mark.usefixtures("one_torch_thread")  # tests/conftest.py
 
 def test_condition_applies_to_the_env_config_and_checks_its_fields():
     cfg = compose(SHORT)
-    c = PlantCondition("x", mass_scale=1.2, length_scale=0.8, disturbance="constant", disturbance_scale=2.0,
-                       init_q=1.5).apply(cfg)
+    c = PlantCondition(
+        "x", mass_scale=1.2, length_scale=0.8, disturbance="constant", disturbance_scale=2.0, init_q=1.5
+    ).apply(cfg)
     assert list(c.env.mass_scale_range) == [1.2, 1.2] and list(c.env.length_scale_range) == [0.8, 0.8]
     assert c.env.disturbance == "constant" and c.env.disturbance_scale == 2.0
     assert list(c.env.init_q_range) == [-1.5, 1.5]
@@ -93,7 +94,8 @@ def test_evaluate_plant_conditions_rows_and_table():
     zero = pd_gravity_policy(cfg, kp=0.0, kd=0.0)  # any TorchRL policy stands in for the actor
     rows = evaluate_plant_conditions(zero, cfg, PLANT_CONDITIONS[:2], n_starts=2)
     assert [(r["condition"], r["controller"]) for r in rows] == [
-        (c, k) for c in ("nominal", "masses +20 %") for k in ("learned", "pd_gravity", "pid_gravity", "computed_torque")]
+        (c, k) for c in ("nominal", "masses +20 %") for k in ("learned", "pd_gravity", "pid_gravity", "computed_torque")
+    ]
     table = plant_conditions_table(rows)
     assert table.count("\n") == 3 and "| masses +20 % |" in table and "episode reward, computed_torque" in table
     assert "settled, pid_gravity" in table
@@ -104,10 +106,25 @@ def test_cli_on_a_tiny_model_based_run(tmp_path):
     from snake_rl.training import train
 
     run = tmp_path / "run"
-    train(compose(["+experiment=model_based", "env.max_steps=10", "train.episodes=2", "train.num_envs=2",
-                   "train.updates_per_batch=2", "train.warmup_frames=8", "agent.batch_size=8", "train.eval_at=[]",
-                   "train.checkpoint_every=0", "train.progress=false", "train.plots=false", "train.eval_envs=2"]),
-          str(run))
+    train(
+        compose(
+            [
+                "+experiment=model_based",
+                "env.max_steps=10",
+                "train.episodes=2",
+                "train.num_envs=2",
+                "train.updates_per_batch=2",
+                "train.warmup_frames=8",
+                "agent.batch_size=8",
+                "train.eval_at=[]",
+                "train.checkpoint_every=0",
+                "train.progress=false",
+                "train.plots=false",
+                "train.eval_envs=2",
+            ]
+        ),
+        str(run),
+    )
     out = main([str(run), "--conditions", "nominal", "--starts", "3"])
     text = out.read_text()
     assert "| nominal |" in text and "3 random starts per condition" in text
@@ -116,8 +133,19 @@ def test_cli_on_a_tiny_model_based_run(tmp_path):
     assert all(r["eval_reward"] < 0 for r in rows)
     # the best evaluation's actor (train.keep_best): the run evaluated only its final actor, so
     # best.pt and last.pt hold the same actor and give the same closed-loop row
-    best = main([str(run), "--conditions", "nominal", "--starts", "3", "--checkpoint", "best",
-                 "--out", str(tmp_path / "best.md")])
+    best = main(
+        [
+            str(run),
+            "--conditions",
+            "nominal",
+            "--starts",
+            "3",
+            "--checkpoint",
+            "best",
+            "--out",
+            str(tmp_path / "best.md"),
+        ]
+    )
     assert "(best checkpoint;" in best.read_text()
     assert json.loads(best.with_suffix(".json").read_text())[0] == rows[0]
 
@@ -127,8 +155,9 @@ def test_start_seed_gives_runs_of_different_seeds_the_same_starts():
     for seed in (0, 3):
         cfg = compose(SHORT + ["env.max_steps=5", f"seed={seed}"])
         pd = pd_gravity_policy(cfg)
-        rows[seed, "fixed"] = evaluate_plant_conditions(pd, cfg, PLANT_CONDITIONS[:1], n_starts=3,
-                                                        baseline=False, start_seed=7)[0]
+        rows[seed, "fixed"] = evaluate_plant_conditions(
+            pd, cfg, PLANT_CONDITIONS[:1], n_starts=3, baseline=False, start_seed=7
+        )[0]
         rows[seed, "run"] = evaluate_plant_conditions(pd, cfg, PLANT_CONDITIONS[:1], n_starts=3, baseline=False)[0]
     assert rows[0, "fixed"] == rows[3, "fixed"]
     assert rows[0, "run"]["eval_reward"] != rows[3, "run"]["eval_reward"]  # each run's own evaluation starts

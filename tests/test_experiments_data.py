@@ -15,15 +15,26 @@ from snake_rl.data import load_database
 from tests.dataset_db import write_synthetic_database
 
 ROOT = Path(__file__).resolve().parents[1]
-TINY = ["train.episodes=2", "train.num_envs=2", "train.updates_per_batch=3", "train.warmup_frames=10",
-        "train.eval_at=[0,2]", "train.checkpoint_every=0", "train.progress=false", "train.plots=false",
-        "env.heldout_trajectories=[-1]", "agent.batch_size=16"]
+TINY = [
+    "train.episodes=2",
+    "train.num_envs=2",
+    "train.updates_per_batch=3",
+    "train.warmup_frames=10",
+    "train.eval_at=[0,2]",
+    "train.checkpoint_every=0",
+    "train.progress=false",
+    "train.plots=false",
+    "env.heldout_trajectories=[-1]",
+    "agent.batch_size=16",
+]
 
 
 @pytest.fixture(scope="module")
 def database(tmp_path_factory):
     # T = 101 samples: 100 transitions, enough for the paper's 100 samples per episode
-    return write_synthetic_database(tmp_path_factory.mktemp("db") / "db", n_traj=3, n_samples=101, samples_per_episode=100)
+    return write_synthetic_database(
+        tmp_path_factory.mktemp("db") / "db", n_traj=3, n_samples=101, samples_per_episode=100
+    )
 
 
 def test_data_driven_composes_with_paper_settings():
@@ -52,15 +63,24 @@ def test_data_driven_tiny_run_writes_dataset_metrics(database, tmp_path):
     text = report.build_report(tmp_path)
     assert "| Average (m), paper | 0.0119 |" in text
     # Figure 12 of every evaluation, named after the training episode it was made at
-    assert sorted(p.name for p in (tmp_path / "figures").glob("fig12_*.png")) == ["fig12_ep0_row0.png",
-                                                                                "fig12_ep2_row0.png"]
+    assert sorted(p.name for p in (tmp_path / "figures").glob("fig12_*.png")) == [
+        "fig12_ep0_row0.png",
+        "fig12_ep2_row0.png",
+    ]
 
 
 def test_ablation_layers_sweep_runs_four_groups(database, tmp_path):
     sweep = tmp_path / "sweep"
     env = {**os.environ, "WANDB_MODE": "disabled", "MPLBACKEND": "Agg", "OMP_NUM_THREADS": "1"}
-    cmd = [sys.executable, "-m", "snake_rl.train", "+experiment=ablation_layers", f"env.database={database}",
-           *TINY, f"hydra.sweep.dir={sweep}"]
+    cmd = [
+        sys.executable,
+        "-m",
+        "snake_rl.train",
+        "+experiment=ablation_layers",
+        f"env.database={database}",
+        *TINY,
+        f"hydra.sweep.dir={sweep}",
+    ]
     proc = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0, proc.stderr[-3000:]
     runs = sorted(p for p in sweep.iterdir() if (p / "eval.csv").is_file())

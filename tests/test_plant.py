@@ -64,8 +64,10 @@ def reference_loop(dyn, ctrl, traj, duration):
     for k in range(n + 1):
         tips.append(dyn.tip_position(q))
         q_ref, qd_ref, qdd_ref = tr.update(X[:, k], XD[:, k])
-        tau = ctrl({"q": q, "qd": qd, "t": torch.full((1,), float(t[k]), dtype=torch.float64)},
-                   {"q_ref": q_ref, "qd_ref": qd_ref, "qdd_ref": qdd_ref, "x_ref": X[:, k], "xd_ref": XD[:, k]})
+        tau = ctrl(
+            {"q": q, "qd": qd, "t": torch.full((1,), float(t[k]), dtype=torch.float64)},
+            {"q_ref": q_ref, "qd_ref": qd_ref, "qdd_ref": qdd_ref, "x_ref": X[:, k], "xd_ref": XD[:, k]},
+        )
         torques.append(tau)
         if k < n:
             q, qd = dyn.step(q, qd, tau + torch.zeros(4, dtype=torch.float64).expand(1, 4), DT)
@@ -131,8 +133,9 @@ def test_payload_changes_the_static_deflection():
 
 def test_delay_shifts_the_controllers_input_by_whole_periods():
     for d in (1, 3):
-        td, _, _, ctrl = run(only(REAL, "control delay").replace(control_delay=d), 0.3,
-                             controller=Spy(4, model=SnakeDynamics(ARM2)))
+        td, _, _, ctrl = run(
+            only(REAL, "control delay").replace(control_delay=d), 0.3, controller=Spy(4, model=SnakeDynamics(ARM2))
+        )
         seen = torch.stack([s["q"] for s in ctrl.seen], 1)
         assert torch.equal(seen[:, d:], td["q"][:, :-d])
         assert torch.equal(seen[:, :d], td["q"][:, :1].expand(-1, d, -1))  # the start reading until the first arrives
@@ -174,8 +177,9 @@ def test_coulomb_friction_impulse_sticks_or_slides():
     m_inv = torch.tensor([[[2.0, 0.5], [0.5, 1.0]]], dtype=torch.float64)
     v_free = torch.tensor([[0.1, -0.2]], dtype=torch.float64)
     stick = friction_impulse(v_free, m_inv, torch.tensor([10.0, 10.0], dtype=torch.float64), sweeps=50)
-    torch.testing.assert_close(v_free + (m_inv @ stick.unsqueeze(-1)).squeeze(-1), torch.zeros(1, 2, dtype=torch.float64),
-                               atol=1e-10, rtol=0)
+    torch.testing.assert_close(
+        v_free + (m_inv @ stick.unsqueeze(-1)).squeeze(-1), torch.zeros(1, 2, dtype=torch.float64), atol=1e-10, rtol=0
+    )
     bound = torch.tensor([0.01, 0.01], dtype=torch.float64)
     slide = friction_impulse(v_free, m_inv, bound, sweeps=50)
     v = v_free + (m_inv @ slide.unsqueeze(-1)).squeeze(-1)
@@ -188,20 +192,31 @@ def test_coulomb_friction_impulse_sticks_or_slides():
 def test_one_robot_per_row_matches_separate_runs():
     configs = [REAL, only(REAL, "backlash"), REAL.replace(control_delay=2, tracker_latency=2, tracker_noise=0.0)]
     dyn = SnakeDynamics(ARM2)
-    td = closed_loop(dyn, PID(4, model=dyn), HOLD, 0.3, control_dt=DT, sample_dt=0.1, batch_size=3,
-                     plant=Plant(configs, ARM2, [0, 1, 2]))
+    td = closed_loop(
+        dyn,
+        PID(4, model=dyn),
+        HOLD,
+        0.3,
+        control_dt=DT,
+        sample_dt=0.1,
+        batch_size=3,
+        plant=Plant(configs, ARM2, [0, 1, 2]),
+    )
     for i, cfg in enumerate(configs):
         one = closed_loop(dyn, PID(4, model=dyn), HOLD, 0.3, control_dt=DT, sample_dt=0.1, plant=Plant(cfg, ARM2, i))
         torch.testing.assert_close(td["x_tip"][i], one["x_tip"][0], atol=1e-12, rtol=0)
 
 
-@pytest.mark.parametrize("field,value,match", [
-    ("tracker_noise", -1.0, r"tracker_noise must be a finite number >= 0"),
-    ("link_mass_error", 1.0, r"link_mass_error must be in \[0, 1\)"),
-    ("control_delay", 1.5, "control_delay must be an integer >= 0"),
-    ("joint_stiffness", 0.0, "joint_stiffness must be null or a finite number > 0"),
-    ("velocity", "estimated", "velocity must be one of"),
-])
+@pytest.mark.parametrize(
+    "field,value,match",
+    [
+        ("tracker_noise", -1.0, r"tracker_noise must be a finite number >= 0"),
+        ("link_mass_error", 1.0, r"link_mass_error must be in \[0, 1\)"),
+        ("control_delay", 1.5, "control_delay must be an integer >= 0"),
+        ("joint_stiffness", 0.0, "joint_stiffness must be null or a finite number > 0"),
+        ("velocity", "estimated", "velocity must be one of"),
+    ],
+)
 def test_config_rejects_bad_values_naming_the_field(field, value, match):
     with pytest.raises(ValueError, match=match):
         PlantConfig(**{field: value})

@@ -61,8 +61,17 @@ class PIDGravity(PDGravity):
     (a new episode) is true and whenever the batch shape changes; ``ki z`` is clipped to
     ``+-i_limit tau_max`` (anti-windup)."""
 
-    def __init__(self, dynamics, q_target, tau_max: torch.Tensor, kp: float = PID_KP, kd: float = PID_KD,
-                 ki: float = PID_KI, dt: float = 0.05, i_limit: float = PID_I_LIMIT) -> None:
+    def __init__(
+        self,
+        dynamics,
+        q_target,
+        tau_max: torch.Tensor,
+        kp: float = PID_KP,
+        kd: float = PID_KD,
+        ki: float = PID_KI,
+        dt: float = 0.05,
+        i_limit: float = PID_I_LIMIT,
+    ) -> None:
         super().__init__(dynamics, q_target, tau_max, kp, kd)
         for name, v in (("ki", ki), ("dt", dt), ("i_limit", i_limit)):
             if not float(v) >= 0 or (name == "dt" and not float(v) > 0):
@@ -92,5 +101,16 @@ class PIDGravity(PDGravity):
         return tau
 
 
-__all__ = ["PDGravity", "ComputedTorqueRegulator", "PIDGravity", "PD_KP", "PD_KD", "CT_KP", "CT_KD",
-           "PID_KP", "PID_KD", "PID_KI", "PID_I_LIMIT"]
+__all__ = [
+    "PDGravity",
+    "ComputedTorqueRegulator",
+    "PIDGravity",
+    "PD_KP",
+    "PD_KD",
+    "CT_KP",
+    "CT_KD",
+    "PID_KP",
+    "PID_KD",
+    "PID_KI",
+    "PID_I_LIMIT",
+]

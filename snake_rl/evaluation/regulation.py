@@ -14,8 +14,16 @@ from snake_rl.evaluation.closed_loop import MISMATCH_CONDITIONS, Condition
 from snake_rl.evaluation.rollouts import first_episode_rewards
 
 #: Column order of :func:`regulation_metrics` (the ``eval.csv`` columns of a model-based run).
-REGULATION_KEYS = ("eval_reward", "eval_reward_std", "eval_reward_median", "final_q", "final_qd",
-                   "settling_time", "settled_frac", "diverged_frac")
+REGULATION_KEYS = (
+    "eval_reward",
+    "eval_reward_std",
+    "eval_reward_median",
+    "final_q",
+    "final_qd",
+    "settling_time",
+    "settled_frac",
+    "diverged_frac",
+)
 
 
 def regulation_metrics(td: TensorDictBase, dt: float, settle_tol: float) -> dict[str, float]:
@@ -42,8 +50,16 @@ def regulation_metrics(td: TensorDictBase, dt: float, settle_tol: float) -> dict
     duration = (last + 1).to(torch.float64) * dt
     settle_time = torch.where(settled, (last_out + 1).to(torch.float64) * dt, duration)
     diverged = td.get(("next", "terminated")).reshape(mask.shape)[rows, last]
-    values = (ep_reward.mean(), ep_reward.std(unbiased=False), ep_reward.median(), final_q.mean(), final_qd.mean(),
-              settle_time.mean(), settled.to(torch.float64).mean(), diverged.to(torch.float64).mean())
+    values = (
+        ep_reward.mean(),
+        ep_reward.std(unbiased=False),
+        ep_reward.median(),
+        final_q.mean(),
+        final_qd.mean(),
+        settle_time.mean(),
+        settled.to(torch.float64).mean(),
+        diverged.to(torch.float64).mean(),
+    )
     return {k: float(v) for k, v in zip(REGULATION_KEYS, values)}
 
 
@@ -89,8 +105,10 @@ def plant_conditions(disturbance: str) -> tuple[PlantCondition, ...]:
     disturbance" in place of the (for it nominal) constant 1 N m."""
     if disturbance == "none":
         return PLANT_CONDITIONS
-    return tuple(PlantCondition("no disturbance", disturbance="none") if c.disturbance is not None else c
-                 for c in PLANT_CONDITIONS)
+    return tuple(
+        PlantCondition("no disturbance", disturbance="none") if c.disturbance is not None else c
+        for c in PLANT_CONDITIONS
+    )
 
 
 def plant_conditions_table(rows: Sequence[dict]) -> str:
@@ -101,8 +119,12 @@ def plant_conditions_table(rows: Sequence[dict]) -> str:
     for r in rows:
         by.setdefault(r["condition"], {})[r["controller"]] = r
     ctrls = list(dict.fromkeys(r["controller"] for r in rows))
-    cols = [("eval_reward", "episode reward", "{:.1f}"), ("final_q", "final abs(q) (rad)", "{:.3f}"),
-            ("final_qd", "final abs(qd) (rad/s)", "{:.3f}"), ("settled_frac", "settled", "{:.2f}")]
+    cols = [
+        ("eval_reward", "episode reward", "{:.1f}"),
+        ("final_q", "final abs(q) (rad)", "{:.3f}"),
+        ("final_qd", "final abs(qd) (rad/s)", "{:.3f}"),
+        ("settled_frac", "settled", "{:.2f}"),
+    ]
     head = ["condition"] + [f"{label}, {c}" for c in ctrls for _, label, _ in cols]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for cond, v in by.items():

@@ -72,8 +72,10 @@ def _baseline_policy(cls, cfg, kp: float, kd: float, **extra) -> TensorDictModul
     """A regulator on the *nominal* model of ``cfg.env`` as a TorchRL policy (fixed ``q_target``);
     a stateful one (``extra`` given: PID) also reads ``is_init`` to restart its state per episode."""
     if cfg.env.get("q_target_range") is not None:
-        raise ConfigError(f"config field env.q_target_range must be null for the {cls.__name__} baseline "
-                          "(it regulates to a fixed env.q_target)")
+        raise ConfigError(
+            f"config field env.q_target_range must be null for the {cls.__name__} baseline "
+            "(it regulates to a fixed env.q_target)"
+        )
     env = SnakeArmTask().make_env(PlantCondition("nominal").apply(cfg).env, 1, seed=0)
     module = cls(env.core.base_dynamics, cfg.env.q_target, env.action_spec_unbatched.high, kp, kd, **extra)
     in_keys = ["q", "qd", "is_init"] if extra else ["q", "qd"]
@@ -112,8 +114,13 @@ class SnakeArmTask(Task):
             raise ConfigError(f"config field env.{exc}") from exc
 
     def make_env(self, env_cfg, batch_size: int, device="cpu", seed: Optional[int] = None) -> SnakeEnv:
-        return SnakeEnv(batch_size=[int(batch_size)], device=torch.device(device), dtype=float_dtype(env_cfg.dtype),
-                        seed=seed, **env_options(env_cfg))
+        return SnakeEnv(
+            batch_size=[int(batch_size)],
+            device=torch.device(device),
+            dtype=float_dtype(env_cfg.dtype),
+            seed=seed,
+            **env_options(env_cfg),
+        )
 
     def episode_steps(self, env_cfg) -> int:
         return int(env_cfg.max_steps)
@@ -132,9 +139,16 @@ class SnakeArmTask(Task):
         return self.evaluate(pd_gravity_policy(cfg), cfg, device, seed)
 
     # ------------------------------------------------------------------ closed loop
-    def evaluate_plant_conditions(self, actor, cfg, conditions: Optional[Sequence[PlantCondition]] = None,
-                                  n_starts: Optional[int] = None, baseline: bool = True,
-                                  device: torch.device | str = "cpu", start_seed: Optional[int] = None) -> list[dict]:
+    def evaluate_plant_conditions(
+        self,
+        actor,
+        cfg,
+        conditions: Optional[Sequence[PlantCondition]] = None,
+        n_starts: Optional[int] = None,
+        baseline: bool = True,
+        device: torch.device | str = "cpu",
+        start_seed: Optional[int] = None,
+    ) -> list[dict]:
         """One row per (condition, controller): ``{"condition", "controller", **metrics}``; controllers:
         ``learned`` (the greedy ``actor``), ``pd_gravity``, ``pid_gravity`` and ``computed_torque``
         (nominal model; ``baseline=False`` leaves them out). ``conditions`` default to :func:`plant_conditions` of the
@@ -144,8 +158,11 @@ class SnakeArmTask(Task):
         conditions = plant_conditions(cfg.env.disturbance) if conditions is None else conditions
         controllers = [("learned", actor)]
         if baseline:
-            controllers += [("pd_gravity", pd_gravity_policy(cfg)), ("pid_gravity", pid_gravity_policy(cfg)),
-                            ("computed_torque", computed_torque_policy(cfg))]
+            controllers += [
+                ("pd_gravity", pd_gravity_policy(cfg)),
+                ("pid_gravity", pid_gravity_policy(cfg)),
+                ("computed_torque", computed_torque_policy(cfg)),
+            ]
         rows = []
         for cond in conditions:
             c = cond.apply(cfg)
@@ -153,15 +170,21 @@ class SnakeArmTask(Task):
                 c.train.eval_envs = int(n_starts)
             seed = (int(c.seed) + EVAL_SEED_OFFSET) % 2**32 if start_seed is None else int(start_seed)
             for name, policy in controllers:
-                rows.append({"condition": cond.name, "controller": name,
-                             **self.evaluate(policy, c, torch.device(device), seed)})
+                rows.append(
+                    {"condition": cond.name, "controller": name, **self.evaluate(policy, c, torch.device(device), seed)}
+                )
         return rows
 
     def add_evaluation_arguments(self, group: argparse._ArgumentGroup) -> None:
-        group.add_argument("--starts", type=int, default=None,
-                           help="random starts per condition (default: the run's train.eval_envs)")
-        group.add_argument("--start-seed", type=int, default=None,
-                           help="seed of the random starts (default: the run's evaluation seed)")
+        group.add_argument(
+            "--starts", type=int, default=None, help="random starts per condition (default: the run's train.eval_envs)"
+        )
+        group.add_argument(
+            "--start-seed",
+            type=int,
+            default=None,
+            help="seed of the random starts (default: the run's evaluation seed)",
+        )
 
     def evaluate_closed_loop(self, actor, cfg, env, args) -> tuple[str, Any]:
         if args.starts is not None and args.starts < 1:
@@ -171,9 +194,11 @@ class SnakeArmTask(Task):
         rows = self.evaluate_plant_conditions(actor, cfg, conditions, n_starts=args.starts, start_seed=args.start_seed)
         n = args.starts or int(cfg.train.eval_envs)
         seed = args.start_seed if args.start_seed is not None else "of the run"
-        text = (f"Closed loop, model-based run `{args.run_dir}` ({args.checkpoint} checkpoint; env disturbance "
-                f"{cfg.env.disturbance}, starts in {list(cfg.env.init_q_range)} rad in training): the greedy actor "
-                f"against PD + gravity, PID + gravity and computed torque (nominal model), {n} random starts per "
-                f"condition (seed {seed}), "
-                f"{int(cfg.env.max_steps)} steps of {cfg.env.dt} s\n\n" + plant_conditions_table(rows) + "\n")
+        text = (
+            f"Closed loop, model-based run `{args.run_dir}` ({args.checkpoint} checkpoint; env disturbance "
+            f"{cfg.env.disturbance}, starts in {list(cfg.env.init_q_range)} rad in training): the greedy actor "
+            f"against PD + gravity, PID + gravity and computed torque (nominal model), {n} random starts per "
+            f"condition (seed {seed}), "
+            f"{int(cfg.env.max_steps)} steps of {cfg.env.dt} s\n\n" + plant_conditions_table(rows) + "\n"
+        )
         return text, rows
