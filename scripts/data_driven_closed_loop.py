@@ -78,43 +78,82 @@ def main(argv=None) -> None:
 
     for path, r in zip(args.runs, runs):
         spec = corrector_spec(r.cfg.env)
-        methods[f"corrector[{path.name}]"] = corrector_setpoint(r.actor, spec, trs, duration, sample_dt, r.env.action_low, r.env.action_high)
-        methods[f"calibrated+corrector[{path.name}]"] = corrector_setpoint(r.actor, spec, trs, duration, sample_dt,
-                                                                          r.env.action_low, r.env.action_high, base=cal)
-    out_json, text = {}, [f"calibration: residual {1e3 * model.rms_before:.3f} -> {1e3 * model.rms_after:.3f} mm RMS per axis "
-                          f"({cal_s:.0f} s CPU)\n"]
+        methods[f"corrector[{path.name}]"] = corrector_setpoint(
+            r.actor, spec, trs, duration, sample_dt, r.env.action_low, r.env.action_high
+        )
+        methods[f"calibrated+corrector[{path.name}]"] = corrector_setpoint(
+            r.actor, spec, trs, duration, sample_dt, r.env.action_low, r.env.action_high, base=cal
+        )
+    out_json, text = (
+        {},
+        [
+            f"calibration: residual {1e3 * model.rms_before:.3f} -> {1e3 * model.rms_after:.3f} mm RMS per axis "
+            f"({cal_s:.0f} s CPU)\n"
+        ],
+    )
     for seed in args.robots or [int(build.get("plant_seed", 0))]:
         wall, cpu = time.perf_counter(), time.process_time()
-        res = compare_methods(methods, dyn, robot_factory(build, seed), make_ctrl, trs, duration, build["control_dt"], args.sample_dt, names=names, durations=durs,
-                              generator=torch.Generator().manual_seed(0))
-        res["timing"] = {"wall_s": time.perf_counter() - wall, "cpu_s": time.process_time() - cpu, "rows": len(methods) * len(trs)}
+        res = compare_methods(
+            methods,
+            dyn,
+            robot_factory(build, seed),
+            make_ctrl,
+            trs,
+            duration,
+            build["control_dt"],
+            args.sample_dt,
+            names=names,
+            durations=durs,
+            generator=torch.Generator().manual_seed(0),
+        )
+        res["timing"] = {
+            "wall_s": time.perf_counter() - wall,
+            "cpu_s": time.process_time() - cpu,
+            "rows": len(methods) * len(trs),
+        }
         out_json[str(seed)] = res
         pid, calm = res["methods"]["pid"]["mean_error"], res["methods"]["calibrated"]["mean_error"]
-        text.append(f"### robot plant_seed={seed} ({'the database robot' if seed == int(build.get('plant_seed', 0)) else 'transfer'}), "
-                    f"{len(entries)} trajectories x {args.seeds} noise draw(s), {duration:g} s; "
-                    f"{res['timing']['wall_s']:.0f} s wall, {res['timing']['cpu_s']:.0f} s CPU for {res['timing']['rows']} rows\n")
+        text.append(
+            f"### robot plant_seed={seed} ({'the database robot' if seed == int(build.get('plant_seed', 0)) else 'transfer'}), "
+            f"{len(entries)} trajectories x {args.seeds} noise draw(s), {duration:g} s; "
+            f"{res['timing']['wall_s']:.0f} s wall, {res['timing']['cpu_s']:.0f} s CPU for {res['timing']['rows']} rows\n"
+        )
         text.append("| method | mean (mm) | RMS (mm) | max (mm) | effort (N m) | mean / pid | mean / calibrated |")
         text.append("|---|---:|---:|---:|---:|---:|---:|")
         for m, st in res["methods"].items():
-            text.append(f"| {m} | {1e3 * st['mean_error']:.3f} | {1e3 * st['rms_error']:.3f} | {1e3 * st['max_error']:.3f} | "
-                        f"{st['effort']:.3f} | {st['mean_error'] / pid:.3f} | {st['mean_error'] / calm:.3f} |")
+            text.append(
+                f"| {m} | {1e3 * st['mean_error']:.3f} | {1e3 * st['rms_error']:.3f} | {1e3 * st['max_error']:.3f} | "
+                f"{st['effort']:.3f} | {st['mean_error'] / pid:.3f} | {st['mean_error'] / calm:.3f} |"
+            )
         text.append("\nPer trajectory:\n\n" + methods_table(res) + "\n")
-        print("\n".join(text[-3 - len(res["methods"]):]), flush=True)
+        print("\n".join(text[-3 - len(res["methods"]) :]), flush=True)
         if args.ilc:  # the repeated-trajectory upper bound: ILC practises on each evaluated path
             wall = time.perf_counter()
-            trials = run_ilc(dyn, robot_factory(build, seed), make_ctrl, [t for _, t, _ in entries], duration,
-                             build["control_dt"], args.sample_dt, ILCConfig(gain=args.ilc_gain, iterations=args.ilc),
-                             generator=torch.Generator().manual_seed(0))
+            trials = run_ilc(
+                dyn,
+                robot_factory(build, seed),
+                make_ctrl,
+                [t for _, t, _ in entries],
+                duration,
+                build["control_dt"],
+                args.sample_dt,
+                ILCConfig(gain=args.ilc_gain, iterations=args.ilc),
+                generator=torch.Generator().manual_seed(0),
+            )
             res["ilc"] = trials
-            text.append(f"ILC (gain {args.ilc_gain}, lead 1 sample), pooled over the trajectories, "
-                        f"{time.perf_counter() - wall:.0f} s wall:\n")
+            text.append(
+                f"ILC (gain {args.ilc_gain}, lead 1 sample), pooled over the trajectories, "
+                f"{time.perf_counter() - wall:.0f} s wall:\n"
+            )
             text.append("| trial | mean (mm) | RMS (mm) | max (mm) | effort (N m) | mean / pid (trial 0) |")
             text.append("|---|---:|---:|---:|---:|---:|")
             for j, st in enumerate(trials):
-                text.append(f"| {j} | {1e3 * st['mean_error']:.3f} | {1e3 * st['rms_error']:.3f} | {1e3 * st['max_error']:.3f} | "
-                            f"{st['effort']:.3f} | {st['mean_error'] / trials[0]['mean_error']:.3f} |")
+                text.append(
+                    f"| {j} | {1e3 * st['mean_error']:.3f} | {1e3 * st['rms_error']:.3f} | {1e3 * st['max_error']:.3f} | "
+                    f"{st['effort']:.3f} | {st['mean_error'] / trials[0]['mean_error']:.3f} |"
+                )
             text.append("")
-            print("\n".join(text[-len(trials) - 4:]), flush=True)
+            print("\n".join(text[-len(trials) - 4 :]), flush=True)
     out_json["calibration"] = model.to_dict()
     args.out.write_text("\n".join(text) + "\n")
     args.out.with_suffix(".json").write_text(json.dumps(out_json, indent=2))

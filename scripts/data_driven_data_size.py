@@ -42,32 +42,62 @@ def main(argv=None) -> None:
             return 0.0
         t0 = time.perf_counter()
         rows = "[" + ",".join(str(i) for i in range(n)) + "]"
-        subprocess.run([sys.executable, "-m", "snake_rl.train", f"+experiment={args.experiment}", f"env.database={args.db}",
-                        f"env.train_trajectories={rows}", "env.heldout_trajectories=null", f"train.episodes={args.episodes}",
-                        f"train.eval_at=[{args.episodes}]", "train.progress=false", "train.plots=false",
-                        f"hydra.run.dir={run}"], check=True, stdout=subprocess.DEVNULL)
+        subprocess.run(
+            [
+                sys.executable,
+                "-m",
+                "snake_rl.train",
+                f"+experiment={args.experiment}",
+                f"env.database={args.db}",
+                f"env.train_trajectories={rows}",
+                "env.heldout_trajectories=null",
+                f"train.episodes={args.episodes}",
+                f"train.eval_at=[{args.episodes}]",
+                "train.progress=false",
+                "train.plots=false",
+                f"hydra.run.dir={run}",
+            ],
+            check=True,
+            stdout=subprocess.DEVNULL,
+        )
         return time.perf_counter() - t0
 
     with ThreadPoolExecutor(args.jobs) as pool:
         walls = dict(zip(sizes, pool.map(train, sizes)))
     print("trained:", {n: f"{w:.0f} s" for n, w in walls.items()}, flush=True)
     here = Path(__file__).resolve().parent
-    subprocess.run([sys.executable, str(here / "data_driven_closed_loop.py"), *[str(args.out / f"n{n}") for n in sizes],
-                    "--seeds", str(args.seeds), "--out", str(args.out / "closed_loop.md")], check=True)
+    subprocess.run(
+        [
+            sys.executable,
+            str(here / "data_driven_closed_loop.py"),
+            *[str(args.out / f"n{n}") for n in sizes],
+            "--seeds",
+            str(args.seeds),
+            "--out",
+            str(args.out / "closed_loop.md"),
+        ],
+        check=True,
+    )
     res = json.loads((args.out / "closed_loop.json").read_text())
     robot = next(k for k in res if k != "calibration")
     m = res[robot]["methods"]
     pid, cal = m["pid"]["mean_error"], m["calibrated"]["mean_error"]
-    table = ["| trajectories in the database | corrector mean (mm) | / PID | calibrated+corrector mean (mm) | / calibrated PID |",
-             "|---:|---:|---:|---:|---:|"]
+    table = [
+        "| trajectories in the database | corrector mean (mm) | / PID | calibrated+corrector mean (mm) | / calibrated PID |",
+        "|---:|---:|---:|---:|---:|",
+    ]
     pts = []
     for n in sorted(sizes):
         c, cc = m[f"corrector[n{n}]"]["mean_error"], m[f"calibrated+corrector[n{n}]"]["mean_error"]
         pts.append((n, c, cc))
         table.append(f"| {n} | {1e3 * c:.3f} | {c / pid:.3f} | {1e3 * cc:.3f} | {cc / cal:.3f} |")
-    table.append(f"\nPID alone: {1e3 * pid:.3f} mm; calibrated PID (calibrated on {max(sizes)} rows): {1e3 * cal:.3f} mm")
+    table.append(
+        f"\nPID alone: {1e3 * pid:.3f} mm; calibrated PID (calibrated on {max(sizes)} rows): {1e3 * cal:.3f} mm"
+    )
     (args.out / "data_size.md").write_text("\n".join(table) + "\n")
-    (args.out / "data_size.json").write_text(json.dumps({"sizes": pts, "pid": pid, "calibrated": cal, "train_wall_s": walls}, indent=2))
+    (args.out / "data_size.json").write_text(
+        json.dumps({"sizes": pts, "pid": pid, "calibrated": cal, "train_wall_s": walls}, indent=2)
+    )
     from matplotlib.figure import Figure
 
     fig = Figure(figsize=(5.5, 3.8))

@@ -57,12 +57,27 @@ def main(argv=None) -> None:
     db = args.out / "db"
     env_cfg = compose([f"+experiment={args.experiment}"]).env
     if not is_database_dir(db):
-        cfg = default_config([f"out={db}", f"n_trajectories={args.n_trajectories}", *build_overrides(env_cfg.build_overrides),
-                              "progress=false", *args.build_override])
+        cfg = default_config(
+            [
+                f"out={db}",
+                f"n_trajectories={args.n_trajectories}",
+                *build_overrides(env_cfg.build_overrides),
+                "progress=false",
+                *args.build_override,
+            ]
+        )
         step("build", lambda: build_database(cfg))
     run = args.out / "run"
-    tcfg = compose([f"+experiment={args.experiment}", f"env.database={db}", f"train.episodes={args.episodes}",
-                    f"train.eval_at=[{args.episodes}]", "train.progress=false", *args.train_override])
+    tcfg = compose(
+        [
+            f"+experiment={args.experiment}",
+            f"env.database={db}",
+            f"train.episodes={args.episodes}",
+            f"train.eval_at=[{args.episodes}]",
+            "train.progress=false",
+            *args.train_override,
+        ]
+    )
     step("train", lambda: train(tcfg, str(run)))
     step("evaluate", lambda: evaluate([str(run), "--seeds", str(args.seeds), "--threads", str(args.threads)]))
     (args.out / "pipeline_times.json").write_text(json.dumps(times, indent=2))

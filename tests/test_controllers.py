@@ -6,7 +6,7 @@ import pytest
 import torch
 
 from snake_rl.controllers import PID, ComputedTorque
-from snake_rl.controllers.bpnn_pid import BPNNConfig, BPNNPID
+from snake_rl.controllers.bpnn_pid import BPNNPID, BPNNConfig
 from snake_rl.dynamics import SnakeDynamics, SnakeParams
 
 DT = 0.01

@@ -91,8 +91,9 @@ def test_setpoint_fn_moves_the_tracked_target():
     assert float((final["x_tip"] - final["x_des"]).norm()) == pytest.approx(0.03, abs=3e-3)
     # hold the value: the tip goes to a fixed point and stays
     point = torch.tensor([[0.12, 0.37, 0.02]], dtype=torch.float64)
-    td = closed_loop(dyn, PID(4, model=dyn), c, 1.5, sample_dt=0.5, setpoint_fn=lambda t, xm, xd: point,
-                     setpoint_hold="value")
+    td = closed_loop(
+        dyn, PID(4, model=dyn), c, 1.5, sample_dt=0.5, setpoint_fn=lambda t, xm, xd: point, setpoint_hold="value"
+    )
     assert float((td["x_tip"][0, -1] - point[0]).norm()) < 2e-3
     with pytest.raises(ValueError, match="setpoint_fn must return"):
         closed_loop(dyn, PID(4, model=dyn), c, 1.0, setpoint_fn=lambda t, xm, xd: point[0])
@@ -118,8 +119,19 @@ def test_constant_disturbance_gives_the_predicted_steady_error():
 def test_sensor_noise_is_on_the_measurement_only():
     dyn = SnakeDynamics(ARM2, integrator="semi_implicit_euler")  # cheap plant: these tests are not about accuracy
     c = Circle(center=(0.0, 0.35, 0.0), radius=0.1, period=20.0)
-    runs = [closed_loop(dyn, PID(4, model=dyn), c, 0.5, sample_dt=0.01, sensor_noise=0.01, batch_size=8,
-                        generator=torch.Generator().manual_seed(5)) for _ in range(2)]
+    runs = [
+        closed_loop(
+            dyn,
+            PID(4, model=dyn),
+            c,
+            0.5,
+            sample_dt=0.01,
+            sensor_noise=0.01,
+            batch_size=8,
+            generator=torch.Generator().manual_seed(5),
+        )
+        for _ in range(2)
+    ]
     noise = runs[0]["x_meas"] - runs[0]["x_tip"]  # 8 x 51 x 3 draws: the std estimate is within 2 % (1 sigma)
     assert float(noise.std()) == pytest.approx(0.01, rel=0.08)
     assert abs(float(noise.mean())) < 0.001

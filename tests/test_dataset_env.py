@@ -83,7 +83,9 @@ def test_actions_are_clipped_to_the_workspace_box():
 def test_split_rows_and_aligned_starts():
     train, held = split_rows(N_TRAJ, heldout=[-1, 1])
     assert train == [0, 2] and held == [1, 3]
-    env = DatasetTrackingEnv(coded_database(), trajectories=train, samples_per_episode=10, start="aligned", num_envs=64, seed=0)
+    env = DatasetTrackingEnv(
+        coded_database(), trajectories=train, samples_per_episode=10, start="aligned", num_envs=64, seed=0
+    )
     td = env.reset()
     rows = td["observation"][:, 0]
     assert set(rows.tolist()) == {0.0, 2.0}

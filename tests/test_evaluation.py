@@ -14,7 +14,7 @@ from tests.test_dataset_env import coded_database
 def test_error_stats_by_hand():
     s = error_stats(torch.tensor([1.0, 2.0, 3.0, 6.0]))
     assert s["mean_error"] == pytest.approx(3.0)
-    assert s["error_var"] == pytest.approx(((4 + 1 + 0 + 9) / 4))  # the paper's "MSE": variance
+    assert s["error_var"] == pytest.approx((4 + 1 + 0 + 9) / 4)  # the paper's "MSE": variance
     assert s["mse"] == pytest.approx((1 + 4 + 9 + 36) / 4)
     assert s["rmse"] == pytest.approx(math.sqrt(50 / 4))
     assert s["max_error"] == 6.0 and s["n_samples"] == 4

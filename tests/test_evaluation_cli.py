@@ -16,16 +16,38 @@ def trained_run(tmp_path_factory):
 
     root = tmp_path_factory.mktemp("cli")
     cfg = default_config()
-    cfg.update({"out": str(root / "db"), "n_trajectories": 1, "duration": 4.0, "samples_per_episode": 3,
-                "control_dt": 0.02, "controller": "pid", "progress": False})
+    cfg.update(
+        {
+            "out": str(root / "db"),
+            "n_trajectories": 1,
+            "duration": 4.0,
+            "samples_per_episode": 3,
+            "control_dt": 0.02,
+            "controller": "pid",
+            "progress": False,
+        }
+    )
     cfg["arm"] = {**cfg["arm"], "n_links": 3, "link_length": 0.35}
     torch.set_num_threads(1)
     db = build_database(cfg)
     run = root / "run"
-    tcfg = compose(["+experiment=data_driven", f"env.database={db}", "env.samples_per_episode=3",
-                    "env.heldout_trajectories=[-1]", "train.episodes=2", "train.num_envs=2", "train.eval_at=[2]",
-                    "train.updates_per_batch=2", "train.warmup_frames=4", "agent.batch_size=4",
-                    "train.checkpoint_every=0", "train.progress=false", "train.plots=false"])
+    tcfg = compose(
+        [
+            "+experiment=data_driven",
+            f"env.database={db}",
+            "env.samples_per_episode=3",
+            "env.heldout_trajectories=[-1]",
+            "train.episodes=2",
+            "train.num_envs=2",
+            "train.eval_at=[2]",
+            "train.updates_per_batch=2",
+            "train.warmup_frames=4",
+            "agent.batch_size=4",
+            "train.checkpoint_every=0",
+            "train.progress=false",
+            "train.plots=false",
+        ]
+    )
     train(tcfg, str(run))
     return run
 
@@ -47,10 +69,25 @@ def test_closed_loop_cli_trajectory_file_and_second_robot(trained_run, tmp_path)
     from snake_rl.cli.evaluate import main
 
     spec = tmp_path / "trajs.yaml"
-    spec.write_text("- {name: circle, duration: 2.0, center: [0.0, 0.6, 0.0], radius: 0.05, period: 4.0}\n"
-                    "- {name: circle, duration: 1.0, center: [0.0, 0.5, 0.0], radius: 0.05, period: 4.0, plane: xy}\n")
-    out = main([str(trained_run), "--trajectories", str(spec), "--plant", "3", "--seeds", "2",
-                "--methods", "pid,corrector", "--out", str(tmp_path / "cl.md")])
+    spec.write_text(
+        "- {name: circle, duration: 2.0, center: [0.0, 0.6, 0.0], radius: 0.05, period: 4.0}\n"
+        "- {name: circle, duration: 1.0, center: [0.0, 0.5, 0.0], radius: 0.05, period: 4.0, plane: xy}\n"
+    )
+    out = main(
+        [
+            str(trained_run),
+            "--trajectories",
+            str(spec),
+            "--plant",
+            "3",
+            "--seeds",
+            "2",
+            "--methods",
+            "pid,corrector",
+            "--out",
+            str(tmp_path / "cl.md"),
+        ]
+    )
     res = json.loads(out.with_suffix(".json").read_text())
     assert [e["name"] for e in res["trajectories"]] == ["0:circle", "1:circle"]
     assert list(res["methods"]) == ["pid", "corrector"] and res["robot"]["plant_seed"] == 3

@@ -15,8 +15,10 @@ DT, SAMPLE_DT, DURATION = 0.01, 0.1, 0.4
 def setup():
     torch.set_num_threads(1)
     dyn = SnakeDynamics(SnakeParams(n_links=2, link_length=0.3, link_mass=0.5))
-    trs = [Circle(center=(0.0, 0.3, 0.0), radius=0.1, period=4.0),
-           Circle(center=(0.1, 0.25, 0.0), radius=0.05, period=3.0, plane="xy")]
+    trs = [
+        Circle(center=(0.0, 0.3, 0.0), radius=0.1, period=4.0),
+        Circle(center=(0.1, 0.25, 0.0), radius=0.05, period=3.0, plane="xy"),
+    ]
     return dyn, trs
 
 
@@ -58,8 +60,16 @@ def test_bad_condition():
 def test_unreachable_condition_is_skipped(setup):
     dyn, _ = setup
     far = [Circle(center=(0.0, 0.5, 0.0), radius=0.05, period=4.0)]  # 0.55 m: out of reach when 20 % shorter
-    rows = compare_closed_loop(shift, dyn, make_pid, far, 0.2, DT, SAMPLE_DT,
-                               conditions=[Condition("short", length_scale=0.8), Condition("nominal")])
+    rows = compare_closed_loop(
+        shift,
+        dyn,
+        make_pid,
+        far,
+        0.2,
+        DT,
+        SAMPLE_DT,
+        conditions=[Condition("short", length_scale=0.8), Condition("nominal")],
+    )
     assert "skipped" in rows[0] and "reach" in rows[0]["skipped"]
     assert rows[1]["condition"] == "nominal" and "pid_mean_error" in rows[1]
     assert "not run" in closed_loop_table(rows)

@@ -17,8 +17,16 @@ def test_ilc_learns_the_offsets_of_a_repeated_path():
     dyn = SnakeDynamics(nominal)
     cfg = only(PlantConfig(encoder_offset=0.05), "encoder offsets")  # a large repeatable kinematic error
     trs = [Circle(center=(0.0, 0.35, 0.0), radius=0.1, period=20.0)]
-    res = run_ilc(dyn, lambda n: Plant(cfg, nominal, 1), lambda m: PID(m.n_dof, model=m, dt=0.01), trs, 2.0, 0.01, 0.1,
-                  ILCConfig(gain=0.8, lead=1, iterations=3))
+    res = run_ilc(
+        dyn,
+        lambda n: Plant(cfg, nominal, 1),
+        lambda m: PID(m.n_dof, model=m, dt=0.01),
+        trs,
+        2.0,
+        0.01,
+        0.1,
+        ILCConfig(gain=0.8, lead=1, iterations=3),
+    )
     errs = [r["mean_error"] for r in res]
     assert len(errs) == 4 and errs[0] > 0.005  # the offsets put the tip centimetres off
     assert errs[-1] < 0.3 * errs[0], errs
@@ -50,7 +58,15 @@ def test_calibrated_setpoint_method_reads_the_plant():
 
     model = CalibratedModel(dyn, offset, dyn.lengths.reshape(-1))
     trs = [Circle(center=(0.0, 0.35, 0.0), radius=0.1, period=20.0)]
-    res = compare_methods({"pid": None, "calibrated": calibrated_setpoint(model)}, dyn, lambda n: Plant(cfg, nominal, 1),
-                          lambda m: PID(m.n_dof, model=m, dt=0.01), trs, 2.0, 0.01, 0.1)
+    res = compare_methods(
+        {"pid": None, "calibrated": calibrated_setpoint(model)},
+        dyn,
+        lambda n: Plant(cfg, nominal, 1),
+        lambda m: PID(m.n_dof, model=m, dt=0.01),
+        trs,
+        2.0,
+        0.01,
+        0.1,
+    )
     m = res["methods"]
     assert m["calibrated"]["mean_error"] < 0.2 * m["pid"]["mean_error"], m

@@ -9,14 +9,15 @@ from snake_rl.data import DatabaseError
 from snake_rl.data.cache import default_database_dir, resolve_database
 from snake_rl.tasks import TASKS
 from snake_rl.tasks.dataset_tracking import rows as split_rows
+from tests.dataset_db import write_synthetic_database
 
 TASK = TASKS["dataset_tracking"]
-from tests.dataset_db import write_synthetic_database
 
 
 def env_cfg(**kw):
-    base = dict(train_trajectories=None, heldout_trajectories=[-1], build_n_trajectories=8, build_overrides={},
-                database=None)
+    base = dict(
+        train_trajectories=None, heldout_trajectories=[-1], build_n_trajectories=8, build_overrides={}, database=None
+    )
     return OmegaConf.create({**base, **kw})
 
 
@@ -53,8 +54,14 @@ def test_config_range_checks():
 
 def test_factory_and_offline_data(tmp_path):
     db_path = write_synthetic_database(tmp_path / "db", n_traj=3, n_samples=21, samples_per_episode=10)
-    cfg = compose(["+experiment=data_driven", f"env.database={db_path}", "env.samples_per_episode=5",
-                   "env.heldout_trajectories=[-1]"])
+    cfg = compose(
+        [
+            "+experiment=data_driven",
+            f"env.database={db_path}",
+            "env.samples_per_episode=5",
+            "env.heldout_trajectories=[-1]",
+        ]
+    )
     env = TASK.make_env(cfg.env, 4, seed=0)
     assert env.batch_size == torch.Size([4]) and env.trajectories.tolist() == [0, 1]
     held = TASK.make_env(cfg.env, 2, seed=0, split="heldout")

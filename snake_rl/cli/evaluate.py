@@ -28,14 +28,23 @@ __all__ = ["main", "load_actor"]
 def parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m snake_rl.evaluation", description=__doc__.split("\n\n")[0])
     p.add_argument("run_dir", type=Path)
-    p.add_argument("--conditions", default="all", choices=["all", "nominal"],
-                   help="all plant conditions, or only the nominal plant")
-    p.add_argument("--checkpoint", default="last", choices=list(CHECKPOINTS),
-                   help="the actor of checkpoints/last.pt (default) or of best.pt (train.keep_best)")
+    p.add_argument(
+        "--conditions",
+        default="all",
+        choices=["all", "nominal"],
+        help="all plant conditions, or only the nominal plant",
+    )
+    p.add_argument(
+        "--checkpoint",
+        default="last",
+        choices=list(CHECKPOINTS),
+        help="the actor of checkpoints/last.pt (default) or of best.pt (train.keep_best)",
+    )
     p.add_argument("--threads", type=int, default=1)
     p.add_argument("--debug", action="store_true", help="show the traceback of an expected error")
-    p.add_argument("--out", type=Path, default=None,
-                   help="Markdown file (default RUN_DIR/closed_loop.md; the JSON beside it)")
+    p.add_argument(
+        "--out", type=Path, default=None, help="Markdown file (default RUN_DIR/closed_loop.md; the JSON beside it)"
+    )
     for task in TASKS.values():
         task.add_evaluation_arguments(p.add_argument_group(f"{task.name} runs"))
     return p

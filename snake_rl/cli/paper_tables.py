@@ -37,10 +37,20 @@ from snake_rl.training.logging import group_name, init_wandb
 
 #: The paper's Table 2: (column, average error in m, "MSE" in 1e-5 m^2). The table prints the
 #: 12th-episode average as 0.1420 while the text says 0.0142; the text's value is used.
-PAPER_TABLE2 = (("FWA-BPNN-PID", 0.0119, 2.543), ("12th", 0.0142, 8.119), ("1000th", 0.0060, 0.265), ("3000th", 0.0034, 0.284))
+PAPER_TABLE2 = (
+    ("FWA-BPNN-PID", 0.0119, 2.543),
+    ("12th", 0.0142, 8.119),
+    ("1000th", 0.0060, 0.265),
+    ("3000th", 0.0034, 0.284),
+)
 PAPER_TABLE2_EPISODES = {12: "12th", 1000: "1000th", 3000: "3000th"}
 #: The paper's Table 3: (group, average, "MSE" in 1e-5).
-PAPER_TABLE3 = (("original", 0.0034, 0.284), ("group1", 0.0301, 4.7225), ("group2", 0.0271, 0.8238), ("group3", 0.0061, 0.1156))
+PAPER_TABLE3 = (
+    ("original", 0.0034, 0.284),
+    ("group1", 0.0301, 4.7225),
+    ("group2", 0.0271, 0.8238),
+    ("group3", 0.0061, 0.1156),
+)
 GROUP_LABELS = {
     "original": "Original (100 samples)",
     "group1": "1st group (10 samples)",
@@ -51,8 +61,18 @@ GROUP_LABELS = {
 GROUP_SETTINGS = {"original": (100, ()), "group1": (10, ()), "group2": (10, (150,)), "group3": (100, (150,))}
 MSE_UNIT = 1e-5
 #: Metric columns of eval.csv read by the report (written by snake_rl.evaluation's data-set eval).
-METRICS = ("mean_error", "error_var", "mse", "pid_mean_error", "pid_error_var", "pid_mse",
-           "heldout_mean_error", "heldout_error_var", "heldout_pid_mean_error", "heldout_pid_error_var")
+METRICS = (
+    "mean_error",
+    "error_var",
+    "mse",
+    "pid_mean_error",
+    "pid_error_var",
+    "pid_mse",
+    "heldout_mean_error",
+    "heldout_error_var",
+    "heldout_pid_mean_error",
+    "heldout_pid_error_var",
+)
 
 
 @dataclass
@@ -70,6 +90,15 @@ class Run:
     @property
     def env(self) -> dict:
         return self.config.get("env") or {}
+
+    @property
+    def controller(self) -> str:
+        """The database's controller (its ``database.json`` build config, or the automatic build's overrides)."""
+        db = self.env.get("database")
+        meta = Path(str(db)).expanduser() / "database.json" if db else None
+        if meta is not None and meta.is_file():
+            return str(json.loads(meta.read_text()).get("config", {}).get("controller", "unknown"))
+        return str((self.env.get("build_overrides") or {}).get("controller", "fwa_bpnn_pid"))
 
     @property
     def group(self) -> Optional[str]:
@@ -166,7 +195,10 @@ def table2(runs: Sequence[Run]) -> str:
     """Table 2 over ``runs`` (seeds of one setting): PID column, then one column per evaluated episode."""
     episodes = sorted({ep for r in runs for ep in r.evals})
     paper = {name: (avg, mse) for name, avg, mse in PAPER_TABLE2}
-    header = ["", "FWA-BPNN-PID"] + [f"episode {ep}" for ep in episodes]
+    controllers = ", ".join(sorted({r.controller for r in runs}))
+    header = ["", f"the database's controller ({controllers}; paper: FWA-BPNN-PID)"] + [
+        f"episode {ep}" for ep in episodes
+    ]
 
     def paper_cell(ep: int, k: int) -> str:
         name = PAPER_TABLE2_EPISODES.get(ep)
@@ -181,7 +213,8 @@ def table2(runs: Sequence[Run]) -> str:
     rows = [
         ["Average (m), paper", f"{paper['FWA-BPNN-PID'][0]:g}"] + [paper_cell(ep, 0) for ep in episodes],
         ["Average (m), ours"] + ours("mean_error"),
-        ["MSE = error variance (1e-5 m²), paper", f"{paper['FWA-BPNN-PID'][1]:g}"] + [paper_cell(ep, 1) for ep in episodes],
+        ["MSE = error variance (1e-5 m²), paper", f"{paper['FWA-BPNN-PID'][1]:g}"]
+        + [paper_cell(ep, 1) for ep in episodes],
         ["MSE = error variance (1e-5 m²), ours"] + ours("error_var", MSE_UNIT, 3),
         ["true mean squared error (1e-5 m²), ours"] + ours("mse", MSE_UNIT, 3),
     ]
@@ -202,7 +235,10 @@ def table3(runs: Sequence[Run]) -> str:
     header = [""] + [GROUP_LABELS[g] for g, _, _ in PAPER_TABLE3]
 
     def ours(metric: str, scale: float = 1.0, digits: int = 4) -> list[str]:
-        return [spread([r.final.get(metric) for r in by_group.get(g, []) if r.final], scale, digits) for g, _, _ in PAPER_TABLE3]
+        return [
+            spread([r.final.get(metric) for r in by_group.get(g, []) if r.final], scale, digits)
+            for g, _, _ in PAPER_TABLE3
+        ]
 
     rows = [
         ["Average (m), paper"] + [f"{avg:g}" for _, avg, _ in PAPER_TABLE3],
@@ -210,7 +246,11 @@ def table3(runs: Sequence[Run]) -> str:
         ["MSE = error variance (1e-5 m²), paper"] + [f"{mse:g}" for _, _, mse in PAPER_TABLE3],
         ["MSE = error variance (1e-5 m²), ours"] + ours("error_var", MSE_UNIT, 3),
         ["true mean squared error (1e-5 m²), ours"] + ours("mse", MSE_UNIT, 3),
-        ["final episode, ours"] + [", ".join(sorted({str(max(r.evals)) for r in by_group.get(g, []) if r.evals})) or "–" for g, _, _ in PAPER_TABLE3],
+        ["final episode, ours"]
+        + [
+            ", ".join(sorted({str(max(r.evals)) for r in by_group.get(g, []) if r.evals})) or "–"
+            for g, _, _ in PAPER_TABLE3
+        ],
     ]
     return _md_table(header, rows)
 
@@ -246,12 +286,19 @@ def build_report(path: Path, out_dir: Optional[Path] = None) -> str:
         label = GROUP_LABELS.get(group, "runs without an ablation group")
         parts += [f"## Table 2 layout: {label}", "", table2(rs), ""]
     if grouped:
-        parts += ["## Table 3: ablation of samples per episode and actor layers (final evaluation)", "", table3(runs), ""]
+        parts += [
+            "## Table 3: ablation of samples per episode and actor layers (final evaluation)",
+            "",
+            table3(runs),
+            "",
+        ]
     figs = _figures(runs, base)
     if figs:
         parts += ["## Figures", ""] + figs + [""]
-    parts += ["## Runs", ""] + [f"- `{os.path.relpath(r.path, base)}`: group {r.group}, seed {r.seed}, "
-                                f"episodes evaluated {sorted(r.evals)}" for r in runs]
+    parts += ["## Runs", ""] + [
+        f"- `{os.path.relpath(r.path, base)}`: group {r.group}, seed {r.seed}, episodes evaluated {sorted(r.evals)}"
+        for r in runs
+    ]
     return "\n".join(parts) + "\n"
 
 
@@ -260,8 +307,11 @@ def main(argv: Optional[Sequence[str]] = None) -> Path:
     parser = argparse.ArgumentParser(prog="python -m snake_rl.report", description=__doc__.split("\n\n")[0])
     parser.add_argument("path", type=Path, help="a run directory or a sweep directory")
     parser.add_argument("--out", type=Path, default=None, help="output Markdown file (default PATH/report.md)")
-    parser.add_argument("--wandb", action="store_true",
-                        help="also log Tables 2 and 3 as wandb.Table in a report run of the runs' wandb group (offline)")
+    parser.add_argument(
+        "--wandb",
+        action="store_true",
+        help="also log Tables 2 and 3 as wandb.Table in a report run of the runs' wandb group (offline)",
+    )
     parser.add_argument("--debug", action="store_true", help="show the traceback of an expected error")
     args = parser.parse_args(argv)
     out = args.out or (args.path / "report.md" if args.path.is_dir() else args.path.parent / "report.md")
@@ -319,8 +369,15 @@ def log_wandb(path: Path, text: str) -> str:
     project = next((i["project"] for i in infos if i.get("project")), "snake_rl")
     offline = all((r.config.get("logger") or {}).get("offline", True) for r in runs)
     save_dir = path if path.is_dir() else path.parent
-    run = init_wandb(project=project, group=group, job_type="report", name=f"{run_name}-report",
-                     save_dir=str(save_dir), offline=offline, config={"path": str(path), "runs": len(runs)})
+    run = init_wandb(
+        project=project,
+        group=group,
+        job_type="report",
+        name=f"{run_name}-report",
+        save_dir=str(save_dir),
+        offline=offline,
+        config={"path": str(path), "runs": len(runs)},
+    )
     try:
         run.log({_wandb_key(title): wandb.Table(columns=header, data=rows) for title, header, rows in _md_tables(text)})
         return str(getattr(run, "dir", save_dir))

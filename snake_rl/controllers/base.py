@@ -25,8 +25,9 @@ DEFAULT_DT = 0.01
 FloatOrSeq = Union[float, Sequence[float], torch.Tensor]
 
 
-def per_joint(name: str, value: FloatOrSeq, n_dof: int, *, positive: bool = False, dtype=torch.float64,
-              device="cpu") -> torch.Tensor:
+def per_joint(
+    name: str, value: FloatOrSeq, n_dof: int, *, positive: bool = False, dtype=torch.float64, device="cpu"
+) -> torch.Tensor:
     """A (n_dof,) tensor from a float or n_dof values, checked finite and >= 0 (> 0 if ``positive``)."""
     t = torch.as_tensor(value, dtype=dtype, device=device)
     if t.dim() == 0:
@@ -49,8 +50,14 @@ class Controller:
         dtype, device: of the controller's state tensors.
     """
 
-    def __init__(self, n_dof: int, dt: float = DEFAULT_DT, tau_max: FloatOrSeq = DEFAULT_TAU_MAX,
-                 dtype: torch.dtype = torch.float64, device: Union[str, torch.device] = "cpu") -> None:
+    def __init__(
+        self,
+        n_dof: int,
+        dt: float = DEFAULT_DT,
+        tau_max: FloatOrSeq = DEFAULT_TAU_MAX,
+        dtype: torch.dtype = torch.float64,
+        device: Union[str, torch.device] = "cpu",
+    ) -> None:
         if isinstance(n_dof, bool) or not isinstance(n_dof, int) or n_dof < 1:
             raise ValueError(f"n_dof must be an integer >= 1, got {n_dof!r}")
         if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0):

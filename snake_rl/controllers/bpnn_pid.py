@@ -127,17 +127,31 @@ class BPNNPID(Controller):
         seed: seed of the default initial weights.
     """
 
-    def __init__(self, n_dof: int, config: Optional[BPNNConfig] = None, dt: float = DEFAULT_DT,
-                 tau_max: FloatOrSeq = DEFAULT_TAU_MAX, model=None, inertia_weighting: Optional[bool] = None,
-                 gravity_compensation: Optional[bool] = None, w1: Optional[torch.Tensor] = None,
-                 w2: Optional[torch.Tensor] = None, lr: Union[None, float, torch.Tensor] = None,
-                 momentum: Union[None, float, torch.Tensor] = None, seed: int = 0,
-                 dtype: torch.dtype = torch.float64, device="cpu") -> None:
+    def __init__(
+        self,
+        n_dof: int,
+        config: Optional[BPNNConfig] = None,
+        dt: float = DEFAULT_DT,
+        tau_max: FloatOrSeq = DEFAULT_TAU_MAX,
+        model=None,
+        inertia_weighting: Optional[bool] = None,
+        gravity_compensation: Optional[bool] = None,
+        w1: Optional[torch.Tensor] = None,
+        w2: Optional[torch.Tensor] = None,
+        lr: Union[None, float, torch.Tensor] = None,
+        momentum: Union[None, float, torch.Tensor] = None,
+        seed: int = 0,
+        dtype: torch.dtype = torch.float64,
+        device="cpu",
+    ) -> None:
         super().__init__(n_dof, dt, tau_max, dtype, device)
         self.config = cfg = config or BPNNConfig()
         has = model is not None
-        self.terms = ModelTerms(model, has if inertia_weighting is None else inertia_weighting,
-                                has if gravity_compensation is None else gravity_compensation)
+        self.terms = ModelTerms(
+            model,
+            has if inertia_weighting is None else inertia_weighting,
+            has if gravity_compensation is None else gravity_compensation,
+        )
         kw = dict(dtype=dtype, device=self.device)
         H = cfg.hidden
         if w1 is None or w2 is None:
@@ -149,8 +163,10 @@ class BPNNPID(Controller):
         self.w1_init = torch.as_tensor(w1, **kw)
         self.w2_init = torch.as_tensor(w2, **kw)
         if self.w1_init.shape[-2:] != (H, N_INPUTS) or self.w2_init.shape[-2:] != (N_GAINS, H):
-            raise ValueError(f"w1 must be (..., {H}, {N_INPUTS}) and w2 (..., {N_GAINS}, {H}), got "
-                             f"{tuple(self.w1_init.shape)}, {tuple(self.w2_init.shape)}")
+            raise ValueError(
+                f"w1 must be (..., {H}, {N_INPUTS}) and w2 (..., {N_GAINS}, {H}), got "
+                f"{tuple(self.w1_init.shape)}, {tuple(self.w2_init.shape)}"
+            )
         self.lr = torch.as_tensor(cfg.lr if lr is None else lr, **kw)
         self.momentum = torch.as_tensor(cfg.momentum if momentum is None else momentum, **kw)
         if bool((self.lr < 0).any()) or bool((self.momentum < 0).any()) or bool((self.momentum >= 1).any()):

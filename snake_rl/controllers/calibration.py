@@ -54,9 +54,12 @@ class CalibrationConfig:
     scales: dict = field(default_factory=lambda: {"offset": 1e-2, "length": 1e-3, "compliance": 1e-4, "backlash": 1e-3})
 
     def validate(self) -> CalibrationConfig:
-        for key, ok, allowed in (("iterations", isinstance(self.iterations, int) and self.iterations >= 1, "an integer >= 1"),
-                                 ("damping", self.damping > 0, "a float > 0"), ("prior", self.prior >= 0, "a float >= 0"),
-                                 ("fd_step", self.fd_step > 0, "a float > 0")):
+        for key, ok, allowed in (
+            ("iterations", isinstance(self.iterations, int) and self.iterations >= 1, "an integer >= 1"),
+            ("damping", self.damping > 0, "a float > 0"),
+            ("prior", self.prior >= 0, "a float >= 0"),
+            ("fd_step", self.fd_step > 0, "a float > 0"),
+        ):
             if not ok:
                 raise ValueError(f"calibration.{key} must be {allowed}, got {getattr(self, key)!r}")
         for k in ("offset", "length", "compliance", "backlash"):
@@ -68,9 +71,16 @@ class CalibrationConfig:
 class CalibratedModel:
     """The identified kinematics: ``offset`` (2n), ``lengths`` (n), ``compliance``, ``half_backlash``."""
 
-    def __init__(self, nominal: SnakeDynamics, offset: torch.Tensor, lengths: torch.Tensor,
-                 compliance: float = 0.0, half_backlash: float = 0.0, rms_before: float = float("nan"),
-                 rms_after: float = float("nan")) -> None:
+    def __init__(
+        self,
+        nominal: SnakeDynamics,
+        offset: torch.Tensor,
+        lengths: torch.Tensor,
+        compliance: float = 0.0,
+        half_backlash: float = 0.0,
+        rms_before: float = float("nan"),
+        rms_after: float = float("nan"),
+    ) -> None:
         self.nominal = nominal
         kw = dict(dtype=nominal.dtype, device=nominal.device)
         self.offset, self.lengths = offset.to(**kw), lengths.to(**kw)
@@ -97,12 +107,19 @@ class CalibratedModel:
         return x_des - self.tip_error(q).to(x_des)
 
     def to_dict(self) -> dict:
-        return {"offset": self.offset.tolist(), "lengths": self.lengths.tolist(), "compliance": self.compliance,
-                "half_backlash": self.half_backlash, "rms_before": self.rms_before, "rms_after": self.rms_after}
+        return {
+            "offset": self.offset.tolist(),
+            "lengths": self.lengths.tolist(),
+            "compliance": self.compliance,
+            "half_backlash": self.half_backlash,
+            "rms_before": self.rms_before,
+            "rms_after": self.rms_after,
+        }
 
 
-def calibrate(nominal: SnakeDynamics, q: torch.Tensor, x_meas: torch.Tensor,
-              config: Optional[CalibrationConfig] = None) -> CalibratedModel:
+def calibrate(
+    nominal: SnakeDynamics, q: torch.Tensor, x_meas: torch.Tensor, config: Optional[CalibrationConfig] = None
+) -> CalibratedModel:
     """Fit :class:`CalibratedModel` to readings ``q`` ``(N, 2n)`` and measured tips ``x_meas`` ``(N, 3)``.
 
     Returns the model with the residual RMS (m, per coordinate) before (nominal) and after the fit.
@@ -112,13 +129,20 @@ def calibrate(nominal: SnakeDynamics, q: torch.Tensor, x_meas: torch.Tensor,
     dyn = SnakeDynamics(nominal.params, dtype=torch.float64, device=nominal.device)
     q, x = q.reshape(-1, dyn.n_dof).to(**kw), x_meas.reshape(-1, 3).to(**kw)
     if q.shape[0] != x.shape[0] or q.shape[0] < 2:
-        raise ValueError(f"calibrate needs matching (N, {dyn.n_dof}) readings and (N, 3) tips, N >= 2; "
-                         f"got {tuple(q.shape)} and {tuple(x.shape)}")
+        raise ValueError(
+            f"calibrate needs matching (N, {dyn.n_dof}) readings and (N, 3) tips, N >= 2; "
+            f"got {tuple(q.shape)} and {tuple(x.shape)}"
+        )
     nd, nl = dyn.n_dof, dyn.lengths.shape[-1]
     L0 = dyn.lengths.to(**kw).reshape(nl)
     sc = cfg.scales
-    scale = torch.cat([torch.full((nd,), sc["offset"]), torch.full((nl,), sc["length"]),
-                       torch.tensor([sc["compliance"], sc["backlash"]])]).to(**kw)
+    scale = torch.cat(
+        [
+            torch.full((nd,), sc["offset"]),
+            torch.full((nl,), sc["length"]),
+            torch.tensor([sc["compliance"], sc["backlash"]]),
+        ]
+    ).to(**kw)
     active = torch.ones(nd + nl + 2, dtype=torch.bool)
     active[-2], active[-1] = cfg.compliance, cfg.backlash
     g = dyn.gravity(q)
@@ -126,7 +150,7 @@ def calibrate(nominal: SnakeDynamics, q: torch.Tensor, x_meas: torch.Tensor,
 
     def unpack(z: torch.Tensor):
         p = z * scale
-        return p[:nd], L0 + p[nd:nd + nl], p[-2], p[-1]
+        return p[:nd], L0 + p[nd : nd + nl], p[-2], p[-1]
 
     def residual(z: torch.Tensor) -> torch.Tensor:
         o, L, c, h = unpack(z)
@@ -153,7 +177,10 @@ def calibrate(nominal: SnakeDynamics, q: torch.Tensor, x_meas: torch.Tensor,
             z_new = z.clone()
             z_new[idx] += step
             r_new = residual(z_new)
-            cost, cost_new = r.pow(2).sum() + prior * z[idx].pow(2).sum(), r_new.pow(2).sum() + prior * z_new[idx].pow(2).sum()
+            cost, cost_new = (
+                r.pow(2).sum() + prior * z[idx].pow(2).sum(),
+                r_new.pow(2).sum() + prior * z_new[idx].pow(2).sum(),
+            )
             if cost_new <= cost or lam > 1e8:
                 break
             lam *= 10.0

@@ -28,8 +28,9 @@ def wrong_model(params, factor: float = 1.2, dtype=torch.float64, device="cpu", 
     """A ``SnakeDynamics`` built from ``params`` with every link length and mass multiplied by ``factor``."""
     if not factor > 0:
         raise ValueError(f"factor must be > 0, got {factor!r}")
-    wrong = dataclasses.replace(params, link_length=[a * factor for a in params.lengths],
-                                link_mass=[m * factor for m in params.masses])
+    wrong = dataclasses.replace(
+        params, link_length=[a * factor for a in params.lengths], link_mass=[m * factor for m in params.masses]
+    )
     return SnakeDynamics(wrong, dtype=dtype, device=device, **dyn_kw)
 
 
@@ -43,12 +44,22 @@ class ComputedTorque(Controller):
         include_damping: add the model's viscous damping D_m qd to the torque.
     """
 
-    def __init__(self, model, kp: FloatOrSeq = DEFAULT_CT_KP, kd: FloatOrSeq = DEFAULT_CT_KD, ki: FloatOrSeq = 0.0,
-                 dt: float = DEFAULT_DT, tau_max: FloatOrSeq = DEFAULT_TAU_MAX, include_damping: bool = True) -> None:
+    def __init__(
+        self,
+        model,
+        kp: FloatOrSeq = DEFAULT_CT_KP,
+        kd: FloatOrSeq = DEFAULT_CT_KD,
+        ki: FloatOrSeq = 0.0,
+        dt: float = DEFAULT_DT,
+        tau_max: FloatOrSeq = DEFAULT_TAU_MAX,
+        include_damping: bool = True,
+    ) -> None:
         super().__init__(model.n_dof, dt, tau_max, model.dtype, model.device)
         kw = dict(dtype=model.dtype, device=model.device)
         self.model = model
-        self.kp, self.kd, self.ki = (per_joint(n, v, model.n_dof, **kw) for n, v in (("kp", kp), ("kd", kd), ("ki", ki)))
+        self.kp, self.kd, self.ki = (
+            per_joint(n, v, model.n_dof, **kw) for n, v in (("kp", kp), ("kd", kd), ("ki", ki))
+        )
         self.include_damping = include_damping
         self.integral = None
 

@@ -101,8 +101,10 @@ def fwa_minimize(
     if variant not in VARIANTS:
         raise ValueError(f"variant must be one of {VARIANTS}, got {variant!r}")
     if n_fireworks < 1 or n_sparks < n_fireworks or n_gaussian < 0:
-        raise ValueError(f"need n_fireworks >= 1, n_sparks >= n_fireworks, n_gaussian >= 0; got "
-                         f"{n_fireworks}, {n_sparks}, {n_gaussian}")
+        raise ValueError(
+            f"need n_fireworks >= 1, n_sparks >= n_fireworks, n_gaussian >= 0; got "
+            f"{n_fireworks}, {n_sparks}, {n_gaussian}"
+        )
     if not 0 < a < b < 1:
         raise ValueError(f"need 0 < a < b < 1, got a={a}, b={b}")
     if not amplitude > 0 or not amp_init >= amp_final >= 0:
@@ -161,8 +163,11 @@ def fwa_minimize(
         fin = torch.where(finite, fit, worst)
         y_max, y_min = fin.max(), fin.min()
         s = n_sparks * (y_max - fin + eps) / ((y_max - fin).sum() + eps)
-        s = torch.where(s < a * n_sparks, torch.tensor(round(a * n_sparks), dtype=s.dtype),
-                        torch.where(s > b * n_sparks, torch.tensor(round(b * n_sparks), dtype=s.dtype), s.round()))
+        s = torch.where(
+            s < a * n_sparks,
+            torch.tensor(round(a * n_sparks), dtype=s.dtype),
+            torch.where(s > b * n_sparks, torch.tensor(round(b * n_sparks), dtype=s.dtype), s.round()),
+        )
         counts = s.long().clamp_min(1)
         amp = amplitude * (fin - y_min + eps) / ((fin - y_min).sum() + eps)  # (n,) fraction of the span
         if dyn:
@@ -175,7 +180,7 @@ def fwa_minimize(
             k = int(counts[i])
             mask = choose_dims(k)
             if efwa:
-                h = (2 * torch.rand(k, D, generator=g, dtype=torch.float64) - 1)
+                h = 2 * torch.rand(k, D, generator=g, dtype=torch.float64) - 1
             else:
                 h = (2 * torch.rand(k, 1, generator=g, dtype=torch.float64) - 1).expand(k, D)
             sparks.append(fireworks[i] + mask * h * (amp[i] * span))

@@ -38,8 +38,14 @@ class ILCConfig:
 class SetpointILC:
     """Offsets ``u`` (rows, samples, 3) on the sample grid ``t_k = k sample_dt``; a closed-loop set-point method."""
 
-    def __init__(self, n_rows: int, n_samples: int, sample_dt: float, config: ILCConfig = ILCConfig(),
-                 dtype: torch.dtype = torch.float64) -> None:
+    def __init__(
+        self,
+        n_rows: int,
+        n_samples: int,
+        sample_dt: float,
+        config: ILCConfig = ILCConfig(),
+        dtype: torch.dtype = torch.float64,
+    ) -> None:
         self.config = config.validate()
         self.sample_dt = float(sample_dt)
         self.u = torch.zeros(n_rows, n_samples, 3, dtype=dtype)

@@ -73,11 +73,23 @@ class PID(Controller):
             model, ``tau_max`` without.
     """
 
-    def __init__(self, n_dof: int, kp: FloatOrSeq = DEFAULT_KP, ki: FloatOrSeq = DEFAULT_KI, kd: FloatOrSeq = DEFAULT_KD,
-                 dt: float = DEFAULT_DT, tau_max: FloatOrSeq = DEFAULT_TAU_MAX, model=None,
-                 inertia_weighting: Optional[bool] = None, gravity_compensation: Optional[bool] = None,
-                 anti_windup: str = "clamp", i_max: Optional[FloatOrSeq] = None, k_b: float = DEFAULT_KB,
-                 dtype: torch.dtype = torch.float64, device="cpu") -> None:
+    def __init__(
+        self,
+        n_dof: int,
+        kp: FloatOrSeq = DEFAULT_KP,
+        ki: FloatOrSeq = DEFAULT_KI,
+        kd: FloatOrSeq = DEFAULT_KD,
+        dt: float = DEFAULT_DT,
+        tau_max: FloatOrSeq = DEFAULT_TAU_MAX,
+        model=None,
+        inertia_weighting: Optional[bool] = None,
+        gravity_compensation: Optional[bool] = None,
+        anti_windup: str = "clamp",
+        i_max: Optional[FloatOrSeq] = None,
+        k_b: float = DEFAULT_KB,
+        dtype: torch.dtype = torch.float64,
+        device="cpu",
+    ) -> None:
         super().__init__(n_dof, dt, tau_max, dtype, device)
         kw = dict(dtype=dtype, device=self.device)
         self.kp = per_joint("kp", kp, n_dof, **kw)
@@ -87,8 +99,11 @@ class PID(Controller):
             raise ValueError(f"anti_windup must be one of {ANTI_WINDUP}, got {anti_windup!r}")
         self.anti_windup = anti_windup
         has = model is not None
-        self.terms = ModelTerms(model, has if inertia_weighting is None else inertia_weighting,
-                                has if gravity_compensation is None else gravity_compensation)
+        self.terms = ModelTerms(
+            model,
+            has if inertia_weighting is None else inertia_weighting,
+            has if gravity_compensation is None else gravity_compensation,
+        )
         default_imax = self.tau_max.clone() if not self.terms.weighting else torch.full((n_dof,), 1e9, **kw)
         self.i_max = default_imax if i_max is None else per_joint("i_max", i_max, n_dof, positive=True, **kw)
         if not k_b >= 0:

@@ -104,11 +104,11 @@ class PlantConfig:
         self.validate()
 
     @classmethod
-    def ideal(cls, name: str = "ideal") -> "PlantConfig":
+    def ideal(cls, name: str = "ideal") -> PlantConfig:
         """Every effect off: the plant is the nominal model, read exactly and without delay."""
         return cls(name=name, **IDEAL_VALUES)
 
-    def validate(self, prefix: str = "") -> "PlantConfig":
+    def validate(self, prefix: str = "") -> PlantConfig:
         """Check every range; a ``ValueError`` names the field (``prefix`` + name) and its allowed range."""
 
         def need(ok: bool, key: str, allowed: str) -> None:
@@ -119,12 +119,30 @@ class PlantConfig:
             v = getattr(self, key)
             if optional and v is None:
                 return
-            ok = isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) and (v > 0 if positive else v >= 0)
-            need(ok, key, ("null or " if optional else "") + ("a finite number > 0" if positive else "a finite number >= 0"))
+            ok = (
+                isinstance(v, (int, float))
+                and not isinstance(v, bool)
+                and math.isfinite(v)
+                and (v > 0 if positive else v >= 0)
+            )
+            need(
+                ok,
+                key,
+                ("null or " if optional else "") + ("a finite number > 0" if positive else "a finite number >= 0"),
+            )
 
         need(isinstance(self.name, str) and bool(self.name), "name", "a non-empty string")
-        for key in ("encoder_offset", "link_length_error", "payload_mass", "backlash", "coulomb_friction",
-                    "viscous_friction", "load_friction", "encoder_resolution", "tracker_noise"):
+        for key in (
+            "encoder_offset",
+            "link_length_error",
+            "payload_mass",
+            "backlash",
+            "coulomb_friction",
+            "viscous_friction",
+            "load_friction",
+            "encoder_resolution",
+            "tracker_noise",
+        ):
             real(key)
         real("link_mass_error")
         need(self.link_mass_error < 1, "link_mass_error", "in [0, 1) (a relative error; masses stay > 0)")
@@ -136,7 +154,7 @@ class PlantConfig:
         need(self.velocity in VELOCITY_SOURCES, "velocity", f"one of {VELOCITY_SOURCES}")
         return self
 
-    def replace(self, **changes) -> "PlantConfig":
+    def replace(self, **changes) -> PlantConfig:
         return dataclasses.replace(self, **changes)
 
     def to_dict(self) -> dict:
@@ -144,10 +162,23 @@ class PlantConfig:
 
 
 #: The values that switch each effect off (PlantConfig.ideal).
-IDEAL_VALUES = dict(encoder_offset=0.0, link_length_error=0.0, link_mass_error=0.0, payload_mass=0.0,
-                    joint_stiffness=None, backlash=0.0, coulomb_friction=0.0, viscous_friction=0.0, load_friction=0.0,
-                    tau_max=None, control_delay=0, encoder_resolution=0.0, velocity="true", tracker_noise=0.0,
-                    tracker_latency=0)
+IDEAL_VALUES = dict(
+    encoder_offset=0.0,
+    link_length_error=0.0,
+    link_mass_error=0.0,
+    payload_mass=0.0,
+    joint_stiffness=None,
+    backlash=0.0,
+    coulomb_friction=0.0,
+    viscous_friction=0.0,
+    load_friction=0.0,
+    tau_max=None,
+    control_delay=0,
+    encoder_resolution=0.0,
+    velocity="true",
+    tracker_noise=0.0,
+    tracker_latency=0,
+)
 
 #: The plant's effects, each as the fields that carry it (switched off with IDEAL_VALUES); the error budget's rows.
 EFFECTS = {
@@ -201,8 +232,17 @@ class Plant:
         (R, 2n) rad. payload_mass: (R, 1) kg. R is 1 for one robot, else the batch size.
     """
 
-    def __init__(self, config, nominal: SnakeParams, seed=0, dtype: torch.dtype = torch.float64, device="cpu",
-                 integrator: str = "rk4", substeps: int = 1, _dyn: Optional[SnakeDynamics] = None) -> None:
+    def __init__(
+        self,
+        config,
+        nominal: SnakeParams,
+        seed=0,
+        dtype: torch.dtype = torch.float64,
+        device="cpu",
+        integrator: str = "rk4",
+        substeps: int = 1,
+        _dyn: Optional[SnakeDynamics] = None,
+    ) -> None:
         configs = [config] if isinstance(config, PlantConfig) else list(config)
         seeds = list(seed) if isinstance(seed, (list, tuple)) else [seed] * len(configs)
         if not configs or len(seeds) != len(configs):
@@ -238,10 +278,15 @@ class Plant:
                 self.dyn = base.scaled(rows("lengths") / base.lengths, rows("masses") / base.masses)
                 self.dyn.damping = rows("dampings")
         self.payload_mass = col("payload_mass")
-        self._compliance = torch.tensor([0.0 if c.joint_stiffness is None else 1.0 / c.joint_stiffness
-                                         for c in configs], **kw).unsqueeze(-1)
+        self._compliance = torch.tensor(
+            [0.0 if c.joint_stiffness is None else 1.0 / c.joint_stiffness for c in configs], **kw
+        ).unsqueeze(-1)
         self._half_backlash = 0.5 * col("backlash")
-        self._coulomb, self._load, self._viscous = col("coulomb_friction"), col("load_friction"), col("viscous_friction")
+        self._coulomb, self._load, self._viscous = (
+            col("coulomb_friction"),
+            col("load_friction"),
+            col("viscous_friction"),
+        )
         self._tau_max = col("tau_max", math.inf)
         self._res = col("encoder_resolution")
         self._noise = col("tracker_noise")
@@ -250,16 +295,27 @@ class Plant:
         self._true_velocity = torch.tensor([c.velocity == "true" for c in configs], device=device).unsqueeze(-1)
         self._sweeps = max(c.friction_sweeps for c in configs)
         on = lambda key: any(getattr(c, key) not in (0, 0.0, None) for c in configs)  # noqa: E731
-        self._on = {k: on(k) for k in ("encoder_offset", "payload_mass", "joint_stiffness", "backlash",
-                                       "coulomb_friction", "load_friction", "tau_max", "encoder_resolution",
-                                       "tracker_noise")}
+        self._on = {
+            k: on(k)
+            for k in (
+                "encoder_offset",
+                "payload_mass",
+                "joint_stiffness",
+                "backlash",
+                "coulomb_friction",
+                "load_friction",
+                "tau_max",
+                "encoder_resolution",
+                "tracker_noise",
+            )
+        }
         self._on["dry"] = self._on["coulomb_friction"] or self._on["load_friction"]
         self._on["transmission"] = self._on["joint_stiffness"] or self._on["backlash"]
         self._on["fd_velocity"] = any(c.velocity == "finite_difference" for c in configs)
         self.q = self.qd = self.q_link = None
 
     @classmethod
-    def around(cls, dyn: SnakeDynamics) -> "Plant":
+    def around(cls, dyn: SnakeDynamics) -> Plant:
         """The ideal plant whose truth is ``dyn`` itself (possibly ``scaled`` per row)."""
         return cls(PlantConfig.ideal(), dyn.params, None, dtype=dyn.dtype, device=dyn.device, _dyn=dyn)
 
@@ -268,9 +324,16 @@ class Plant:
         L, M = self.dyn.lengths.expand(self.n_rows, -1), self.dyn.masses.expand(self.n_rows, -1)
         D = self.dyn.damping.expand(self.n_rows, -1)
         off = self.encoder_offset.expand(self.n_rows, -1)
-        return [{"link_length": L[i].tolist(), "link_mass": M[i].tolist(), "damping": D[i].tolist(),
-                 "encoder_offset": off[i].tolist(), "payload_mass": float(self.payload_mass[i])}
-                for i in range(self.n_rows)]
+        return [
+            {
+                "link_length": L[i].tolist(),
+                "link_mass": M[i].tolist(),
+                "damping": D[i].tolist(),
+                "encoder_offset": off[i].tolist(),
+                "payload_mass": float(self.payload_mass[i]),
+            }
+            for i in range(self.n_rows)
+        ]
 
     # ------------------------------------------------------------------ state
     def reset(self, q_read: torch.Tensor, dt: float) -> None:
@@ -388,8 +451,7 @@ class Plant:
             q_new = q_new + 0.5 * dt * dv  # a constant friction torque f over the step moves q by h^2/2 M^-1 f
             self._p, tau_f = p, p / dt
         if on["transmission"]:  # torque through the gear: motor + friction - rotor inertia x acceleration
-            self.tau_s = (tau_m + tau_f - self._viscous * 0.5 * (qd + qd_new)
-                          - self.dyn.armature * (qd_new - qd) / dt)
+            self.tau_s = tau_m + tau_f - self._viscous * 0.5 * (qd + qd_new) - self.dyn.armature * (qd_new - qd) / dt
         self.q, self.qd = q_new, qd_new
         self.q_link = self._link(q_new, self.tau_s)
         self._tip = None

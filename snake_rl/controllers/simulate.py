@@ -190,8 +190,10 @@ def closed_loop(
             plant.step(tau, dist_fn(t, plant.q, plant.qd))
             bad = ~(torch.isfinite(plant.q).all(-1) & torch.isfinite(plant.qd).all(-1))
             if bool(bad.any()):
-                raise FloatingPointError(f"closed loop diverged at t = {t:.3f} s: non-finite joint state in batch rows "
-                                         f"{bad.nonzero().flatten().tolist()}")
+                raise FloatingPointError(
+                    f"closed loop diverged at t = {t:.3f} s: non-finite joint state in batch rows "
+                    f"{bad.nonzero().flatten().tolist()}"
+                )
     out = {name: torch.stack(v, 1) for name, v in rec.items()}
     out["t"] = times[::every].expand(B, -1).clone()
     return TensorDict(out, batch_size=[B, n_samples + 1])

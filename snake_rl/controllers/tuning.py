@@ -62,8 +62,18 @@ class TunedBPNN:
     def controller(self, n_dof: int, model=None, dt: float = DEFAULT_DT, tau_max=DEFAULT_TAU_MAX, **kw) -> BPNNPID:
         """A fresh :class:`BPNNPID` starting from these parameters."""
         cfg = BPNNConfig(**self.config)
-        return BPNNPID(n_dof, cfg, dt=dt, tau_max=tau_max, model=model, w1=torch.tensor(self.w1, dtype=torch.float64),
-                       w2=torch.tensor(self.w2, dtype=torch.float64), lr=self.lr, momentum=self.momentum, **kw)
+        return BPNNPID(
+            n_dof,
+            cfg,
+            dt=dt,
+            tau_max=tau_max,
+            model=model,
+            w1=torch.tensor(self.w1, dtype=torch.float64),
+            w2=torch.tensor(self.w2, dtype=torch.float64),
+            lr=self.lr,
+            momentum=self.momentum,
+            **kw,
+        )
 
     def save(self, path: Union[str, Path]) -> Path:
         path = Path(path)
@@ -75,11 +85,11 @@ class TunedBPNN:
         return path
 
     @classmethod
-    def load(cls, path: Union[str, Path]) -> "TunedBPNN":
+    def load(cls, path: Union[str, Path]) -> TunedBPNN:
         return cls.from_dict(json.loads(Path(path).read_text()), source=str(path))
 
     @classmethod
-    def from_dict(cls, data: dict, source: str = "tuned parameters") -> "TunedBPNN":
+    def from_dict(cls, data: dict, source: str = "tuned parameters") -> TunedBPNN:
         data = dict(data)
         path = source
         version = data.pop("format_version", None)
@@ -113,7 +123,7 @@ def unpack(theta: torch.Tensor, config: BPNNConfig):
     h = config.hidden
     n1 = h * N_INPUTS
     w1 = theta[:, :n1].reshape(-1, h, N_INPUTS)
-    w2 = theta[:, n1:n1 + N_GAINS * h].reshape(-1, N_GAINS, h)
+    w2 = theta[:, n1 : n1 + N_GAINS * h].reshape(-1, N_GAINS, h)
     return w1, w2, 10.0 ** theta[:, -2], theta[:, -1]
 
 
@@ -164,9 +174,19 @@ def tune_bpnn_pid(
 
     def rollout(theta: torch.Tensor) -> torch.Tensor:
         w1, w2, lr, mom = unpack(theta.to(dyn.dtype), config)
-        ctrl = BPNNPID(dyn.n_dof, config, dt=control_dt, tau_max=tau_max, model=model, w1=w1, w2=w2, lr=lr, momentum=mom)
-        td = closed_loop(dyn, ctrl, trajectory, duration, control_dt=control_dt, sample_dt=control_dt,
-                         batch_size=theta.shape[0], tau_dist=tau_dist)
+        ctrl = BPNNPID(
+            dyn.n_dof, config, dt=control_dt, tau_max=tau_max, model=model, w1=w1, w2=w2, lr=lr, momentum=mom
+        )
+        td = closed_loop(
+            dyn,
+            ctrl,
+            trajectory,
+            duration,
+            control_dt=control_dt,
+            sample_dt=control_dt,
+            batch_size=theta.shape[0],
+            tau_dist=tau_dist,
+        )
         return itae(td, control_dt)
 
     def fitness(theta: torch.Tensor) -> torch.Tensor:
@@ -180,18 +200,57 @@ def tune_bpnn_pid(
             return torch.cat([fitness(theta[:half]), fitness(theta[half:])])
 
     baseline = float(fitness(x0.unsqueeze(0))[0])
-    cb = (lambda gen, r: print(f"FWA generation {gen}: best ITAE {r.f:.6g} after {r.n_evals} evaluations", flush=True)) if progress else None
-    res = fwa_minimize(fitness, lower, upper, n_fireworks=n_fireworks, n_sparks=n_sparks, n_gaussian=n_gaussian,
-                       max_evals=max_evals, seed=seed, variant=variant, x0=x0, callback=cb)
+    cb = (
+        (lambda gen, r: print(f"FWA generation {gen}: best ITAE {r.f:.6g} after {r.n_evals} evaluations", flush=True))
+        if progress
+        else None
+    )
+    res = fwa_minimize(
+        fitness,
+        lower,
+        upper,
+        n_fireworks=n_fireworks,
+        n_sparks=n_sparks,
+        n_gaussian=n_gaussian,
+        max_evals=max_evals,
+        seed=seed,
+        variant=variant,
+        x0=x0,
+        callback=cb,
+    )
     w1, w2, lr, mom = unpack(res.x.unsqueeze(0), config)
-    meta = {"duration": duration, "control_dt": control_dt, "trajectory": type(trajectory).__name__, "variant": variant,
-            "seed": seed, "n_links": dyn.n_links, "kinematics": dyn.params.kinematics}
-    return TunedBPNN(w1[0].tolist(), w2[0].tolist(), float(lr[0]), float(mom[0]), dataclasses.asdict(config),
-                     float(res.f), baseline, res.n_evals + 1, res.history, meta)
+    meta = {
+        "duration": duration,
+        "control_dt": control_dt,
+        "trajectory": type(trajectory).__name__,
+        "variant": variant,
+        "seed": seed,
+        "n_links": dyn.n_links,
+        "kinematics": dyn.params.kinematics,
+    }
+    return TunedBPNN(
+        w1[0].tolist(),
+        w2[0].tolist(),
+        float(lr[0]),
+        float(mom[0]),
+        dataclasses.asdict(config),
+        float(res.f),
+        baseline,
+        res.n_evals + 1,
+        res.history,
+        meta,
+    )
 
 
-def fwa_bpnn_pid(dyn, model=None, path: Union[None, str, Path] = None, dt: float = DEFAULT_DT,
-                 tau_max=DEFAULT_TAU_MAX, retune: bool = False, **tune_kw) -> tuple[BPNNPID, TunedBPNN]:
+def fwa_bpnn_pid(
+    dyn,
+    model=None,
+    path: Union[None, str, Path] = None,
+    dt: float = DEFAULT_DT,
+    tau_max=DEFAULT_TAU_MAX,
+    retune: bool = False,
+    **tune_kw,
+) -> tuple[BPNNPID, TunedBPNN]:
     """The FWA-BPNN-PID controller and its parameters, tuning only when asked or needed.
 
     * ``path`` names an existing file and ``retune`` is false: load it;

@@ -41,10 +41,10 @@ from omegaconf import OmegaConf
 from tensordict import TensorDict
 
 import snake_rl.controllers as ctl
+from snake_rl.composition import check_composes
 from snake_rl.controllers import closed_loop
 from snake_rl.controllers.plant import Plant
 from snake_rl.controllers.tuning import fwa_bpnn_pid
-from snake_rl.composition import check_composes
 from snake_rl.data import build_config, schema
 from snake_rl.data.build_config import CONTROLLERS, BuildConfigError
 from snake_rl.data.storage import write_database
@@ -192,7 +192,9 @@ def failed_rows(td: TensorDict, guard: GuardedDynamics, max_tip_error: Optional[
             out[i] = "non-finite recorded values"
         elif max_tip_error is not None and float(err[i].max()) > max_tip_error:
             k = int(err[i].argmax())
-            out[i] = f"tip error {float(err[i, k]):.4g} m > max_tip_error {max_tip_error} m at t = {float(td.get('t')[i, k]):.2f} s"
+            out[i] = (
+                f"tip error {float(err[i, k]):.4g} m > max_tip_error {max_tip_error} m at t = {float(td.get('t')[i, k]):.2f} s"
+            )
     return out
 
 
@@ -205,15 +207,22 @@ def make_arm(cfg: dict):
     """``SnakeDynamics`` (float64) from ``cfg["arm"]``, ``integrator`` and ``substeps``."""
     arm = dict(cfg.get("arm") or {})
     params = SnakeParams(**arm)
-    return SnakeDynamics(params, dtype=torch.float64, integrator=cfg.get("integrator", "rk4"),
-                         substeps=int(cfg.get("substeps", 1)))
+    return SnakeDynamics(
+        params, dtype=torch.float64, integrator=cfg.get("integrator", "rk4"), substeps=int(cfg.get("substeps", 1))
+    )
 
 
 def make_plant(cfg: dict):
     """The robot of ``cfg`` (:class:`~snake_rl.controllers.plant.Plant`): ``plant`` drawn with ``plant_seed``
     around the nominal ``arm``, with the build's ``integrator`` and ``substeps`` (float64)."""
-    return Plant(build_config.plant_config(cfg), SnakeParams(**dict(cfg.get("arm") or {})), int(cfg.get("plant_seed", 0)),
-                 dtype=torch.float64, integrator=cfg.get("integrator", "rk4"), substeps=int(cfg.get("substeps", 1)))
+    return Plant(
+        build_config.plant_config(cfg),
+        SnakeParams(**dict(cfg.get("arm") or {})),
+        int(cfg.get("plant_seed", 0)),
+        dtype=torch.float64,
+        integrator=cfg.get("integrator", "rk4"),
+        substeps=int(cfg.get("substeps", 1)),
+    )
 
 
 def make_controller(name: str, dyn, control_dt: float, params: Optional[dict] = None):
@@ -233,8 +242,13 @@ def make_controller(name: str, dyn, control_dt: float, params: Optional[dict] = 
         return ctl.ComputedTorque(dyn, dt=control_dt, **params), {}
     if name == "fwa_bpnn_pid":
         controller, tuned = fwa_bpnn_pid(dyn, dt=control_dt, **params)
-        info = {"fwa": {k: getattr(tuned, k) for k in ("fitness", "baseline_fitness", "n_evals", "lr", "momentum")
-                        if hasattr(tuned, k)}}
+        info = {
+            "fwa": {
+                k: getattr(tuned, k)
+                for k in ("fitness", "baseline_fitness", "n_evals", "lr", "momentum")
+                if hasattr(tuned, k)
+            }
+        }
         return controller, info
     raise BuildConfigError(f"config field controller must be one of {CONTROLLERS}, got {name!r}")
 
@@ -273,10 +287,21 @@ def _simulate(c: dict) -> tuple[TensorDict, list[str], list[dict], dict]:
     plant = make_plant(c)
     guard = plant.dyn = GuardedDynamics(plant.dyn, len(trajs))
     t_sim = time.perf_counter()
-    td = closed_loop(dyn, controller, trajs, duration=c["duration"], control_dt=c["control_dt"],
-                     sample_dt=c["sample_dt"], sensor_noise=c["sensor_noise"], setpoint_fn=setpoint_fn,
-                     generator=gen, progress=bool(c.get("progress", True)), setpoint_hold=sp.get("hold", "offset"),
-                     reach_margin=tcfg.reach_margin, plant=plant)
+    td = closed_loop(
+        dyn,
+        controller,
+        trajs,
+        duration=c["duration"],
+        control_dt=c["control_dt"],
+        sample_dt=c["sample_dt"],
+        sensor_noise=c["sensor_noise"],
+        setpoint_fn=setpoint_fn,
+        generator=gen,
+        progress=bool(c.get("progress", True)),
+        setpoint_hold=sp.get("hold", "offset"),
+        reach_margin=tcfg.reach_margin,
+        plant=plant,
+    )
     t_end = time.perf_counter()
     dtype = float_dtype(c["dtype"])
     missing = [k for k in RECORDED if k not in td.keys()]
@@ -290,15 +315,25 @@ def _simulate(c: dict) -> tuple[TensorDict, list[str], list[dict], dict]:
     if not keep:
         raise FloatingPointError(f"every closed loop failed: {failed}")
     if fails:
-        warnings.warn(f"dropped {len(fails)} failed closed loop(s) of {len(trajs)}: "
-                      + "; ".join(f"row {f['drawn_index']} ({f['name']}): {f['reason']}" for f in failed))
+        warnings.warn(
+            f"dropped {len(fails)} failed closed loop(s) of {len(trajs)}: "
+            + "; ".join(f"row {f['drawn_index']} ({f['name']}): {f['reason']}" for f in failed),
+            stacklevel=2,
+        )
     perturbed = set() if setpoint_fn is None else set(setpoint_fn.mask.nonzero().flatten().tolist())
     td = td[torch.tensor(keep)]
     samples = TensorDict({k: td.get(k).to(dtype) for k in RECORDED}, batch_size=td.batch_size)
-    info = {"controller": controller_info, "setup_s": t_sim - t_start, "simulate_s": t_end - t_sim,
-            "n_drawn": len(trajs), "n_rows": len(keep), "drawn_index": keep, "failed": failed,
-            "control_steps": int(round(c["duration"] / c["control_dt"])),
-            "perturbed_rows": [row for row, i in enumerate(keep) if i in perturbed]}
+    info = {
+        "controller": controller_info,
+        "setup_s": t_sim - t_start,
+        "simulate_s": t_end - t_sim,
+        "n_drawn": len(trajs),
+        "n_rows": len(keep),
+        "drawn_index": keep,
+        "failed": failed,
+        "control_steps": int(round(c["duration"] / c["control_dt"])),
+        "perturbed_rows": [row for row, i in enumerate(keep) if i in perturbed],
+    }
     return samples, [names[i] for i in keep], [tparams[i] for i in keep], info
 
 
@@ -307,12 +342,19 @@ def build_database(cfg) -> Path:
     c = validate_config(cfg)
     out = Path(c["out"])
     if out.exists() and not c.get("overwrite", False):  # fail before minutes of simulation
-        raise DatabaseExistsError(f"out: {out} already exists and is left as it is; pass overwrite=true to replace "
-                                  "it, or choose another out")
+        raise DatabaseExistsError(
+            f"out: {out} already exists and is left as it is; pass overwrite=true to replace it, or choose another out"
+        )
     samples, names, tparams, info = simulate(c)
     return write_database(
-        samples, out, samples_per_episode=c["samples_per_episode"], sample_dt=c["sample_dt"],
-        trajectory_names=names, action_key=c["action_key"], config=c, seed=c["seed"],
+        samples,
+        out,
+        samples_per_episode=c["samples_per_episode"],
+        sample_dt=c["sample_dt"],
+        trajectory_names=names,
+        action_key=c["action_key"],
+        config=c,
+        seed=c["seed"],
         overwrite=bool(c.get("overwrite", False)),
         extra={"trajectory_params": tparams, "build": info},
     )

@@ -128,8 +128,9 @@ def _row_index(i, n: int, name: str) -> int:
     return i % n
 
 
-def split_rows(n_trajectories: int, train: Optional[Sequence[int]] = None,
-               heldout: Optional[Sequence[int]] = ()) -> tuple[list[int], list[int]]:
+def split_rows(
+    n_trajectories: int, train: Optional[Sequence[int]] = None, heldout: Optional[Sequence[int]] = ()
+) -> tuple[list[int], list[int]]:
     """Split the row indices ``0..n_trajectories-1`` into sorted ``(train, heldout)`` lists.
 
     ``train`` / ``heldout``: row indices (negative ones count from the end); ``None`` means every row
@@ -148,8 +149,10 @@ def split_rows(n_trajectories: int, train: Optional[Sequence[int]] = None,
             raise ValueError(f"train_trajectories {rows} and heldout_trajectories {held} overlap")
     held = held or []
     if not rows:
-        raise ValueError(f"train_trajectories={None if train is None else list(train)} and "
-                         f"heldout_trajectories={list(heldout or [])} leave no training trajectory (of {n})")
+        raise ValueError(
+            f"train_trajectories={None if train is None else list(train)} and "
+            f"heldout_trajectories={list(heldout or [])} leave no training trajectory (of {n})"
+        )
     return rows, held
 
 
@@ -232,7 +235,9 @@ class DatasetTrackingEnv(EnvBase):
             raise ValueError(f"start must be one of {START_MODES}, got {start!r}")
         rows = list(range(n_traj)) if trajectories is None else [int(i) for i in trajectories]
         if not rows or any(not 0 <= i < n_traj for i in rows):
-            raise ValueError(f"trajectories must be a non-empty list of rows in [0, {n_traj - 1}], got {trajectories!r}")
+            raise ValueError(
+                f"trajectories must be a non-empty list of rows in [0, {n_traj - 1}], got {trajectories!r}"
+            )
         self.num_envs = num_envs
         self.dtype = dtype
         self.samples_per_episode = samples_per_episode
@@ -243,7 +248,9 @@ class DatasetTrackingEnv(EnvBase):
         self.x_des = database.get("x_des").to(device=self.device, dtype=dtype)
         self.x_meas = database.get("x_meas").to(device=self.device, dtype=dtype)
         self.target = database.get(target).to(device=self.device, dtype=dtype)
-        if not (torch.isfinite(self.x_des).all() and torch.isfinite(self.x_meas).all() and torch.isfinite(self.target).all()):
+        if not (
+            torch.isfinite(self.x_des).all() and torch.isfinite(self.x_meas).all() and torch.isfinite(self.target).all()
+        ):
             raise ValueError(f"database x_des / x_meas / {target} contain non-finite values")
         self.corrector = corrector
         self.features = corrector.observation(self.x_meas, desired_velocity(self.x_des, sample_dt))
@@ -255,9 +262,14 @@ class DatasetTrackingEnv(EnvBase):
         elif action_low is None:
             low, high = workspace_box(database, workspace, workspace_margin, reach)
         else:
-            low, high = torch.as_tensor(action_low, dtype=torch.float64), torch.as_tensor(action_high, dtype=torch.float64)
+            low, high = (
+                torch.as_tensor(action_low, dtype=torch.float64),
+                torch.as_tensor(action_high, dtype=torch.float64),
+            )
             if low.shape != (3,) or high.shape != (3,) or not bool((low < high).all()):
-                raise ValueError(f"action_low/action_high must be 3 values each with low < high, got {action_low}, {action_high}")
+                raise ValueError(
+                    f"action_low/action_high must be 3 values each with low < high, got {action_low}, {action_high}"
+                )
         self.action_low = low.to(device=self.device, dtype=dtype)
         self.action_high = high.to(device=self.device, dtype=dtype)
         self._traj = torch.zeros(num_envs, dtype=torch.long, device=self.device)
@@ -343,7 +355,13 @@ class DatasetTrackingEnv(EnvBase):
         truncated = (self._count >= self.samples_per_episode).unsqueeze(-1)
         terminated = torch.zeros_like(truncated)
         return TensorDict(
-            {**self._obs(error), "reward": -error, "done": truncated.clone(), "terminated": terminated, "truncated": truncated},
+            {
+                **self._obs(error),
+                "reward": -error,
+                "done": truncated.clone(),
+                "terminated": terminated,
+                "truncated": truncated,
+            },
             batch_size=self.batch_size,
             device=self.device,
         )

@@ -60,8 +60,12 @@ MISMATCH_CONDITIONS = (
 )
 
 
-def actor_setpoint_fn(actor: Actor, low: Optional[torch.Tensor] = None, high: Optional[torch.Tensor] = None,
-                      actor_dtype: torch.dtype = torch.float32) -> Callable:
+def actor_setpoint_fn(
+    actor: Actor,
+    low: Optional[torch.Tensor] = None,
+    high: Optional[torch.Tensor] = None,
+    actor_dtype: torch.dtype = torch.float32,
+) -> Callable:
     """``f(t, x_meas, x_des) -> x_set``: the greedy actor's corrected position from the measured tip."""
 
     def fn(t, x_meas, x_des):
@@ -128,8 +132,17 @@ def compare_closed_loop(
     rows_tr = [tr for _ in conditions for tr in trajectories]
     runs = {}
     for name, fn in (("pid", None), ("corrected", actor_setpoint_fn(actor, low, high, actor_dtype))):
-        td = closed_loop(plant, make_controller(dyn), rows_tr, duration, control_dt=control_dt,
-                         sample_dt=sample_dt, setpoint_fn=fn, reach_margin=margin, **closed_loop_kw)
+        td = closed_loop(
+            plant,
+            make_controller(dyn),
+            rows_tr,
+            duration,
+            control_dt=control_dt,
+            sample_dt=sample_dt,
+            setpoint_fn=fn,
+            reach_margin=margin,
+            **closed_loop_kw,
+        )
         runs[name] = tip_errors(td.get("x_tip"), td.get("x_des")).reshape(len(conditions), n_tr, -1)
     done = {}
     for i, c in enumerate(conditions):
@@ -154,8 +167,10 @@ def closed_loop_table(rows: Sequence[dict]) -> str:
             continue
         a, b = r["pid_mean_error"], r["corrected_mean_error"]
         change = f"{100 * (b - a) / a:+.1f} %" if a > 0 else "–"
-        lines.append(f"| {r['condition']} | {1e3 * a:.3f} | {1e3 * b:.3f} | {change} | "
-                     f"{r['pid_error_var'] / 1e-5:.4f} | {r['corrected_error_var'] / 1e-5:.4f} |")
+        lines.append(
+            f"| {r['condition']} | {1e3 * a:.3f} | {1e3 * b:.3f} | {change} | "
+            f"{r['pid_error_var'] / 1e-5:.4f} | {r['corrected_error_var'] / 1e-5:.4f} |"
+        )
     return "\n".join(lines)
 
 
@@ -165,9 +180,17 @@ def closed_loop_table(rows: Sequence[dict]) -> str:
 SetpointMethod = Optional[Callable]
 
 
-def corrector_setpoint(actor: Actor, spec: CorrectorSpec, trajectories: Sequence, duration: float, sample_dt: float,
-                       low: Optional[torch.Tensor] = None, high: Optional[torch.Tensor] = None,
-                       actor_dtype: torch.dtype = torch.float32, base: SetpointMethod = None) -> Callable:
+def corrector_setpoint(
+    actor: Actor,
+    spec: CorrectorSpec,
+    trajectories: Sequence,
+    duration: float,
+    sample_dt: float,
+    low: Optional[torch.Tensor] = None,
+    high: Optional[torch.Tensor] = None,
+    actor_dtype: torch.dtype = torch.float32,
+    base: SetpointMethod = None,
+) -> Callable:
     """The learned corrector deployed as a direct inverse: set-point = corrector(x_des, xd_des).
 
     The input is ``spec.observation(x_des, xd_des)`` with ``xd_des`` the same finite difference
@@ -199,9 +222,19 @@ def calibrated_setpoint(model) -> Callable:
     return lambda t, x_meas, x_des, q, rows: model.setpoint(x_des, q)
 
 
-def compare_methods(methods: dict, dyn, plant, make_controller: Callable, trajectories: Sequence, duration: float,
-                    control_dt: float, sample_dt: float, names: Optional[Sequence[str]] = None,
-                    durations: Optional[Sequence[float]] = None, **closed_loop_kw) -> dict:
+def compare_methods(
+    methods: dict,
+    dyn,
+    plant,
+    make_controller: Callable,
+    trajectories: Sequence,
+    duration: float,
+    control_dt: float,
+    sample_dt: float,
+    names: Optional[Sequence[str]] = None,
+    durations: Optional[Sequence[float]] = None,
+    **closed_loop_kw,
+) -> dict:
     """Every method on every trajectory in ONE batched closed loop on ``plant``, rows method-major.
 
     Args:
@@ -237,8 +270,17 @@ def compare_methods(methods: dict, dyn, plant, make_controller: Callable, trajec
         return x_set
 
     rows_tr = [tr for _ in order for tr in trajectories]
-    td = closed_loop(dyn, make_controller(dyn), rows_tr, duration, control_dt=control_dt, sample_dt=sample_dt,
-                     setpoint_fn=setpoint, plant=robot, **closed_loop_kw)
+    td = closed_loop(
+        dyn,
+        make_controller(dyn),
+        rows_tr,
+        duration,
+        control_dt=control_dt,
+        sample_dt=sample_dt,
+        setpoint_fn=setpoint,
+        plant=robot,
+        **closed_loop_kw,
+    )
     err = tip_errors(td.get("x_tip"), td.get("x_des"))  # (B, T)
     tau = td.get("torque")
     ends = torch.tensor(list(durations or [duration] * n_tr), dtype=torch.float64).repeat(len(order))
@@ -247,8 +289,12 @@ def compare_methods(methods: dict, dyn, plant, make_controller: Callable, trajec
     def stats(rows_):
         k = keep[rows_]
         e, u = err[rows_][k], tau[rows_][k]
-        return {"mean_error": float(e.mean()), "rms_error": float(e.pow(2).mean().sqrt()),
-                "max_error": float(e.max()), "effort": float(u.pow(2).mean().sqrt())}
+        return {
+            "mean_error": float(e.mean()),
+            "rms_error": float(e.pow(2).mean().sqrt()),
+            "max_error": float(e.max()),
+            "effort": float(u.pow(2).mean().sqrt()),
+        }
 
     groups = {n: [j for j in range(n_tr) if names[j] == n] for n in dict.fromkeys(names)}
     per = [{"name": n, "methods": {m: stats([blocks[m][j] for j in js]) for m in order}} for n, js in groups.items()]
@@ -265,13 +311,24 @@ def methods_table(result: dict, baseline: str = "pid") -> str:
         for m in order:
             s = entry["methods"][m]
             ratio = f"{s['mean_error'] / ref:.3f}" if ref else "–"
-            lines.append(f"| {entry['name']} | {m} | {1e3 * s['mean_error']:.3f} | {1e3 * s['rms_error']:.3f} | "
-                         f"{1e3 * s['max_error']:.3f} | {s['effort']:.3f} | {ratio} |")
+            lines.append(
+                f"| {entry['name']} | {m} | {1e3 * s['mean_error']:.3f} | {1e3 * s['rms_error']:.3f} | "
+                f"{1e3 * s['max_error']:.3f} | {s['effort']:.3f} | {ratio} |"
+            )
     return "\n".join(lines)
 
 
-def run_ilc(dyn, plant, make_controller: Callable, trajectories: Sequence, duration: float, control_dt: float,
-            sample_dt: float, config=None, **closed_loop_kw) -> list[dict]:
+def run_ilc(
+    dyn,
+    plant,
+    make_controller: Callable,
+    trajectories: Sequence,
+    duration: float,
+    control_dt: float,
+    sample_dt: float,
+    config=None,
+    **closed_loop_kw,
+) -> list[dict]:
     """Iterative learning control (:class:`~snake_rl.controllers.ilc.SetpointILC`) on repeated trials of
     ``trajectories`` (one batch row each, all in one closed loop per trial) on a fresh ``plant(n_rows)``
     per trial. Returns per trial (the first is the plain controller) the pooled true-tip ``mean_error``,
@@ -282,10 +339,25 @@ def run_ilc(dyn, plant, make_controller: Callable, trajectories: Sequence, durat
     out = []
     for _ in range(ilc.config.iterations + 1):
         robot = plant(len(trajectories))
-        td = closed_loop(dyn, make_controller(dyn), trajectories, duration, control_dt=control_dt, sample_dt=sample_dt,
-                         setpoint_fn=ilc, plant=robot, **closed_loop_kw)
+        td = closed_loop(
+            dyn,
+            make_controller(dyn),
+            trajectories,
+            duration,
+            control_dt=control_dt,
+            sample_dt=sample_dt,
+            setpoint_fn=ilc,
+            plant=robot,
+            **closed_loop_kw,
+        )
         e, u = tip_errors(td.get("x_tip"), td.get("x_des")), td.get("torque")
-        out.append({"mean_error": float(e.mean()), "rms_error": float(e.pow(2).mean().sqrt()),
-                    "max_error": float(e.max()), "effort": float(u.pow(2).mean().sqrt())})
+        out.append(
+            {
+                "mean_error": float(e.mean()),
+                "rms_error": float(e.pow(2).mean().sqrt()),
+                "max_error": float(e.max()),
+                "effort": float(u.pow(2).mean().sqrt()),
+            }
+        )
         ilc.update(td.get("x_meas").to(torch.float64), td.get("x_des").to(torch.float64))
     return out

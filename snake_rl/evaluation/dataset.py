@@ -134,7 +134,9 @@ def plot_dataset_eval(result: DatasetEval, path: Union[str, Path], row: int = 0,
     ax_e.set_title("error curve")
     for k, name in enumerate("xyz"):
         line = ax_o.plot(t, result.action[row, :, k].cpu().numpy(), label=f"{name} output")[0]
-        ax_o.plot(t, result.x_des[row, :, k].cpu().numpy(), "--", color=line.get_color(), alpha=0.6, label=f"{name} desired")
+        ax_o.plot(
+            t, result.x_des[row, :, k].cpu().numpy(), "--", color=line.get_color(), alpha=0.6, label=f"{name} desired"
+        )
     ax_o.set_xlabel("t (s)")
     ax_o.set_ylabel("position (m)")
     ax_o.legend(fontsize=7, ncol=2)

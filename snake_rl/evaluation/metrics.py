@@ -17,7 +17,9 @@ STAT_KEYS = ("mean_error", "error_var", "mse", "rmse", "max_error", "n_samples")
 def tip_errors(position: torch.Tensor, desired: torch.Tensor) -> torch.Tensor:
     """Euclidean distances ``|position - desired|`` over the last dim (size 3)."""
     if position.shape != desired.shape or position.shape[-1] != 3:
-        raise ValueError(f"position and desired must have the same shape (..., 3), got {tuple(position.shape)} and {tuple(desired.shape)}")
+        raise ValueError(
+            f"position and desired must have the same shape (..., 3), got {tuple(position.shape)} and {tuple(desired.shape)}"
+        )
     return torch.linalg.vector_norm(position - desired, dim=-1)
 
 

@@ -55,8 +55,9 @@ class Task:
         """Range checks of ``cfg.env`` beyond its schema's types; raise :class:`ConfigError` naming the field."""
         raise NotImplementedError
 
-    def make_env(self, env_cfg, batch_size: int, device: torch.device | str = "cpu",
-                 seed: Optional[int] = None) -> EnvBase:
+    def make_env(
+        self, env_cfg, batch_size: int, device: torch.device | str = "cpu", seed: Optional[int] = None
+    ) -> EnvBase:
         """The batched base env (``batch_size=[B]``; keys ``observation``, a bounded ``action``,
         ``reward``, ``done`` / ``terminated`` / ``truncated``; seeded ``torch.Generator`` s)."""
         raise NotImplementedError
@@ -70,8 +71,9 @@ class Task:
         return None
 
     # ------------------------------------------------------------------ evaluation
-    def evaluate(self, actor, cfg, device: torch.device, seed: int, episode: Optional[int] = None,
-                 run_dir: Optional[str] = None) -> dict[str, float]:
+    def evaluate(
+        self, actor, cfg, device: torch.device, seed: int, episode: Optional[int] = None, run_dir: Optional[str] = None
+    ) -> dict[str, float]:
         """Metrics of the greedy ``actor`` (one ``eval.csv`` row; keep the keys fixed for a task).
         ``episode`` and ``run_dir`` name the figures an evaluation may write."""
         raise NotImplementedError
@@ -89,8 +91,9 @@ class Task:
 
     def offline_data(self, cfg, device: torch.device) -> TensorDictBase:
         """Transitions ``[N]`` (keys ``observation``, ``action``, ``("next", ...)``) for ``train.offline=true``."""
-        raise ConfigError(f"config field train.offline must be false for env.kind={self.name}: this task has no "
-                          "offline data set")
+        raise ConfigError(
+            f"config field train.offline must be false for env.kind={self.name}: this task has no offline data set"
+        )
 
     # ------------------------------------------------------------------ closed-loop evaluation CLI
     def add_evaluation_arguments(self, group: argparse._ArgumentGroup) -> None:

@@ -48,7 +48,9 @@ def load_trajectory_file(path: Path) -> list[tuple[str, Any, float]]:
         raise ConfigError(f"--trajectories: {path} is not a file")
     entries = yaml.safe_load(path.read_text())
     if not isinstance(entries, list) or not entries:
-        raise ConfigError(f"--trajectories: {path} must hold a non-empty YAML list of {{name: ..., duration: ..., ...}}")
+        raise ConfigError(
+            f"--trajectories: {path} must hold a non-empty YAML list of {{name: ..., duration: ..., ...}}"
+        )
     out = []
     for i, e in enumerate(entries):
         if not isinstance(e, dict) or "name" not in e or "duration" not in e:
@@ -97,20 +99,40 @@ def evaluate_methods(actor, spec, low, high, db, train_rows: list[int], trajecto
     cor = lambda base=None: corrector_setpoint(actor, spec, trs, duration, sample_dt, low, high, base=base)  # noqa: E731
     table = {"pid": None, "calibrated": cal, "corrector": cor(), "calibrated+corrector": cor(cal) if cal else None}
     methods = {m: table[m] for m in chosen}
-    res = compare_methods(methods, dyn, robot_factory(build, seed),
-                          lambda m: make_controller(build["controller"], m, build["control_dt"], build.get("controller_params"))[0],
-                          trs, duration, build["control_dt"], query_dt, names=names, durations=durs,
-                          generator=torch.Generator().manual_seed(int(args.noise_seed)))
-    res["robot"] = {"plant": dict(build.get("plant") or {}).get("name", "ideal"),
-                    "plant_seed": seed, "database_plant_seed": int(build.get("plant_seed", 0))}
+    res = compare_methods(
+        methods,
+        dyn,
+        robot_factory(build, seed),
+        lambda m: make_controller(build["controller"], m, build["control_dt"], build.get("controller_params"))[0],
+        trs,
+        duration,
+        build["control_dt"],
+        query_dt,
+        names=names,
+        durations=durs,
+        generator=torch.Generator().manual_seed(int(args.noise_seed)),
+    )
+    res["robot"] = {
+        "plant": dict(build.get("plant") or {}).get("name", "ideal"),
+        "plant_seed": seed,
+        "database_plant_seed": int(build.get("plant_seed", 0)),
+    }
     res["corrector"] = {"input": spec.inputs, "action": spec.action, "velocity_scale": spec.velocity_scale}
     if model is not None:
         res["calibration"] = model.to_dict()
-    text = (f"Closed loop on robot plant_seed={seed} ({res['robot']['plant']} plant; the database's robot is "
-            f"plant_seed={res['robot']['database_plant_seed']}), {build['controller']}, {duration:g} s, "
-            f"set-points and samples every {query_dt:g} s, {n_seeds} tracker-noise draw(s) per trajectory, corrector input={spec.inputs} action={spec.action}"
-            + (f"; calibration residual {1e3 * model.rms_before:.3f} -> {1e3 * model.rms_after:.3f} mm RMS per axis"
-               if model is not None else "") + "\n\n" + methods_table(res) + "\n")
+    text = (
+        f"Closed loop on robot plant_seed={seed} ({res['robot']['plant']} plant; the database's robot is "
+        f"plant_seed={res['robot']['database_plant_seed']}), {build['controller']}, {duration:g} s, "
+        f"set-points and samples every {query_dt:g} s, {n_seeds} tracker-noise draw(s) per trajectory, corrector input={spec.inputs} action={spec.action}"
+        + (
+            f"; calibration residual {1e3 * model.rms_before:.3f} -> {1e3 * model.rms_after:.3f} mm RMS per axis"
+            if model is not None
+            else ""
+        )
+        + "\n\n"
+        + methods_table(res)
+        + "\n"
+    )
     return text, res
 
 

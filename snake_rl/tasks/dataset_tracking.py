@@ -157,8 +157,13 @@ def database_trajectories(db, rows_: list[int], dyn) -> tuple[list, list[str]]:
     Returns ``(trajectories, sources)``, ``sources[i]`` ``"regenerated"`` or ``"spline through x_des"``."""
     build = db.meta["config"]
     try:
-        regen, _, _ = make_trajectory_set(build["n_trajectories"], dyn.params.reach, float(build["duration"]),
-                                          build["seed"], TrajectorySetConfig.from_dict(build.get("trajectories")))
+        regen, _, _ = make_trajectory_set(
+            build["n_trajectories"],
+            dyn.params.reach,
+            float(build["duration"]),
+            build["seed"],
+            TrajectorySetConfig.from_dict(build.get("trajectories")),
+        )
     except Exception:  # a generator that no longer accepts the stored config
         regen = []
     t = db.samples.get("t")[0].to(torch.float64)
@@ -194,23 +199,40 @@ class DatasetTrackingTask(Task):
         float_range(env_cfg.corrector, "env.corrector", "offset_bound", 0.0, float("inf"), lo_open=True, hi_open=True)
         float_range(env_cfg.corrector, "env.corrector", "velocity_scale", 0.0, float("inf"), lo_open=True, hi_open=True)
 
-    def make_env(self, env_cfg, batch_size: int, device="cpu", seed: Optional[int] = None,
-                 split: str = "train") -> DatasetTrackingEnv:
+    def make_env(
+        self, env_cfg, batch_size: int, device="cpu", seed: Optional[int] = None, split: str = "train"
+    ) -> DatasetTrackingEnv:
         """The env on the ``split`` (``"train"`` or ``"heldout"``) rows of the config's database."""
         db = database(env_cfg)
         selected = dict(zip(("train", "heldout"), rows(env_cfg, db.n_trajectories)))[split]
-        need(bool(selected), f"env.{split}_trajectories" if split == "train" else "env.heldout_trajectories",
-             f"a non-empty selection of the database's {db.n_trajectories} rows for the {split} env", selected)
-        need(int(env_cfg.samples_per_episode) <= db.n_samples - 1, "env.samples_per_episode",
-             f"an integer in [1, {db.n_samples - 1}] (the database's {db.n_samples} samples per trajectory, minus one)",
-             env_cfg.samples_per_episode)
+        need(
+            bool(selected),
+            f"env.{split}_trajectories" if split == "train" else "env.heldout_trajectories",
+            f"a non-empty selection of the database's {db.n_trajectories} rows for the {split} env",
+            selected,
+        )
+        need(
+            int(env_cfg.samples_per_episode) <= db.n_samples - 1,
+            "env.samples_per_episode",
+            f"an integer in [1, {db.n_samples - 1}] (the database's {db.n_samples} samples per trajectory, minus one)",
+            env_cfg.samples_per_episode,
+        )
         return DatasetTrackingEnv(
-            db.samples, trajectories=selected, samples_per_episode=int(env_cfg.samples_per_episode),
-            start=env_cfg.start, num_envs=int(batch_size), workspace=env_cfg.workspace,
-            workspace_margin=float(env_cfg.workspace_margin), reach=db.meta.get("reach"),
-            corrector=corrector_spec(env_cfg), offset_bound=float(corrector_config(env_cfg).offset_bound),
-            target=corrector_config(env_cfg).target, sample_dt=float(db.sample_dt),
-            dtype=float_dtype(env_cfg.dtype), device=torch.device(device), seed=seed,
+            db.samples,
+            trajectories=selected,
+            samples_per_episode=int(env_cfg.samples_per_episode),
+            start=env_cfg.start,
+            num_envs=int(batch_size),
+            workspace=env_cfg.workspace,
+            workspace_margin=float(env_cfg.workspace_margin),
+            reach=db.meta.get("reach"),
+            corrector=corrector_spec(env_cfg),
+            offset_bound=float(corrector_config(env_cfg).offset_bound),
+            target=corrector_config(env_cfg).target,
+            sample_dt=float(db.sample_dt),
+            dtype=float_dtype(env_cfg.dtype),
+            device=torch.device(device),
+            seed=seed,
         )
 
     def episode_steps(self, env_cfg) -> int:
@@ -238,8 +260,12 @@ class DatasetTrackingTask(Task):
             names = db.trajectory_names
             for k in range(min(int(cfg.env.eval_rows_plot), len(train))):
                 r = train[k]
-                plot_dataset_eval(res, fig_dir / f"fig12_{tag}_row{r}.png", row=k,
-                                  title=f"{names[r] if r < len(names) else r}: {tag}, mean error {out['mean_error']:.4g} m")
+                plot_dataset_eval(
+                    res,
+                    fig_dir / f"fig12_{tag}_row{r}.png",
+                    row=k,
+                    title=f"{names[r] if r < len(names) else r}: {tag}, mean error {out['mean_error']:.4g} m",
+                )
         return out
 
     def baseline_metrics(self, cfg, device, seed) -> dict[str, float]:
@@ -260,7 +286,9 @@ class DatasetTrackingTask(Task):
         dtype = float_dtype(cfg.env.dtype)
         td = td[idx].to(device).apply(lambda x: x.to(dtype) if x.is_floating_point() else x)
         spec = corrector_spec(cfg.env)
-        if corrector_config(cfg.env).target == "x_set":  # the stored action is the target itself: reward -|x_set - x_set|
+        if (
+            corrector_config(cfg.env).target == "x_set"
+        ):  # the stored action is the target itself: reward -|x_set - x_set|
             td = td.clone()
             td.set(("next", "reward"), torch.zeros_like(td.get(("next", "reward"))))
         if spec.inputs == "paper" and spec.action == "position":
@@ -280,21 +308,42 @@ class DatasetTrackingTask(Task):
 
     # ------------------------------------------------------------------ closed loop
     def add_evaluation_arguments(self, group: argparse._ArgumentGroup) -> None:
-        group.add_argument("--trajectories", type=Path, default=None,
-                           help=f"YAML list of {{name, duration, kwargs}} trajectories (default {DEFAULT_TRAJECTORIES.name}: "
-                                "the shipped held-out set)")
-        group.add_argument("--rows", default=None,
-                           help="database rows instead of --trajectories: heldout | train | all | comma-separated rows")
-        group.add_argument("--plant", type=int, default=None,
-                           help="plant seed of the robot (default: the database's robot; another seed: transfer)")
+        group.add_argument(
+            "--trajectories",
+            type=Path,
+            default=None,
+            help=f"YAML list of {{name, duration, kwargs}} trajectories (default {DEFAULT_TRAJECTORIES.name}: "
+            "the shipped held-out set)",
+        )
+        group.add_argument(
+            "--rows",
+            default=None,
+            help="database rows instead of --trajectories: heldout | train | all | comma-separated rows",
+        )
+        group.add_argument(
+            "--plant",
+            type=int,
+            default=None,
+            help="plant seed of the robot (default: the database's robot; another seed: transfer)",
+        )
         group.add_argument("--seeds", type=int, default=1, help="tracker-noise draws per trajectory (pooled)")
         group.add_argument("--noise-seed", type=int, default=0, help="seed of the tracker noise")
-        group.add_argument("--methods", default=None, help=f"comma-separated subset of {','.join(METHODS)} (default all)")
-        group.add_argument("--duration", type=float, default=None,
-                           help="seconds (default: the longest trajectory's; --rows: the database's duration)")
-        group.add_argument("--sample-dt", type=float, default=QUERY_DT,
-                           help=f"seconds between set-point queries and error samples (default {QUERY_DT}; "
-                                "a multiple of the control period dividing the duration)")
+        group.add_argument(
+            "--methods", default=None, help=f"comma-separated subset of {','.join(METHODS)} (default all)"
+        )
+        group.add_argument(
+            "--duration",
+            type=float,
+            default=None,
+            help="seconds (default: the longest trajectory's; --rows: the database's duration)",
+        )
+        group.add_argument(
+            "--sample-dt",
+            type=float,
+            default=QUERY_DT,
+            help=f"seconds between set-point queries and error samples (default {QUERY_DT}; "
+            "a multiple of the control period dividing the duration)",
+        )
 
     def evaluate_closed_loop(self, actor, cfg, env, args) -> tuple[str, Any]:
         """The methods of :mod:`snake_rl.tasks.dataset_closed_loop` on the run's robot (``--conditions`` does not apply)."""
@@ -306,9 +355,13 @@ class DatasetTrackingTask(Task):
                 try:
                     selected = [int(r) for r in args.rows.split(",")]
                 except ValueError:
-                    raise ConfigError(f"--rows must be heldout, train, all or comma-separated row numbers, got {args.rows!r}") from None
+                    raise ConfigError(
+                        f"--rows must be heldout, train, all or comma-separated row numbers, got {args.rows!r}"
+                    ) from None
             if not selected or any(not 0 <= r < db.n_trajectories for r in selected):
-                raise ConfigError(f"--rows {args.rows}: select rows in [0, {db.n_trajectories - 1}] (the run holds out {held})")
+                raise ConfigError(
+                    f"--rows {args.rows}: select rows in [0, {db.n_trajectories - 1}] (the run holds out {held})"
+                )
             trs, _ = database_trajectories(db, selected, make_arm(db.meta["config"]))
             names = db.trajectory_names
             dur = float(db.meta["config"]["duration"])
