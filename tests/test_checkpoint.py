@@ -17,28 +17,11 @@ from torchrl.data import LazyMemmapStorage, LazyTensorStorage, TensorDictReplayB
 from snake_rl.config import compose, to_container
 from snake_rl.training import checkpoint as ckpt
 from snake_rl.training import train
+from tests.tiny import TINY_MODEL_BASED
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
-TINY = [
-    "+experiment=model_based",
-    "env.max_steps=8",
-    "env.tau_max=0.5",
-    "env.init_q_range=[-0.2,0.2]",
-    "train.num_envs=2",
-    "train.updates_per_batch=3",
-    "train.warmup_frames=8",
-    "agent.batch_size=8",
-    "buffer.capacity=512",
-    "train.eval_envs=2",
-    "train.progress=false",
-    "network.critic_obs_layers=[16,24]",
-    "network.critic_action_layer=24",
-    "network.actor_layers=[16,24]",
-    "train.plots=false",
-    "train.episodes=3",
-    "train.eval_at=[0]",
-]
+TINY = TINY_MODEL_BASED
 
 
 class Payload:

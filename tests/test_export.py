@@ -18,31 +18,14 @@ from snake_rl.config import CONF_DIR, compose
 from snake_rl.training import checkpoint as ckpt
 from snake_rl.training import train
 from tests.dataset_db import write_synthetic_database
+from tests.tiny import TINY_MODEL_BASED
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 REPO = os.path.dirname(CONF_DIR)
 HAS_ONNX = all(importlib.util.find_spec(m) is not None for m in ("onnx", "onnxscript", "onnxruntime"))
 FORMATS = ["torchscript", pytest.param("onnx", marks=pytest.mark.skipif(not HAS_ONNX, reason="pip install .[deploy]"))]
-MODEL_BASED = [
-    "+experiment=model_based",
-    "env.max_steps=8",
-    "env.tau_max=0.5",
-    "env.init_q_range=[-0.2,0.2]",
-    "train.num_envs=2",
-    "train.updates_per_batch=3",
-    "train.warmup_frames=8",
-    "agent.batch_size=8",
-    "buffer.capacity=512",
-    "train.eval_envs=2",
-    "train.progress=false",
-    "network.critic_obs_layers=[16,24]",
-    "network.critic_action_layer=24",
-    "network.actor_layers=[16,24]",
-    "train.plots=false",
-    "train.episodes=3",
-    "train.eval_at=[0]",
-]
+MODEL_BASED = TINY_MODEL_BASED
 DATA_DRIVEN = [
     "+experiment=data_driven",
     "env.samples_per_episode=5",

@@ -15,24 +15,11 @@ from snake_rl.tasks import TASKS
 from snake_rl.training import train
 from snake_rl.training.envs import make_env
 from snake_rl.training.logging import METRICS_COLUMNS, read_csv
+from tests.tiny import TINY_ARM
 
 REPO = os.path.dirname(CONF_DIR)
 # a small, gentle arm task: short episodes, weak torques, starts near the target
-TINY = [
-    "env.max_steps=8",
-    "env.tau_max=0.5",
-    "env.init_q_range=[-0.2,0.2]",
-    "train.num_envs=2",
-    "train.updates_per_batch=3",
-    "train.warmup_frames=8",
-    "agent.batch_size=8",
-    "buffer.capacity=512",
-    "train.eval_envs=2",
-    "train.progress=false",
-    "network.critic_obs_layers=[16,24]",
-    "network.critic_action_layer=24",
-    "network.actor_layers=[16,24]",
-]
+TINY = TINY_ARM
 
 
 def _rows(path):

@@ -20,23 +20,10 @@ from hydra.core.hydra_config import HydraConfig
 from snake_rl.config import CONF_DIR, compose, register_configs, to_container
 from snake_rl.training import train
 from snake_rl.training.logging import group_name, hydra_job, run_group, run_job_type
+from tests.tiny import TINY_ARM
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
-TINY = [
-    "env.max_steps=8",
-    "env.tau_max=0.5",
-    "env.init_q_range=[-0.2,0.2]",
-    "train.num_envs=2",
-    "train.updates_per_batch=3",
-    "train.warmup_frames=8",
-    "agent.batch_size=8",
-    "buffer.capacity=512",
-    "train.eval_envs=2",
-    "train.progress=false",
-    "network.critic_obs_layers=[16,24]",
-    "network.critic_action_layer=24",
-    "network.actor_layers=[16,24]",
-]
+TINY = TINY_ARM
 BLOCK, HEADER = 32 * 1024, 7  # the log's block size and per-chunk header (crc32 u32, length u16, type u8)
 FULL, FIRST, LAST = 1, 2, 4
 
