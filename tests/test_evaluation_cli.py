@@ -5,7 +5,7 @@ import json
 import pytest
 
 from snake_rl.config import compose
-from snake_rl.data.build import build_database, default_config
+from tests.tiny import TINY_DATA_DRIVEN, tiny_pid_database
 
 
 @pytest.fixture(scope="module")
@@ -15,39 +15,10 @@ def trained_run(tmp_path_factory):
     from snake_rl.training import train
 
     root = tmp_path_factory.mktemp("cli")
-    cfg = default_config()
-    cfg.update(
-        {
-            "out": str(root / "db"),
-            "n_trajectories": 1,
-            "duration": 4.0,
-            "samples_per_episode": 3,
-            "control_dt": 0.02,
-            "controller": "pid",
-            "progress": False,
-        }
-    )
-    cfg["arm"] = {**cfg["arm"], "n_links": 3, "link_length": 0.35}
     torch.set_num_threads(1)
-    db = build_database(cfg)
+    db = tiny_pid_database(root / "db", 1)
     run = root / "run"
-    tcfg = compose(
-        [
-            "+experiment=data_driven",
-            f"env.database={db}",
-            "env.samples_per_episode=3",
-            "env.heldout_trajectories=[-1]",
-            "train.episodes=2",
-            "train.num_envs=2",
-            "train.eval_at=[2]",
-            "train.updates_per_batch=2",
-            "train.warmup_frames=4",
-            "agent.batch_size=4",
-            "train.checkpoint_every=0",
-            "train.progress=false",
-            "train.plots=false",
-        ]
-    )
+    tcfg = compose([*TINY_DATA_DRIVEN, f"env.database={db}", "train.eval_at=[2]"])
     train(tcfg, str(run))
     return run
 

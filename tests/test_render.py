@@ -7,6 +7,7 @@ from PIL import Image
 from snake_rl.config import compose
 from snake_rl.envs import SnakeEnv
 from snake_rl.envs.render import ArmRenderer, HumanViewer, RenderConfig, render_frame
+from tests.tiny import TINY_DATA_DRIVEN, tiny_pid_database
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 SMALL = RenderConfig(width=160, height=120, dpi=40)
@@ -140,45 +141,12 @@ def test_mp4_when_ffmpeg_is_present(tmp_path):
 
 @pytest.fixture(scope="module")
 def data_driven_run(tmp_path_factory):
-    from snake_rl.data.build import build_database, default_config
     from snake_rl.training import train
 
     root = tmp_path_factory.mktemp("dd")
-    cfg = default_config()
-    cfg.update(
-        {
-            "out": str(root / "db"),
-            "n_trajectories": 2,
-            "duration": 4.0,
-            "samples_per_episode": 3,
-            "control_dt": 0.02,
-            "controller": "pid",
-            "progress": False,
-        }
-    )
-    cfg["arm"] = {**cfg["arm"], "n_links": 3, "link_length": 0.35}
-    db = build_database(cfg)
+    db = tiny_pid_database(root / "db", 2)
     run = root / "run"
-    train(
-        compose(
-            [
-                "+experiment=data_driven",
-                f"env.database={db}",
-                "env.samples_per_episode=3",
-                "env.heldout_trajectories=[-1]",
-                "train.episodes=2",
-                "train.num_envs=2",
-                "train.eval_at=[]",
-                "train.updates_per_batch=2",
-                "train.warmup_frames=4",
-                "agent.batch_size=4",
-                "train.checkpoint_every=0",
-                "train.progress=false",
-                "train.plots=false",
-            ]
-        ),
-        str(run),
-    )
+    train(compose([*TINY_DATA_DRIVEN, f"env.database={db}", "train.eval_at=[]"]), str(run))
     return run
 
 

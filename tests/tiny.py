@@ -1,5 +1,7 @@
 """Overrides of a tiny, gentle model-based run shared by the training, checkpoint, export and wandb
-tests: short episodes, weak torques, starts near the target, small networks."""
+tests: short episodes, weak torques, starts near the target, small networks; and a tiny data-driven run."""
+
+from snake_rl.data.build import build_database, default_config
 
 TINY_ARM = [
     "env.max_steps=8",
@@ -18,3 +20,35 @@ TINY_ARM = [
 ]
 #: A three-episode model_based run with one evaluation before training, no figures.
 TINY_MODEL_BASED = ["+experiment=model_based", *TINY_ARM, "train.plots=false", "train.episodes=3", "train.eval_at=[0]"]
+#: A two-episode data_driven run on a tiny database (add ``env.database=...``), no figures.
+TINY_DATA_DRIVEN = [
+    "+experiment=data_driven",
+    "env.samples_per_episode=3",
+    "env.heldout_trajectories=[-1]",
+    "train.episodes=2",
+    "train.num_envs=2",
+    "train.updates_per_batch=2",
+    "train.warmup_frames=4",
+    "agent.batch_size=4",
+    "train.checkpoint_every=0",
+    "train.progress=false",
+    "train.plots=false",
+]
+
+
+def tiny_pid_database(out, n_trajectories: int):
+    """A database built by the real builder in seconds: a 3-link arm under the PID, 4 s paths."""
+    cfg = default_config()
+    cfg.update(
+        {
+            "out": str(out),
+            "n_trajectories": n_trajectories,
+            "duration": 4.0,
+            "samples_per_episode": 3,
+            "control_dt": 0.02,
+            "controller": "pid",
+            "progress": False,
+        }
+    )
+    cfg["arm"] = {**cfg["arm"], "n_links": 3, "link_length": 0.35}
+    return build_database(cfg)
