@@ -50,6 +50,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from snake_rl.training.state import TRANSITION_KEYS
+
 
 def ref_agent_class(ref: str):
     """``Agent`` of ``snake_rl/agents`` at git revision ``ref``, imported as a package of its own
@@ -169,17 +171,7 @@ def ours_updater(
     with torch.no_grad():
         td = env.rollout(200, break_when_any_done=False).reshape(-1)
     rb = TensorDictReplayBuffer(storage=LazyTensorStorage(len(td)), batch_size=int(cfg.agent.batch_size))
-    rb.extend(
-        td.select(
-            "observation",
-            "action",
-            ("next", "observation"),
-            ("next", "reward"),
-            ("next", "done"),
-            ("next", "terminated"),
-            ("next", "truncated"),
-        )
-    )
+    rb.extend(td.select(*TRANSITION_KEYS))
 
     chunk = None if chunked else 1  # None: the config's buffer.sample_chunk
 
