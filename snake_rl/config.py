@@ -26,6 +26,7 @@ from hydra.core.config_store import ConfigStore
 from hydra.core.global_hydra import GlobalHydra
 from omegaconf import MISSING, DictConfig, OmegaConf
 
+from snake_rl.agents.optim import LR_SCHEDULES
 from snake_rl.checks import choice, float_range, layers, need, pos_int
 from snake_rl.errors import ConfigError
 from snake_rl.tasks import TASKS, EnvConfig, get_task
@@ -81,6 +82,12 @@ class AgentConfig:
     noise_clip: float = 0.5
     num_qvalue_nets: int = 2
     bc_alpha: float = 2.5
+    # n-step returns (TorchRL's MultiStep on each collected episode; 1: TD(0), the paper's)
+    n_steps: int = 1
+    # learning-rate schedule of both optimisers over the run's episodes: constant (the paper's),
+    # linear or cosine from the configured lr to lr_end_factor x it at train.episodes
+    lr_schedule: str = "constant"
+    lr_end_factor: float = 1.0
 
 
 @dataclass
@@ -269,7 +276,9 @@ def validate(cfg: DictConfig) -> DictConfig:
     float_range(a, "agent", "gamma", 0.0, 1.0)
     float_range(a, "agent", "tau", 0.0, 1.0, lo_open=True)
     float_range(a, "agent", "reward_scale", 0.0, math.inf, lo_open=True, hi_open=True)
-    for key in ("batch_size", "policy_delay", "ou_annealing_steps", "gauss_annealing_steps"):
+    choice(a, "agent", "lr_schedule", LR_SCHEDULES)
+    float_range(a, "agent", "lr_end_factor", 0.0, 1.0)
+    for key in ("batch_size", "policy_delay", "ou_annealing_steps", "gauss_annealing_steps", "n_steps"):
         pos_int(a, "agent", key)
     pos_int(a, "agent", "num_qvalue_nets")
     if a.grad_clip is not None:
@@ -334,6 +343,12 @@ def validate(cfg: DictConfig) -> DictConfig:
         float_range(t, "train", "stop_reward", -math.inf, math.inf, lo_open=True, hi_open=True)
     float_range(t, "train", "settle_tol", 0.0, math.inf, lo_open=True, hi_open=True)
     if t.offline:
+        need(
+            a.n_steps == 1,
+            "agent.n_steps",
+            "1 with train.offline=true (the data set's transitions are one step)",
+            a.n_steps,
+        )
         need(a.name == "td3bc", "train.offline", "used with agent=td3bc (offline learning)", f"agent.name={a.name}")
     return cfg
 

@@ -226,13 +226,8 @@ def test_fast_td3_hand_written_critic_gradients_match_autograd(loss_function):
     agent = Agent(cfg, 8, TORQUE, dt=0.05)
     f, g = agent.impl, torch.Generator().manual_seed(2)
     b = _batch(g)
-    args = (
-        b["observation"],
-        b["action"],
-        b[("next", "reward")] * 5,
-        b[("next", "observation")],
-        b[("next", "terminated")],
-    )
+    prepared = f.prepare(b)  # (obs, action, reward, next obs, discount gamma * (1 - terminated))
+    args = (*prepared[:2], prepared[2] * 5, *prepared[3:])
     torch.manual_seed(3)
     loss_auto, expected = f.autograd_critic_grads(*args)
     torch.manual_seed(3)

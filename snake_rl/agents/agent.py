@@ -35,7 +35,7 @@ from snake_rl.agents.exploration import make_exploration
 from snake_rl.agents.fast_td3 import FastTD3Update
 from snake_rl.agents.fast_update import FastDDPGUpdate
 from snake_rl.agents.networks import make_actor, make_critic
-from snake_rl.agents.optim import ADAM_IMPLS, DEFAULT_ADAM_IMPL, make_adam
+from snake_rl.agents.optim import ADAM_IMPLS, DEFAULT_ADAM_IMPL, lr_factor, make_adam
 from snake_rl.agents.updates import LossUpdate, UpdateImpl
 
 VALUE_KEY = "state_action_value"
@@ -181,6 +181,18 @@ class Agent:
                 losses = self._update(part)
             done += k
         return losses
+
+    def set_progress(self, progress: float) -> float:
+        """Set both learning rates for ``progress`` in [0, 1] of the run (``agent.lr_schedule``,
+        ``agent.lr_end_factor``: :func:`snake_rl.agents.optim.lr_factor`); returns the factor. The
+        rates are a function of the progress alone, so a resumed run continues the schedule."""
+        f = lr_factor(
+            getattr(self.cfg, "lr_schedule", "constant"), progress, float(getattr(self.cfg, "lr_end_factor", 1.0))
+        )
+        for opt, lr in ((self.actor_opt, self.cfg.actor_lr), (self.critic_opt, self.cfg.critic_lr)):
+            for g in opt.param_groups:
+                g["lr"] = float(lr) * f
+        return f
 
     # ------------------------------------------------------------------ inspection
     @torch.no_grad()

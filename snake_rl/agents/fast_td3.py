@@ -6,7 +6,7 @@ It computes what :meth:`torchrl.objectives.TD3Loss.value_loss` / ``actor_loss`` 
 
 - critic step: target policy smoothing ``noise = clamp(randn_like(a) * policy_noise, +-noise_clip)``
   (drawn first, as TorchRL draws it), ``a' = clamp(mu'(s') + noise, action bounds)``,
-  ``y = r + gamma * (1 - terminated) * min_k Q'_k(s', a')`` under ``no_grad``, loss
+  ``y = r + discount * min_k Q'_k(s', a')`` (``discount``: ``FastDDPGUpdate.discount``) under ``no_grad``, loss
   ``sum_k mean_b l(Q_k(s, a), y)`` over the K stacked critics (``num_qvalue_nets``);
 - actor step (every ``policy_delay``-th update): ``-mean Q_0(s, mu(s))`` with the critics fixed;
 - soft update of the target actor and critics (one ``torch._foreach_lerp_``).
@@ -77,25 +77,25 @@ class FastTD3Update(FastDDPGUpdate):
         return (torch.randn_like(action) * self.policy_noise).clamp(-self.noise_clip, self.noise_clip)
 
     @torch.no_grad()
-    def target_value(self, reward, next_obs, terminated, noise=None) -> torch.Tensor:
-        """TD(0) target r + gamma * (1 - terminated) * min_k Q'_k(s', a'), shape (n,), with the
+    def target_value(self, reward, next_obs, discount, noise=None) -> torch.Tensor:
+        """TD(0) target r + discount * min_k Q'_k(s', a'), shape (n,), with the
         smoothed target action a' (``noise``: the smoothing noise; None draws it)."""
         if noise is None:
             noise = self._noise(self.target.act(next_obs))
         next_action = (self.target.act(next_obs) + noise).clamp(self.low, self.high)
         next_q = self.target_critics.forward(next_obs, next_action)[2].min(0).values  # (B, 1)
-        return (reward + self.gamma * (~terminated).int() * next_q).squeeze(-1)
+        return (reward + discount * next_q).squeeze(-1)
 
-    def critic_loss(self, obs, action, reward, next_obs, terminated) -> torch.Tensor:
+    def critic_loss(self, obs, action, reward, next_obs, discount) -> torch.Tensor:
         """The critic loss as an autograd graph (draws the smoothing noise first, like TD3Loss)."""
-        y = self.target_value(reward, next_obs, terminated, self._noise(action))
+        y = self.target_value(reward, next_obs, discount, self._noise(action))
         pred = self.critics.forward(obs, action)[2].squeeze(-1)  # (K, B)
         return self.loss_fn(pred, y.expand_as(pred), reduction="none").sum(0).mean()
 
     @torch.no_grad()
-    def manual_critic_grads(self, obs, action, reward, next_obs, terminated) -> tuple[torch.Tensor, list[torch.Tensor]]:
+    def manual_critic_grads(self, obs, action, reward, next_obs, discount) -> tuple[torch.Tensor, list[torch.Tensor]]:
         """The critic loss and its gradients, one per tensor of :attr:`critic_params` (stacked)."""
-        y = self.target_value(reward, next_obs, terminated, self._noise(action))
+        y = self.target_value(reward, next_obs, discount, self._noise(action))
         c = self.critics
         xs, h, q = c.forward(obs, action)
         loss, dd = self._loss_and_grad(q.squeeze(-1) - y, 0)  # d: (K, B)

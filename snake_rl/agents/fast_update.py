@@ -7,7 +7,9 @@ mean reduction) and :class:`torchrl.objectives.SoftUpdate` compute, in the order
 swapping (``TensorDictParams.to_module``), ``TensorDict`` copies and value-estimator dispatch that
 dominate the cost for the paper's small networks:
 
-- critic step: ``y = r + gamma * (1 - terminated) * Q'(s', mu'(s'))`` under ``torch.no_grad()``
+- critic step: ``y = r + discount * Q'(s', mu'(s'))`` under ``torch.no_grad()``, with
+  ``discount = gamma ** k * (1 - terminated)`` (``k`` the transition's ``steps_to_next_obs``, 1
+  without n-step returns: ``agent.n_steps``)
   with the target networks, loss ``mse(Q(s, a), y)``;
 - actor step: loss ``-mean Q(s, mu(s))`` with the critic's weights held fixed (gradients flow to
   the actor only, like TorchRL's detached value params);
@@ -40,10 +42,12 @@ from torch import nn
 from snake_rl.agents.networks import PaperCritic
 from snake_rl.agents.optim import GradientStep
 
+#: The key of a transition's n-step horizon (TorchRL's ``MultiStep``; ``agent.n_steps``).
+STEPS_KEY = "steps_to_next_obs"
 _LOSSES = {"l2": F.mse_loss, "l1": F.l1_loss, "smooth_l1": F.smooth_l1_loss}
 BACKWARDS = ("manual", "autograd")
 
-Batch = tuple  # (obs, action, reward * reward_scale, next_obs, terminated): FastDDPGUpdate.prepare's form
+Batch = tuple  # (obs, action, reward * reward_scale, next_obs, discount): FastDDPGUpdate.prepare's form
 
 
 def _linear_chain(seq: nn.Sequential, name: str) -> list[nn.Linear]:
@@ -193,7 +197,16 @@ class FastDDPGUpdate:
         reward = nxt.get("reward")
         if self.reward_scale != 1.0:
             reward = reward * self.reward_scale
-        return td.get("observation"), td.get("action"), reward, nxt.get("observation"), nxt.get("terminated")
+        return td.get("observation"), td.get("action"), reward, nxt.get("observation"), self.discount(td)
+
+    def discount(self, td: TensorDictBase) -> torch.Tensor:
+        """``gamma ** steps_to_next_obs * (1 - terminated)``, shape (n, 1): the bootstrap weight of each
+        transition (``steps_to_next_obs`` 1 when the batch has no such key), TorchRL's TD(0) rule."""
+        live = (~td.get(("next", "terminated"))).to(td.get("observation").dtype)
+        steps = td.get(STEPS_KEY, None)
+        if steps is None:
+            return self.gamma * live
+        return torch.pow(self.gamma, steps.view_as(live).to(live.dtype)) * live
 
     def minibatches(self, prepared: Batch, batch_size: int) -> Iterator[Batch]:
         n = prepared[0].shape[0]
@@ -226,9 +239,9 @@ class FastDDPGUpdate:
         return list(self._online_actor)
 
     # ---------------------------------------------------------------- autograd form
-    def critic_loss(self, obs, action, reward, next_obs, terminated) -> torch.Tensor:
+    def critic_loss(self, obs, action, reward, next_obs, discount) -> torch.Tensor:
         """The critic loss as an autograd graph."""
-        y = self.target_value(reward, next_obs, terminated)
+        y = self.target_value(reward, next_obs, discount)
         pred = self.online.q(obs, action).squeeze(-1)
         return self.loss_fn(pred, y, reduction="none").mean()  # torchrl: distance_loss, then mean
 
@@ -245,10 +258,10 @@ class FastDDPGUpdate:
         return loss.detach(), list(torch.autograd.grad(loss, self._online_actor))
 
     @torch.no_grad()
-    def target_value(self, reward, next_obs, terminated) -> torch.Tensor:
-        """TD(0) target r + gamma * (1 - terminated) * Q'(s', mu'(s')), shape (n,)."""
+    def target_value(self, reward, next_obs, discount) -> torch.Tensor:
+        """TD(0) target r + discount * Q'(s', mu'(s')), shape (n,) (``discount``: :meth:`discount`)."""
         next_q = self.target.q(next_obs, self.target.act(next_obs))
-        return (reward + self.gamma * (~terminated).int() * next_q).squeeze(-1)
+        return (reward + discount * next_q).squeeze(-1)
 
     # ---------------------------------------------------------------- hand-written backward
     @torch.no_grad()
@@ -281,9 +294,9 @@ class FastDDPGUpdate:
         return (per if reduce_dim is None else per.sum(reduce_dim)).mean(), dd
 
     @torch.no_grad()
-    def manual_critic_grads(self, obs, action, reward, next_obs, terminated) -> tuple[torch.Tensor, list[torch.Tensor]]:
+    def manual_critic_grads(self, obs, action, reward, next_obs, discount) -> tuple[torch.Tensor, list[torch.Tensor]]:
         """The critic loss and its gradients, one per tensor of :attr:`critic_params` (same order)."""
-        y = self.target_value(reward, next_obs, terminated)
+        y = self.target_value(reward, next_obs, discount)
         xs, h, q = self._critic_forward(obs, action)
         loss, dd = self._loss_and_grad(q.squeeze(-1) - y, None)
         gz, gwh, gbh = self._critic_backward_to_h(dd.unsqueeze(-1), h)

@@ -12,6 +12,7 @@ when :func:`direct_fused_adam_available` says its private op works, every other 
 from __future__ import annotations
 
 import functools
+import math
 import warnings
 from typing import Iterable, Optional, Sequence
 
@@ -23,6 +24,22 @@ ADAM_IMPLS = ("fused", "foreach", "loop")
 DEFAULT_ADAM_IMPL = "fused"  # torch's fused Adam kernel (CPU too, torch 2.13); faster than torch's CPU default,
 # the per-tensor loop: docs/benchmarks.md, "Training throughput against SB3"
 CLIP_EPS = 1e-6  # clip_grad_norm_'s: scale = max_norm / (total_norm + 1e-6)
+#: ``agent.lr_schedule``: how the learning rates go from their configured values (progress 0) to
+#: ``agent.lr_end_factor`` x those (progress 1, the run's last episode).
+LR_SCHEDULES = ("constant", "linear", "cosine")
+
+
+def lr_factor(schedule: str, progress: float, end_factor: float) -> float:
+    """The learning-rate multiplier at ``progress`` in [0, 1] of the run (clamped): 1 for ``constant``,
+    ``1 + (end - 1) p`` for ``linear``, ``end + (1 - end) (1 + cos(pi p)) / 2`` for ``cosine``."""
+    p = min(max(float(progress), 0.0), 1.0)
+    if schedule == "constant":
+        return 1.0
+    if schedule == "linear":
+        return 1.0 + (end_factor - 1.0) * p
+    if schedule == "cosine":
+        return end_factor + (1.0 - end_factor) * 0.5 * (1.0 + math.cos(math.pi * p))
+    raise ValueError(f"agent.lr_schedule must be one of {LR_SCHEDULES}, got {schedule!r}")
 
 
 @functools.cache

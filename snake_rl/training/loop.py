@@ -27,6 +27,7 @@ import numpy as np
 import torch
 from omegaconf import DictConfig
 from torchrl.collectors import Collector
+from torchrl.data.postprocs import MultiStep
 from torchrl.envs.utils import ExplorationType
 from tqdm.auto import tqdm
 
@@ -39,7 +40,7 @@ from snake_rl.training import checkpoint as ckpt
 from snake_rl.training.envs import generators, make_env
 from snake_rl.training.logging import METRICS_COLUMNS, CsvTable, RunLogger, baseline_score, format_summary
 from snake_rl.training.plots import plot_training
-from snake_rl.training.state import TRANSITION_KEYS, LoopState, jsonable, make_buffer, seed_everything
+from snake_rl.training.state import TRANSITION_KEYS, LoopState, jsonable, make_buffer, seed_everything, transition_keys
 
 NAN = float("nan")
 LOGGER_DIRS = ("wandb", "tensorboard", "logs", "checkpoints")  # not searched for an evaluator's figures
@@ -89,9 +90,14 @@ class Trainer:
             data = self.task.offline_data(cfg, self.device).select(*TRANSITION_KEYS, strict=False)
             self.rb = make_buffer(cfg, self.device, capacity=data.shape[0])
             self.rb.extend(data)
-            self.collector = None
+            self.collector, self.multistep = None, None
         else:
             self.rb = make_buffer(cfg, self.device)
+            n_steps = int(cfg.agent.n_steps)
+            # n-step returns on each collected episode (an iteration is whole episodes, so no
+            # look-ahead crosses an iteration); the reward logs read the batch before it
+            self.multistep = MultiStep(gamma=float(cfg.agent.gamma), n_steps=n_steps) if n_steps > 1 else None
+            self.transition_keys = transition_keys(n_steps)
             self.collector = Collector(
                 self.env,
                 self.agent.policy,
@@ -294,7 +300,8 @@ class Trainer:
         rows, cut = self._take_rows(self._episode_rows(batch))
         if cut is not None:
             batch = batch[:, : cut + 1]
-        self.rb.extend(batch.select(*TRANSITION_KEYS).reshape(-1))
+        stored = batch if self.multistep is None else self.multistep(batch)
+        self.rb.extend(stored.select(*self.transition_keys).reshape(-1))
         frames = batch.numel()
         self.state.frames += frames
         if self.agent.exploration is not None:
@@ -342,6 +349,7 @@ class Trainer:
             while st.episodes < t.episodes and not st.stopped_by_reward:
                 st.iteration += 1
                 before = st.episodes
+                self.agent.set_progress(st.episodes / t.episodes)
                 if iterator is not None:
                     sps, batch = self._online_iteration(iterator)
                 else:

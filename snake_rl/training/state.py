@@ -13,6 +13,8 @@ import torch
 from omegaconf import DictConfig
 from torchrl.data import LazyMemmapStorage, LazyTensorStorage, TensorDictReplayBuffer
 
+from snake_rl.agents.fast_update import STEPS_KEY  # a transition's n-step horizon (TorchRL's MultiStep key)
+
 #: The keys of a stored transition.
 TRANSITION_KEYS = (
     "observation",
@@ -23,6 +25,11 @@ TRANSITION_KEYS = (
     ("next", "terminated"),
     ("next", "truncated"),
 )
+
+
+def transition_keys(n_steps: int = 1) -> tuple:
+    """The keys stored per transition: :data:`TRANSITION_KEYS`, and ``STEPS_KEY`` with n-step returns."""
+    return TRANSITION_KEYS + ((STEPS_KEY,) if n_steps > 1 else ())
 
 
 def seed_everything(seed: int) -> None:
