@@ -30,9 +30,31 @@ dtype: float32
 # measured tip) | extended (+ velocity_scale x desired velocity); action position (the paper) |
 # offset (a residual in [-offset_bound, offset_bound]^3, m); reward target x_set (the set-point the
 # PID was given; = x_des unless the build perturbed set-points) | x_des.
+# mode offline (the default): learned from the database's replayed transitions (the fields above and
+# input/action/velocity_scale/target below); mode online: residual RL in closed loop on the database's
+# robot and controller (snake_rl/tasks/closed_loop_online.py, +experiment=closed_loop_online): the
+# observation is the desired tip now and `online.lookahead` samples ahead (relative to now) plus the
+# measured tracking error x_meas - x_des (both / online.feature_scale) and the previous offset
+# (/ offset_bound); the action a set-point offset in [-offset_bound, offset_bound]^3 (m) added to
+# x_des; the reward minus the next sample's |x - x_des|, x = online.reward (x_meas: the tracker, what
+# a real robot has | x_tip: the true tip); an episode = samples_per_episode env steps of
+# online.sample_dt s along a trajectory drawn from online.trajectories (generated: n_trajectories
+# drawn by the build's generators with trajectory_seed | database: the train rows; never the
+# held-out set); online.eval_envs greedy episodes per training evaluation.
 corrector:
+  mode: offline
   input: paper
   action: position
   offset_bound: 0.05
   velocity_scale: 10.0
   target: x_set
+  online:
+    sample_dt: 0.1
+    lookahead: [1, 5, 10]
+    feature_scale: 0.01
+    reward: x_meas
+    start: random
+    trajectories: generated
+    n_trajectories: 32
+    trajectory_seed: 1
+    eval_envs: 8

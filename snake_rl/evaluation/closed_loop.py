@@ -28,6 +28,7 @@ import torch
 
 from snake_rl.controllers import closed_loop
 from snake_rl.controllers.ilc import ILCConfig, SetpointILC
+from snake_rl.envs.closed_loop_tracking import online_observation
 from snake_rl.envs.dataset_tracking import CorrectorSpec
 from snake_rl.evaluation.dataset import Actor, apply_actor
 from snake_rl.evaluation.metrics import error_stats, tip_errors
@@ -212,6 +213,54 @@ def corrector_setpoint(
         if base is None:
             return x_cor
         return base(t, x_meas, x_des, q, rows) + (x_cor - x_des)
+
+    return fn
+
+
+def online_setpoint(
+    actor: Actor,
+    trajectories: Sequence,
+    lookahead: Sequence[int],
+    sample_dt: float,
+    feature_scale: float,
+    offset_bound: float,
+    actor_dtype: torch.dtype = torch.float32,
+    base: SetpointMethod = None,
+) -> Callable:
+    """The online (closed-loop residual RL) corrector as a set-point method: at every sample its
+    input is :func:`~snake_rl.envs.closed_loop_tracking.online_observation` of the desired tip,
+    ``trajectories[i]`` at the ``lookahead`` samples ahead, the measured tip and the offset it
+    gave at the previous sample (zero at the first), exactly as in
+    :class:`~snake_rl.envs.closed_loop_tracking.ClosedLoopTrackingEnv`; set-point = ``x_des`` (or
+    ``base``'s set-point) + its offset, clipped to ``offset_bound``."""
+    trajectories = list(trajectories)
+    ahead_dt = torch.tensor([int(h) for h in lookahead], dtype=torch.float64) * float(sample_dt)
+    prev: dict = {}
+
+    def fn(t, x_meas, x_des, q, rows):
+        ahead = torch.stack([trajectories[i].positions(t + ahead_dt) for i in range(len(rows))]).to(x_des)
+        offset = prev.get("offset", torch.zeros_like(x_des))
+        obs = online_observation(x_des, ahead, x_meas, offset, feature_scale, offset_bound).to(actor_dtype)
+        a = apply_actor(actor, obs, action_dim=3).to(x_des).clamp(-offset_bound, offset_bound)
+        prev["offset"] = a
+        return (x_des if base is None else base(t, x_meas, x_des, q, rows)) + a
+
+    return fn
+
+
+def integral_setpoint(ki: float, sample_dt: float, offset_bound: Optional[float] = None) -> Callable:
+    """The classical outer loop on the measured tip: ``x_set = x_des + ki * integral(x_des - x_meas) dt``
+    (the integral summed at every sample, ``ki`` in 1/s), the offset clipped to ``offset_bound``
+    with the integral held there (anti-windup), the same bound as the online corrector's action."""
+    state: dict = {}
+
+    def fn(t, x_meas, x_des, q, rows):
+        integral = state.get("integral", torch.zeros_like(x_des)) + (x_des - x_meas) * float(sample_dt)
+        if offset_bound is not None and ki > 0:
+            lim = float(offset_bound) / float(ki)
+            integral = integral.clamp(-lim, lim)
+        state["integral"] = integral
+        return x_des + float(ki) * integral
 
     return fn
 

@@ -72,8 +72,16 @@ def robot_factory(build: dict, seed: int):
     return lambda n: make_plant({**build, "plant_seed": int(seed)})
 
 
-def evaluate_methods(actor, spec, low, high, db, train_rows: list[int], trajectories: list, args) -> tuple[str, dict]:
-    """Every method of :data:`METHODS` (or ``args.methods``) on ``trajectories`` (see the module docstring)."""
+def run_methods(
+    db, train_rows: list[int], trajectories: list, args, factories: dict, default=None, note: str = ""
+) -> tuple[str, dict]:
+    """The chosen methods (``args.methods``, default ``default`` or every one of ``factories``) in one
+    batched closed loop on the run's robot (see the module docstring).
+
+    ``factories``: ``{name: f(trajectories, duration, calibrated) -> SetpointMethod}`` (one trajectory
+    per batch row of the method; ``calibrated`` the calibrated controller's method, computed when a
+    chosen name contains ``calibrated``). ``note`` ends the header line.
+    """
     build = db.meta["config"]
     dyn = make_arm(build)
     seed = int(build.get("plant_seed", 0)) if args.plant is None else int(args.plant)
@@ -85,20 +93,18 @@ def evaluate_methods(actor, spec, low, high, db, train_rows: list[int], trajecto
     durs = [d for _, _, d in trajectories for _ in range(n_seeds)]
     duration = float(args.duration or max(durs))
     durs = [min(d, duration) for d in durs]
-    chosen = [m.strip() for m in (args.methods or ",".join(METHODS)).split(",")]
-    bad = [m for m in chosen if m not in METHODS]
+    allowed = tuple(factories)
+    chosen = [m.strip() for m in (args.methods or ",".join(default or allowed)).split(",")]
+    bad = [m for m in chosen if m not in allowed]
     if bad or not chosen:
-        raise ConfigError(f"--methods must be a comma-separated subset of {METHODS}, got {args.methods!r}")
+        raise ConfigError(f"--methods must be a comma-separated subset of {allowed}, got {args.methods!r}")
     s = db.samples[torch.tensor(train_rows)]
     model = None
     if any("calibrated" in m for m in chosen):
         model = calibrate(dyn, s.get("q"), s.get("x_meas"))
     cal = calibrated_setpoint(model) if model is not None else None
-    sample_dt = float(build["sample_dt"])  # the corrector's velocity feature uses the training sample time
-    query_dt = float(args.sample_dt or sample_dt)
-    cor = lambda base=None: corrector_setpoint(actor, spec, trs, duration, sample_dt, low, high, base=base)  # noqa: E731
-    table = {"pid": None, "calibrated": cal, "corrector": cor(), "calibrated+corrector": cor(cal) if cal else None}
-    methods = {m: table[m] for m in chosen}
+    query_dt = float(args.sample_dt or build["sample_dt"])
+    methods = {m: factories[m](trs, duration, cal) for m in chosen}
     res = compare_methods(
         methods,
         dyn,
@@ -117,13 +123,12 @@ def evaluate_methods(actor, spec, low, high, db, train_rows: list[int], trajecto
         "plant_seed": seed,
         "database_plant_seed": int(build.get("plant_seed", 0)),
     }
-    res["corrector"] = {"input": spec.inputs, "action": spec.action, "velocity_scale": spec.velocity_scale}
     if model is not None:
         res["calibration"] = model.to_dict()
     text = (
         f"Closed loop on robot plant_seed={seed} ({res['robot']['plant']} plant; the database's robot is "
         f"plant_seed={res['robot']['database_plant_seed']}), {build['controller']}, {duration:g} s, "
-        f"set-points and samples every {query_dt:g} s, {n_seeds} tracker-noise draw(s) per trajectory, corrector input={spec.inputs} action={spec.action}"
+        f"set-points and samples every {query_dt:g} s, {n_seeds} tracker-noise draw(s) per trajectory{note}"
         + (
             f"; calibration residual {1e3 * model.rms_before:.3f} -> {1e3 * model.rms_after:.3f} mm RMS per axis"
             if model is not None
@@ -136,4 +141,31 @@ def evaluate_methods(actor, spec, low, high, db, train_rows: list[int], trajecto
     return text, res
 
 
-__all__ = ["DEFAULT_TRAJECTORIES", "METHODS", "QUERY_DT", "load_trajectory_file", "evaluate_methods", "robot_factory"]
+def evaluate_methods(actor, spec, low, high, db, train_rows: list[int], trajectories: list, args) -> tuple[str, dict]:
+    """Every method of :data:`METHODS` (or ``args.methods``) on ``trajectories`` (see the module docstring)."""
+    sample_dt = float(db.meta["config"]["sample_dt"])  # the corrector's velocity feature uses the training sample time
+
+    def cor(trs, duration, base=None):
+        return corrector_setpoint(actor, spec, trs, duration, sample_dt, low, high, base=base)
+
+    factories = {
+        "pid": lambda trs, d, cal: None,
+        "calibrated": lambda trs, d, cal: cal,
+        "corrector": lambda trs, d, cal: cor(trs, d),
+        "calibrated+corrector": lambda trs, d, cal: cor(trs, d, cal) if cal else None,
+    }
+    note = f", corrector input={spec.inputs} action={spec.action}"
+    text, res = run_methods(db, train_rows, trajectories, args, factories, METHODS, note)
+    res["corrector"] = {"input": spec.inputs, "action": spec.action, "velocity_scale": spec.velocity_scale}
+    return text, res
+
+
+__all__ = [
+    "DEFAULT_TRAJECTORIES",
+    "METHODS",
+    "QUERY_DT",
+    "load_trajectory_file",
+    "evaluate_methods",
+    "run_methods",
+    "robot_factory",
+]

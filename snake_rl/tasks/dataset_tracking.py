@@ -36,13 +36,16 @@ from snake_rl.envs.dataset_tracking import (
 )
 from snake_rl.errors import ConfigError
 from snake_rl.evaluation.dataset import evaluate_dataset, plot_dataset_eval
+from snake_rl.tasks import closed_loop_online as online_mode
 from snake_rl.tasks.base import EnvConfig, Task
+from snake_rl.tasks.closed_loop_online import OnlineConfig
 from snake_rl.tasks.dataset_closed_loop import (
     DEFAULT_TRAJECTORIES,
     METHODS,
     QUERY_DT,
     evaluate_methods,
     load_trajectory_file,
+    run_methods,
 )
 from snake_rl.trajectories import CatmullRom
 
@@ -50,6 +53,8 @@ from snake_rl.trajectories import CatmullRom
 FIGURE_DIR = "figures"
 #: Largest difference (m) between a regenerated trajectory and the database's x_des to accept it.
 MATCH_TOL = 1e-5
+#: ``env.corrector.mode``: ``offline`` (learned from the database) or ``online`` (residual RL in closed loop).
+CORRECTOR_MODES = ("offline", "online")
 
 
 @dataclass
@@ -57,6 +62,13 @@ class CorrectorConfig:
     """``env.corrector``: what the learned corrector reads, what its action means, what it is rewarded against.
 
     Fields:
+        mode: ``offline`` (the default: learned from the database's replayed transitions,
+            :class:`DatasetTrackingEnv`) or ``online`` (residual RL in closed loop on the database's
+            robot, :mod:`snake_rl.tasks.closed_loop_online`: the observation is the desired path now
+            and ahead plus the measured tracking error, the action an offset in
+            ``[-offset_bound, offset_bound]^3`` added to the desired tip, the reward minus the next
+            sample's tip error; ``input``, ``action``, ``velocity_scale`` and ``target`` do not apply).
+        online: :class:`~snake_rl.tasks.closed_loop_online.OnlineConfig`, the online env's settings.
         input: ``paper`` (the measured tip, 3 values: the paper's observation) or ``extended``
             (also ``velocity_scale`` x the desired velocity, finite-differenced from the stored
             ``x_des``: friction and delays make the error grow with the speed).
@@ -71,17 +83,26 @@ class CorrectorConfig:
     path: set-point = corrector(x_des, xd_des), a direct inverse of the closed loop.
     """
 
+    mode: str = "offline"
     input: str = "paper"
     action: str = "position"
     offset_bound: float = 0.05
     velocity_scale: float = 10.0
     target: str = "x_set"
+    online: OnlineConfig = field(default_factory=OnlineConfig)
 
 
 def corrector_config(env_cfg) -> CorrectorConfig:
     """``env.corrector`` of a config (the defaults for a run saved before the field existed)."""
     c = env_cfg.get("corrector") if hasattr(env_cfg, "get") else getattr(env_cfg, "corrector", None)
-    return CorrectorConfig(**{**CorrectorConfig().__dict__, **dict(c or {})})
+    out = CorrectorConfig(**{**CorrectorConfig().__dict__, **dict(c or {})})
+    out.online = online_mode.online_config(out)
+    return out
+
+
+def is_online(env_cfg) -> bool:
+    """``env.corrector.mode == "online"``."""
+    return corrector_config(env_cfg).mode == "online"
 
 
 def corrector_spec(env_cfg) -> CorrectorSpec:
@@ -186,6 +207,9 @@ class DatasetTrackingTask(Task):
     baseline_name = "pid"
 
     def validate(self, env_cfg) -> None:
+        choice(env_cfg.corrector, "env.corrector", "mode", CORRECTOR_MODES)
+        if env_cfg.corrector.get("online") is not None:
+            online_mode.validate_online(env_cfg.corrector.online)
         pos_int(env_cfg, "env", "samples_per_episode")
         pos_int(env_cfg, "env", "build_n_trajectories")
         choice(env_cfg, "env", "start", START_MODES)
@@ -202,8 +226,11 @@ class DatasetTrackingTask(Task):
     def make_env(
         self, env_cfg, batch_size: int, device="cpu", seed: Optional[int] = None, split: str = "train"
     ) -> DatasetTrackingEnv:
-        """The env on the ``split`` (``"train"`` or ``"heldout"``) rows of the config's database."""
+        """The env on the ``split`` (``"train"`` or ``"heldout"``) rows of the config's database; with
+        ``corrector.mode=online`` the closed-loop env on its robot (``split`` does not apply)."""
         db = database(env_cfg)
+        if is_online(env_cfg):
+            return self._online_env(env_cfg, db, batch_size, device, seed)
         selected = dict(zip(("train", "heldout"), rows(env_cfg, db.n_trajectories)))[split]
         need(
             bool(selected),
@@ -238,13 +265,21 @@ class DatasetTrackingTask(Task):
     def episode_steps(self, env_cfg) -> int:
         return int(env_cfg.samples_per_episode)
 
+    def sample_time(self, env_cfg) -> Optional[float]:
+        return float(corrector_config(env_cfg).online.sample_dt) if is_online(env_cfg) else None
+
     def evaluate(self, actor, cfg, device, seed, episode=None, run_dir=None) -> dict[str, float]:
         """The greedy actor's ``mean_error``, ``error_var`` (the paper's MSE), ``mse``, ``rmse``,
         ``max_error``, ``n_samples`` on the train rows, the PID's ``pid_*`` on the same samples, and
         the same with a ``heldout_`` prefix on the held-out rows (NaN when there are none).
         ``env.eval_rows_plot`` train rows get a Figure-12 plot ``RUN_DIR/figures/fig12_ep<episode>_row<r>.png``
-        when ``run_dir`` is given. Deterministic: ``seed`` is not used (every sample is evaluated)."""
+        when ``run_dir`` is given. Deterministic: ``seed`` is not used (every sample is evaluated).
+        With ``corrector.mode=online``: :func:`~snake_rl.tasks.closed_loop_online.evaluate_online` on
+        ``corrector.online.eval_envs`` greedy closed-loop episodes drawn with ``seed``."""
         db = database(cfg.env)
+        if is_online(cfg.env):
+            make, key = self._online_eval_env(cfg, db, device, seed)
+            return online_mode.evaluate_online(actor, make, self.episode_steps(cfg.env), key)
         train, held = rows(cfg.env, db.n_trajectories)
         low, high = action_box(cfg.env, db)
         kw = dict(corrector=corrector_spec(cfg.env), sample_dt=float(db.sample_dt))
@@ -271,6 +306,9 @@ class DatasetTrackingTask(Task):
     def baseline_metrics(self, cfg, device, seed) -> dict[str, float]:
         """The PID's own error on the same samples (the ``pid_*`` columns of :meth:`evaluate`)."""
         db = database(cfg.env)
+        if is_online(cfg.env):
+            make, key = self._online_eval_env(cfg, db, device, seed)
+            return {"mean_error": online_mode.pid_errors(make, self.episode_steps(cfg.env), key)["tip"]}
         train, _ = rows(cfg.env, db.n_trajectories)
         res = evaluate_dataset(lambda x: x, db.samples, train)
         return {"mean_error": res.metrics()["pid_mean_error"]}
@@ -278,6 +316,11 @@ class DatasetTrackingTask(Task):
     def offline_data(self, cfg, device):
         """The database's transitions on the train rows, re-sliced into ``env.samples_per_episode``
         episodes; actions are the set-points the PID was given."""
+        if is_online(cfg.env):
+            raise ConfigError(
+                "config field train.offline must be false with env.corrector.mode=online: the online "
+                "corrector collects its own transitions in closed loop"
+            )
         db = database(cfg.env)
         train, _ = rows(cfg.env, db.n_trajectories)
         td = transitions_view(db, samples_per_episode=int(cfg.env.samples_per_episode))
@@ -329,7 +372,16 @@ class DatasetTrackingTask(Task):
         group.add_argument("--seeds", type=int, default=1, help="tracker-noise draws per trajectory (pooled)")
         group.add_argument("--noise-seed", type=int, default=0, help="seed of the tracker noise")
         group.add_argument(
-            "--methods", default=None, help=f"comma-separated subset of {','.join(METHODS)} (default all)"
+            "--methods",
+            default=None,
+            help=f"comma-separated subset of {','.join(METHODS)} (default all); online runs: of "
+            f"{','.join(online_mode.ONLINE_METHODS)} (default {','.join(online_mode.DEFAULT_ONLINE_METHODS)})",
+        )
+        group.add_argument(
+            "--integrator-ki",
+            type=float,
+            default=None,
+            help="online runs: the integrator's gain (1/s) instead of tuning it on training trajectories",
         )
         group.add_argument(
             "--duration",
@@ -346,29 +398,99 @@ class DatasetTrackingTask(Task):
         )
 
     def evaluate_closed_loop(self, actor, cfg, env, args) -> tuple[str, Any]:
-        """The methods of :mod:`snake_rl.tasks.dataset_closed_loop` on the run's robot (``--conditions`` does not apply)."""
+        """The methods of :mod:`snake_rl.tasks.dataset_closed_loop` on the run's robot (``--conditions`` does
+        not apply); an online run's: :data:`~snake_rl.tasks.closed_loop_online.ONLINE_METHODS`."""
         db = database(cfg.env)
-        train, held = rows(cfg.env, db.n_trajectories)
-        if args.rows is not None:
-            selected = {"heldout": held, "train": train, "all": list(range(db.n_trajectories))}.get(args.rows)
-            if selected is None:
-                try:
-                    selected = [int(r) for r in args.rows.split(",")]
-                except ValueError:
-                    raise ConfigError(
-                        f"--rows must be heldout, train, all or comma-separated row numbers, got {args.rows!r}"
-                    ) from None
-            if not selected or any(not 0 <= r < db.n_trajectories for r in selected):
-                raise ConfigError(
-                    f"--rows {args.rows}: select rows in [0, {db.n_trajectories - 1}] (the run holds out {held})"
-                )
-            trs, _ = database_trajectories(db, selected, make_arm(db.meta["config"]))
-            names = db.trajectory_names
-            dur = float(db.meta["config"]["duration"])
-            trajectories = [(f"row {r}: {names[r] if r < len(names) else r}", tr, dur) for r, tr in zip(selected, trs)]
-        else:
-            trajectories = load_trajectory_file(args.trajectories or DEFAULT_TRAJECTORIES)
+        train, _ = rows(cfg.env, db.n_trajectories)
+        trajectories = self._closed_loop_trajectories(cfg, db, args)
+        head = f"Corrector from `{args.run_dir}` ({args.checkpoint} checkpoint). "
+        if is_online(cfg.env):
+            text, res = self._online_closed_loop(actor, cfg, db, train, trajectories, args)
+            return head + text, res
         low, high = env.action_low, env.action_high
         text, res = evaluate_methods(actor, corrector_spec(cfg.env), low, high, db, train, trajectories, args)
-        head = f"Corrector from `{args.run_dir}` ({args.checkpoint} checkpoint). "
         return head + text, res
+
+    def _closed_loop_trajectories(self, cfg, db, args) -> list:
+        """``[(name, Trajectory, duration)]`` of ``--rows`` or ``--trajectories``."""
+        train, held = rows(cfg.env, db.n_trajectories)
+        if args.rows is None:
+            return load_trajectory_file(args.trajectories or DEFAULT_TRAJECTORIES)
+        selected = {"heldout": held, "train": train, "all": list(range(db.n_trajectories))}.get(args.rows)
+        if selected is None:
+            try:
+                selected = [int(r) for r in args.rows.split(",")]
+            except ValueError:
+                raise ConfigError(
+                    f"--rows must be heldout, train, all or comma-separated row numbers, got {args.rows!r}"
+                ) from None
+        if not selected or any(not 0 <= r < db.n_trajectories for r in selected):
+            raise ConfigError(
+                f"--rows {args.rows}: select rows in [0, {db.n_trajectories - 1}] (the run holds out {held})"
+            )
+        trs, _ = database_trajectories(db, selected, make_arm(db.meta["config"]))
+        names = db.trajectory_names
+        dur = float(db.meta["config"]["duration"])
+        return [(f"row {r}: {names[r] if r < len(names) else r}", tr, dur) for r, tr in zip(selected, trs)]
+
+    # ------------------------------------------------------------------ corrector.mode=online
+    def _online_pool(self, env_cfg, db) -> list:
+        """The online env's training trajectories (``corrector.online.trajectories``), never the held-out set."""
+        o = corrector_config(env_cfg).online
+        if o.trajectories == "database":
+            train, _ = rows(env_cfg, db.n_trajectories)
+            return database_trajectories(db, train, make_arm(db.meta["config"]))[0]
+        return online_mode.generated_trajectories(db, o)
+
+    def _online_env(self, env_cfg, db, batch_size: int, device, seed, pool=None):
+        c = corrector_config(env_cfg)
+        return online_mode.make_online_env(
+            db,
+            self._online_pool(env_cfg, db) if pool is None else pool,
+            c.online,
+            float(c.offset_bound),
+            int(env_cfg.samples_per_episode),
+            int(batch_size),
+            float_dtype(env_cfg.dtype),
+            device,
+            seed,
+        )
+
+    def _online_eval_env(self, cfg, db, device, seed):
+        """``(make_env, key)``: the evaluation's env factory (fixed ``seed``) and its cache key."""
+        pool = self._online_pool(cfg.env, db)
+        n = int(corrector_config(cfg.env).online.eval_envs)
+        key = (repr(sorted(dict(cfg.env).items(), key=str)), int(seed), str(device))
+        return (lambda: self._online_env(cfg.env, db, n, device, seed, pool)), key
+
+    def _online_closed_loop(self, actor, cfg, db, train, trajectories, args) -> tuple[str, Any]:
+        c = corrector_config(cfg.env)
+        o = c.online
+        if abs(float(args.sample_dt) - float(o.sample_dt)) > 1e-9:
+            raise ConfigError(
+                f"--sample-dt must be the online corrector's env.corrector.online.sample_dt ({o.sample_dt} s): "
+                f"its look-ahead and its held offset are counted in those samples, got {args.sample_dt}"
+            )
+        tuned: dict = {}
+
+        def ki() -> float:
+            if args.integrator_ki is not None:
+                return float(args.integrator_ki)
+            if not tuned:
+                tuned.update(online_mode.tune_integrator(db, self._online_pool(cfg.env, db), o, float(c.offset_bound)))
+            return tuned["ki"]
+
+        factories = online_mode.online_factories(actor, o, float(c.offset_bound), float(o.sample_dt), ki)
+        note = f", online corrector (offset bound {c.offset_bound:g} m, look-ahead {list(o.lookahead)} samples)"
+        text, res = run_methods(db, train, trajectories, args, factories, online_mode.DEFAULT_ONLINE_METHODS, note)
+        if tuned:
+            grid = ", ".join(f"ki={k:g}: {1e3 * v:.3f} mm" for k, v in tuned["errors"].items())
+            text += (
+                f"\nIntegrator gain ki={tuned['ki']:g} 1/s, tuned on {online_mode.INTEGRATOR_TUNE_TRAJECTORIES} "
+                f"training trajectories x {online_mode.INTEGRATOR_TUNE_DURATION:g} s (PID {1e3 * tuned['pid']:.3f} mm; "
+                f"{grid}; {tuned['cpu_s']:.0f} s CPU)\n"
+            )
+            res["integrator"] = tuned
+        elif args.integrator_ki is not None:
+            res["integrator"] = {"ki": float(args.integrator_ki)}
+        return text, res
