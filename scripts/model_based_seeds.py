@@ -35,18 +35,36 @@ def read_csv(path: Path) -> list[dict]:
         return [{k: float(v) for k, v in r.items() if v != ""} for r in csv.DictReader(f)]
 
 
+def pd_level(run: Path) -> dict:
+    """When a run's greedy reward first reached PD + gravity's on the run's evaluation starts:
+    ``episode`` (None: never), the training ``wall_s`` and ``cpu_s`` (None where ``metrics.csv`` has
+    no ``cpu_time``) and ``frames`` at that episode, and ``pd_reward``."""
+    evals, metrics = read_csv(run / "eval.csv"), read_csv(run / "metrics.csv")
+    cfg = OmegaConf.load(run / ".hydra" / "config.yaml")
+    pd = get_task(cfg.env.kind).evaluate(pd_gravity_policy(cfg), cfg, torch.device("cpu"), eval_seed(cfg))
+    hit = next((int(e["episode"]) for e in evals if e["episode"] > 0 and e["eval_reward"] >= pd["eval_reward"]), None)
+    m = {int(r["episode"]): r for r in metrics}.get(hit, {})
+    return {
+        "run": str(run),
+        "episode": hit,
+        "wall_s": m.get("wall_time"),
+        "cpu_s": m.get("cpu_time"),
+        "frames": m.get("frames"),
+        "pd_reward": pd["eval_reward"],
+        "last_episode": int(metrics[-1]["episode"]),
+        "run_wall_s": metrics[-1]["wall_time"],
+        "run_cpu_s": metrics[-1].get("cpu_time"),
+    }
+
+
 def run_row(run: Path, last: int) -> dict:
     rows = {r["controller"]: r for r in json.loads((run / "closed_loop.json").read_text())}
     evals, metrics = read_csv(run / "eval.csv"), read_csv(run / "metrics.csv")
-    cfg = OmegaConf.load(run / ".hydra" / "config.yaml")
     end = max(e["episode"] for e in evals)
     tail = [e["eval_reward"] for e in evals if e["episode"] >= end - last]
     swing = (max(tail) - min(tail)) / abs(float(np.mean(tail)))
-    task = get_task(cfg.env.kind)
-    pd = task.evaluate(pd_gravity_policy(cfg), cfg, torch.device("cpu"), eval_seed(cfg))["eval_reward"]
-    hit = next((e["episode"] for e in evals if e["eval_reward"] >= pd), None)
-    wall = {int(m["episode"]): m["wall_time"] for m in metrics}
-    t_pd = wall.get(int(hit)) if hit is not None else None
+    level = pd_level(run)
+    hit, t_pd = level["episode"], level["wall_s"]
     return {
         "run": run.name,
         "reward": rows["learned"]["eval_reward"],

@@ -33,7 +33,7 @@ OVERRIDES = [
     "network.critic_action_layer=24",
     "network.actor_layers=[16,24]",
 ]
-TIMING = ("steps_per_second", "wall_time")
+TIMING = ("steps_per_second", "wall_time", "cpu_time")
 
 
 def _metrics(path):
@@ -72,6 +72,6 @@ def test_killed_and_resumed_run_equals_uninterrupted(tmp_path):
     assert p_full.keys() == p_res.keys()
     for k in p_full:
         assert torch.equal(p_full[k], p_res[k]), k  # actor, critic and their targets, bit for bit
-    loop = lambda ck: {k: v for k, v in ck["loop"].items() if k != "wall_offset"}  # noqa: E731
+    loop = lambda ck: {k: v for k, v in ck["loop"].items() if k not in ("wall_offset", "cpu_offset")}  # noqa: E731
     assert loop(ck_res) == loop(ck_full)  # counters, reward window, evaluations, checkpoint schedule
     assert ck_res["loop"]["episodes"] == 10

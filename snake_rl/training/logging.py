@@ -42,6 +42,7 @@ METRICS_COLUMNS = (
     "updates",  # gradient updates so far
     "steps_per_second",  # env steps / wall time of the iteration (collection + updates)
     "wall_time",  # seconds since the start of the run (not reset by a resume)
+    "cpu_time",  # CPU seconds of the training process since the start of the run (all threads; not reset by a resume)
 )
 
 

@@ -56,6 +56,7 @@ class Trainer:
         self.device = torch.device(cfg.device)
         self.state = LoopState(self.t.avg_window)
         self.t0 = time.time()
+        self.c0 = time.process_time()
         self.ckpt_path = ckpt.checkpoint_path(run_dir)
         os.makedirs(run_dir, exist_ok=True)
 
@@ -144,7 +145,8 @@ class Trainer:
     def _checkpoint(self) -> None:
         self.state.last_ckpt_episode = self.state.episodes
         loop = self.state.state_dict()
-        loop["wall_offset"] = self._wall()  # a resumed run's clock continues from here
+        loop["wall_offset"] = self._wall()  # a resumed run's clocks continue from here
+        loop["cpu_offset"] = self._cpu()
         ckpt.save(
             self.ckpt_path,
             "last",
@@ -157,6 +159,10 @@ class Trainer:
 
     def _wall(self) -> float:
         return self.state.wall_offset + (time.time() - self.t0)
+
+    def _cpu(self) -> float:
+        """CPU seconds of this process since the run's start (all its threads; continues on resume)."""
+        return self.state.cpu_offset + (time.process_time() - self.c0)
 
     # ----------------------------------------------------------------- evaluation
     def _maybe_evaluate(self, final: bool = False) -> None:
@@ -253,6 +259,7 @@ class Trainer:
                 updates=self.agent.n_updates,
                 steps_per_second=sps,
                 wall_time=self._wall(),
+                cpu_time=self._cpu(),
             )
             self.metrics.write(row)
             self.logger.log_episode(row)

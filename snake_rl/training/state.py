@@ -59,6 +59,7 @@ class LoopState:
         self.evals_done: list[int] = []
         self.last_ckpt_episode = 0
         self.wall_offset = 0.0
+        self.cpu_offset = 0.0
         self.stopped_by_reward = False
         self.wandb_id: Optional[str] = None
         self.best_score: Optional[float] = None  # train.keep_best: the best evaluation so far
