@@ -27,6 +27,7 @@ from hydra.core.global_hydra import GlobalHydra
 from omegaconf import MISSING, DictConfig, OmegaConf
 
 from snake_rl.agents.optim import LR_SCHEDULES
+from snake_rl.agents.value_transforms import VALUE_TRANSFORMS
 from snake_rl.checks import choice, float_range, layers, need, pos_int
 from snake_rl.errors import ConfigError
 from snake_rl.tasks import TASKS, EnvConfig, get_task
@@ -88,6 +89,8 @@ class AgentConfig:
     # linear or cosine from the configured lr to lr_end_factor x it at train.episodes
     lr_schedule: str = "constant"
     lr_end_factor: float = 1.0
+    # the critic learns h(Q) (snake_rl.agents.value_transforms: none, sqrt, symlog); fast updates only
+    value_transform: str = "none"
 
 
 @dataclass
@@ -277,6 +280,15 @@ def validate(cfg: DictConfig) -> DictConfig:
     float_range(a, "agent", "tau", 0.0, 1.0, lo_open=True)
     float_range(a, "agent", "reward_scale", 0.0, math.inf, lo_open=True, hi_open=True)
     choice(a, "agent", "lr_schedule", LR_SCHEDULES)
+    choice(a, "agent", "value_transform", tuple(VALUE_TRANSFORMS))
+    if a.value_transform != "none":
+        need(
+            a.fast_update and a.name in ("ddpg", "td3"),
+            "agent.value_transform",
+            "none unless agent.name is ddpg or td3 with agent.fast_update=true (the transformed target is "
+            "implemented in the fast updates only)",
+            a.value_transform,
+        )
     float_range(a, "agent", "lr_end_factor", 0.0, 1.0)
     for key in ("batch_size", "policy_delay", "ou_annealing_steps", "gauss_annealing_steps", "n_steps"):
         pos_int(a, "agent", key)

@@ -151,3 +151,62 @@ def test_the_loop_decays_the_learning_rate_over_the_run(tmp_path):
 def test_bad_learning_options_name_the_field(override, field):
     with pytest.raises(ConfigError, match=field.replace(".", r"\.")):
         validate(compose([override]))
+
+
+@pytest.mark.parametrize("name", ["sqrt", "symlog"])
+def test_value_transforms_invert_and_increase(name):
+    from snake_rl.agents.value_transforms import VALUE_TRANSFORMS
+
+    h, h_inv = VALUE_TRANSFORMS[name]
+    x = (
+        torch.cat(
+            [
+                -torch.logspace(-4, 4, 50, dtype=torch.float64),
+                torch.zeros(1, dtype=torch.float64),
+                torch.logspace(-4, 4, 50, dtype=torch.float64),
+            ]
+        )
+        .sort()
+        .values
+    )
+    assert torch.allclose(h_inv(h(x)), x, rtol=1e-9, atol=1e-9)
+    assert (h(x).diff() > 0).all()  # strictly increasing: the actor's argmax is unchanged
+    assert h(torch.tensor(-1000.0)).abs() < 100  # large returns compressed
+
+
+@pytest.mark.parametrize("name", ["ddpg", "td3"])
+def test_transformed_target_is_h_of_the_bellman_target(name):
+    """With agent.value_transform=sqrt the critic's target is h(r + gamma h^-1(Q'_h(s', mu'(s'))))."""
+    from snake_rl.agents.value_transforms import VALUE_TRANSFORMS
+
+    h, h_inv = VALUE_TRANSFORMS["sqrt"]
+    overrides = ["agent.gamma=0.9", "agent.value_transform=sqrt"] + (
+        ["agent=td3", "agent.policy_noise=0.0"] if name == "td3" else []
+    )
+    agent = Agent(validate(compose(overrides)), 8, TORQUE, dt=0.05)
+    batch = _batch()
+    batch["next", "reward"] = batch["next", "reward"] * 50  # returns in h's curved range
+    f = agent.impl
+    obs, action, reward, next_obs, discount = f.prepare(batch)
+    with torch.no_grad():
+        q_next = (
+            f.target.q(next_obs, f.target.act(next_obs))
+            if name == "ddpg"
+            else f.target_critics.forward(next_obs, f.target.act(next_obs))[2].min(0).values
+        )
+        want = h(reward + 0.9 * h_inv(q_next)).squeeze(-1)
+        plain = (reward + 0.9 * q_next).squeeze(-1)
+    got = (
+        f.target_value(reward, next_obs, discount)
+        if name == "ddpg"
+        else f.target_value(reward, next_obs, discount, torch.zeros_like(action))
+    )
+    assert torch.allclose(got, want, atol=1e-6)
+    assert not torch.allclose(got, plain, atol=1e-2)
+
+
+def test_value_transform_needs_the_fast_update():
+    with pytest.raises(ConfigError, match=r"agent\.value_transform"):
+        validate(compose(["agent.value_transform=sqrt", "agent.fast_update=false"]))
+    with pytest.raises(ConfigError, match=r"agent\.value_transform"):
+        validate(compose(["agent.value_transform=cube"]))

@@ -37,6 +37,7 @@ from snake_rl.agents.fast_update import FastDDPGUpdate
 from snake_rl.agents.networks import make_actor, make_critic
 from snake_rl.agents.optim import ADAM_IMPLS, DEFAULT_ADAM_IMPL, lr_factor, make_adam
 from snake_rl.agents.updates import LossUpdate, UpdateImpl
+from snake_rl.agents.value_transforms import VALUE_TRANSFORMS
 
 VALUE_KEY = "state_action_value"
 FAST_UPDATES = {"ddpg": FastDDPGUpdate, "td3": FastTD3Update}  # agent.fast_update; td3bc: TorchRL loss only
@@ -198,14 +199,14 @@ class Agent:
     @torch.no_grad()
     def q_value(self, td: TensorDictBase) -> torch.Tensor:
         """Q(s, actor(s)) of the current (first) critic for the observations in ``td``, in reward
-        units (divided by ``agent.reward_scale``); shape (*batch,)."""
+        units (``agent.value_transform``'s inverse, divided by ``agent.reward_scale``); shape (*batch,)."""
         td = self.actor(td.select("observation").to(self.device))
         if self.is_ddpg:
             q = self.critic(td).get(VALUE_KEY).squeeze(-1)
         else:
             with self._critic_params[0].to_module(self.critic):
                 q = self.critic(td).get(VALUE_KEY).squeeze(-1)
-        return q / self.cfg.reward_scale
+        return VALUE_TRANSFORMS[getattr(self.cfg, "value_transform", "none")][1](q) / self.cfg.reward_scale
 
     # ------------------------------------------------------------------ state
     def state_dict(self) -> dict:

@@ -84,7 +84,7 @@ class FastTD3Update(FastDDPGUpdate):
             noise = self._noise(self.target.act(next_obs))
         next_action = (self.target.act(next_obs) + noise).clamp(self.low, self.high)
         next_q = self.target_critics.forward(next_obs, next_action)[2].min(0).values  # (B, 1)
-        return (reward + discount * next_q).squeeze(-1)
+        return self.h(reward + discount * self.h_inv(next_q)).squeeze(-1)
 
     def critic_loss(self, obs, action, reward, next_obs, discount) -> torch.Tensor:
         """The critic loss as an autograd graph (draws the smoothing noise first, like TD3Loss)."""

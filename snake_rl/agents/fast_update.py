@@ -9,7 +9,8 @@ dominate the cost for the paper's small networks:
 
 - critic step: ``y = r + discount * Q'(s', mu'(s'))`` under ``torch.no_grad()``, with
   ``discount = gamma ** k * (1 - terminated)`` (``k`` the transition's ``steps_to_next_obs``, 1
-  without n-step returns: ``agent.n_steps``)
+  without n-step returns: ``agent.n_steps``); with ``agent.value_transform`` h the critic learns
+  h(Q): ``y = h(r + discount * h^-1(Q'_h(s', mu'(s'))))`` (:mod:`snake_rl.agents.value_transforms`)
   with the target networks, loss ``mse(Q(s, a), y)``;
 - actor step: loss ``-mean Q(s, mu(s))`` with the critic's weights held fixed (gradients flow to
   the actor only, like TorchRL's detached value params);
@@ -41,6 +42,7 @@ from torch import nn
 
 from snake_rl.agents.networks import PaperCritic
 from snake_rl.agents.optim import GradientStep
+from snake_rl.agents.value_transforms import VALUE_TRANSFORMS
 
 #: The key of a transition's n-step horizon (TorchRL's ``MultiStep``; ``agent.n_steps``).
 STEPS_KEY = "steps_to_next_obs"
@@ -169,6 +171,7 @@ class FastDDPGUpdate:
         self.loss_fn = _LOSSES[self.loss_kind]
         self.gamma = float(agent.cfg.gamma)
         self.reward_scale = float(agent.cfg.reward_scale)
+        self.h, self.h_inv = VALUE_TRANSFORMS[getattr(agent.cfg, "value_transform", "none")]
         self.backward = backward
         self.rebind()
 
@@ -259,9 +262,10 @@ class FastDDPGUpdate:
 
     @torch.no_grad()
     def target_value(self, reward, next_obs, discount) -> torch.Tensor:
-        """TD(0) target r + discount * Q'(s', mu'(s')), shape (n,) (``discount``: :meth:`discount`)."""
+        """TD(0) target r + discount * Q'(s', mu'(s')), shape (n,) (``discount``: :meth:`discount`),
+        in the critic's units: h(r + discount * h^-1(Q'_h)) with ``agent.value_transform``'s h."""
         next_q = self.target.q(next_obs, self.target.act(next_obs))
-        return (reward + discount * next_q).squeeze(-1)
+        return self.h(reward + discount * self.h_inv(next_q)).squeeze(-1)
 
     # ---------------------------------------------------------------- hand-written backward
     @torch.no_grad()
