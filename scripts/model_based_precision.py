@@ -10,7 +10,7 @@ end state is the closed loop's rest point, not a transient) from the comparison 
   every coordinate's action change flips sign (a period-2 oscillation);
 * holding torque: |mu(s*) - G(q*)| at the end state s* (the nominal model's gravity torque, the
   torque that holds the arm still there), and |mu(0) - G(0)| at the target;
-* the critic there (reward units): Q(s*, mu(s*)) - Q(0, mu(0)) against the true cost of holding
+* the critic there (reward units; the first critic of TD3's two): Q(s*, mu(s*)) - Q(0, mu(0)) against the true cost of holding
   the offset, -w_q |q*|^2 / (1 - gamma) (the target's value is 0); and |dQ/da| at s* (near 0: the
   actor sits at the critic's maximum, so the critic, not the actor step, keeps the offset).
 """
@@ -26,6 +26,7 @@ from tensordict import TensorDict
 
 from snake_rl.agents import Agent
 from snake_rl.agents.agent import VALUE_KEY
+from snake_rl.agents.value_transforms import VALUE_TRANSFORMS
 from snake_rl.cli.runs import checkpoint_file
 from snake_rl.evaluation.rollouts import greedy_rollout
 from snake_rl.tasks import get_task
@@ -45,9 +46,15 @@ def load_agent(run_dir: Path) -> tuple[Agent, object]:
 
 
 def critic_q(agent: Agent, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
-    """Q(s, a) of the (first) critic in reward units."""
+    """Q(s, a) of the (first) critic in reward units (``agent.value_transform``'s inverse applied)."""
     td = TensorDict({"observation": obs, "action": action}, batch_size=obs.shape[:1])
-    return agent.critic(td).get(VALUE_KEY).squeeze(-1) / float(agent.cfg.reward_scale)
+    if agent.is_ddpg:
+        q = agent.critic(td).get(VALUE_KEY).squeeze(-1)
+    else:  # TD3: the first of the twin critics
+        with agent.loss.qvalue_network_params[0].to_module(agent.critic):
+            q = agent.critic(td).get(VALUE_KEY).squeeze(-1)
+    h_inv = VALUE_TRANSFORMS[getattr(agent.cfg, "value_transform", "none")][1]
+    return h_inv(q) / float(agent.cfg.reward_scale)
 
 
 def main() -> None:
@@ -59,8 +66,6 @@ def main() -> None:
     a = p.parse_args()
     torch.set_num_threads(1)
     agent, cfg = load_agent(a.run_dir)
-    if not agent.is_ddpg:
-        raise SystemExit("model_based_precision: the critic probe reads a DDPG critic")
     task = get_task(cfg.env.kind)
     cfg.env.max_steps = a.steps
     env = task.make_env(cfg.env, a.starts, seed=a.start_seed)
