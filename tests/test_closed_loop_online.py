@@ -15,6 +15,7 @@ from snake_rl.envs.closed_loop_tracking import ClosedLoopTrackingEnv, merge_rows
 from snake_rl.evaluation.closed_loop import compare_methods
 from snake_rl.tasks import TASKS
 from snake_rl.trajectories import make_trajectory
+from tests.tiny import TINY_ARM
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
@@ -78,6 +79,16 @@ def test_env_specs_and_observation_layout():
     assert torch.allclose(nxt.get("reward"), -nxt.get("error"))  # reward = minus the measured error
     # the previous offset is the observation's last three values, scaled by the bound
     assert torch.allclose(nxt.get("observation")[:, -3:], actions(3, 2)[-1] / 0.02, atol=1e-6)
+
+
+def test_increment_action_accumulates_within_the_bound():
+    env = make_env(B=2, n=12, action="increment", increment_bound=0.004)
+    check_env_specs(env)
+    assert env.action_spec.space.high.max() == pytest.approx(0.004)
+    out = run(env, [torch.full((2, 3), 0.004)] * 7)
+    offsets = [x.get("observation")[:, -3:] * 0.02 for x in out]
+    assert torch.allclose(offsets[2], torch.full((2, 3), 0.012), atol=1e-7)
+    assert torch.allclose(offsets[-1], torch.full((2, 3), 0.02), atol=1e-7)  # held at offset_bound
 
 
 def test_seeding_reproduces_and_differs():
@@ -184,9 +195,7 @@ TINY_ONLINE = [
     "train.checkpoint_every=0",
     "train.progress=false",
     "train.plots=false",
-    "network.critic_obs_layers=[16,24]",
-    "network.critic_action_layer=24",
-    "network.actor_layers=[16,24]",
+    *[o for o in TINY_ARM if o.startswith("network.")],
 ]
 
 

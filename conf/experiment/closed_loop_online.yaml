@@ -2,11 +2,11 @@
 # Residual RL in closed loop (issue 9, env.corrector.mode=online; the paper's "continuous learning"):
 # TD3 learns a bounded set-point offset while the database's controller (the joint-space PID of the
 # default realistic database) drives the database's robot (conf/plant/realistic.yaml, plant_seed 0),
-# one batch row per trajectory (snake_rl.envs.ClosedLoopTrackingEnv). Observation: the desired tip
-# now and 1 / 5 / 10 samples (0.1 / 0.5 / 1 s) ahead, the measured tracking error, the previous
-# offset; action: the offset (|.| <= 3 cm per axis); reward: -|x_meas - x_des| at the next 0.1 s
-# sample. Online collection (not train.offline); no warm start from an offline corrector (its
-# input and output differ: snake_rl/tasks/closed_loop_online.py).
+# one batch row per trajectory (snake_rl.envs.closed_loop_tracking.ClosedLoopTrackingEnv).
+# Observation: the desired tip now and 1 / 5 / 10 samples (0.1 / 0.5 / 1 s) ahead, the measured
+# tracking error, the previous offset; action: the set-point offset (<= 3 cm per axis); reward:
+# -|x_meas - x_des| at the next 0.1 s sample. Online collection (not train.offline); no warm start from an offline corrector (its input and output differ:
+# snake_rl/tasks/closed_loop_online.py).
 # Run: python -m snake_rl.train +experiment=closed_loop_online ; evaluate on the held-out paths:
 # python -m snake_rl.evaluation RUN_DIR [--plant SEED]
 defaults:
@@ -22,24 +22,42 @@ env:
   corrector:
     mode: online
     offset_bound: 0.03
+    online:
+      action: offset
+      # 16 greedy evaluation episodes cost about what 8 do (the same batched closed loop)
+      eval_envs: 16
 agent:
-  # an offset acts on the error over the next samples (the PID's lag), not only the next one
-  gamma: 0.9
+  # The arm answers a set-point offset slowly (5-13 % of a 1 cm step after 0.1 s, ~30 % after 1 s:
+  # Coulomb friction and the joint PID's integral), so the next sample's error alone rewards
+  # pushing the offset to the bound, and the actor's tanh saturates there. Measured (seed 0, the
+  # greedy mean tip error after 2 iterations, the PID 10.8 mm on the same episodes): gamma 0,
+  # actor_lr 1e-4, exploration 15 mm: 40.1 mm (every axis at the bound); action=increment (2 mm per
+  # sample), gamma 0.9: 43.9 mm (the offset ramped to the bound); gamma 0.9, actor_lr 1e-3,
+  # exploration 6 mm: the exploring episodes 13.5 -> 44 -> 48 mm. Hence a long horizon (gamma 0.95,
+  # ~2 s), an actor 10x slower than the critic and delayed 4 updates, and wide exploration.
+  gamma: 0.95
+  actor_lr: 1.0e-5
+  policy_delay: 4
   # rewards are tip errors in metres (about -0.015 per step): x100 for the critic
   reward_scale: 100.0
   batch_size: 128
   # exploration and target smoothing in metres of offset (the defaults are in units of 1)
-  gauss_sigma_init: 0.006
-  gauss_sigma_end: 0.002
-  gauss_annealing_steps: 20000
+  gauss_sigma_init: 0.01
+  gauss_sigma_end: 0.003
+  gauss_annealing_steps: 40000
   policy_noise: 0.003
   noise_clip: 0.009
+network:
+  # the untrained actor outputs ~0: the first episodes explore around the plain controller
+  actor_out_init: 3.0e-3
 train:
-  episodes: 240
-  num_envs: 16
-  # one iteration = 16 episodes = 1600 transitions; one update per transition
-  updates_per_batch: 1600
-  warmup_frames: 1600
-  eval_at: [0, 240]
-  eval_envs: 8
-  checkpoint_every: 80
+  # 64 rows: the batched closed loop costs ~0.42 s CPU per env step at 64 rows against ~0.31 s at 4
+  # (one core; per-call overhead dominates), ~150 transitions/s. One iteration = 64 episodes = 6400
+  # transitions (~42 s of simulation) + 3200 updates (~25 s); 8 iterations + the final evaluation
+  # ~ 10 min on one core.
+  episodes: 512
+  num_envs: 64
+  updates_per_batch: 3200
+  warmup_frames: 6400
+  eval_at: [256, 512]
+  checkpoint_every: 256

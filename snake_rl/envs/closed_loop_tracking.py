@@ -10,7 +10,9 @@ observation only its tracker):
   desired tip ``lookahead`` samples ahead relative to now, the measured tracking error
   ``x_meas - x_des`` now (both divided by ``feature_scale``) and the offset held since the last
   step (divided by ``offset_bound``: with it a memoryless policy can act like an integrator);
-* action: a set-point offset in ``[-offset_bound, offset_bound]^3`` (m); the controller's set-point
+* action: a set-point offset in ``[-offset_bound, offset_bound]^3`` (m, ``action="offset"``), or a
+  change of the offset in ``[-increment_bound, increment_bound]^3`` per sample (``"increment"``,
+  the offset kept within ``offset_bound``: :func:`next_offset`); the controller's set-point
   is ``x_des(t) + offset`` over the next sample period (the offset held along the path, as
   :func:`~snake_rl.controllers.closed_loop`'s ``setpoint_hold="offset"``);
 * reward: ``-|x - x_des|`` at the next sample, ``x`` the tracker's ``x_meas`` (``reward="x_meas"``,
@@ -45,6 +47,14 @@ from snake_rl.kinematics import ReferenceTracker, solve_ik
 
 ONLINE_REWARDS = ("x_meas", "x_tip")
 ONLINE_STARTS = ("random", "zero")
+ONLINE_ACTIONS = ("offset", "increment")
+
+
+def next_offset(action: torch.Tensor, previous: torch.Tensor, kind: str, offset_bound: float) -> torch.Tensor:
+    """The set-point offset an action gives: the action itself (``"offset"``) or the previous offset
+    plus the action (``"increment"``), clipped to ``[-offset_bound, offset_bound]``."""
+    out = action if kind == "offset" else previous + action
+    return out.clamp(-offset_bound, offset_bound)
 
 
 def observation_dim(n_lookahead: int) -> int:
@@ -118,7 +128,10 @@ class ClosedLoopTrackingEnv(EnvBase):
         control_dt: the controller's period (s). sample_dt: one env step (s), a multiple of it.
         samples_per_episode: env steps per episode (>= 1).
         lookahead: positive sample counts of the look-ahead points (e.g. ``(1, 5, 10)``).
-        offset_bound: metres, the action box ``[-b, b]^3`` (> 0).
+        offset_bound: metres, the offset's box ``[-b, b]^3`` (> 0).
+        action: ``"offset"`` (the action is the offset; its box is the offset's) or ``"increment"``
+            (the action is added to the offset; its box is ``[-increment_bound, increment_bound]^3``).
+        increment_bound: metres per sample (> 0), for ``action="increment"``.
         feature_scale: metres (> 0), the scale of the relative observation features.
         reward: ``"x_meas"`` or ``"x_tip"`` (:data:`ONLINE_REWARDS`).
         start: ``"random"`` or ``"zero"`` (:data:`ONLINE_STARTS`).
@@ -141,6 +154,8 @@ class ClosedLoopTrackingEnv(EnvBase):
         samples_per_episode: int = 200,
         lookahead: Sequence[int] = (1, 5, 10),
         offset_bound: float = 0.03,
+        action: str = "offset",
+        increment_bound: float = 0.002,
         feature_scale: float = 0.01,
         reward: str = "x_meas",
         start: str = "random",
@@ -160,7 +175,13 @@ class ClosedLoopTrackingEnv(EnvBase):
             raise ValueError(f"reward must be one of {ONLINE_REWARDS}, got {reward!r}")
         if start not in ONLINE_STARTS:
             raise ValueError(f"start must be one of {ONLINE_STARTS}, got {start!r}")
-        for name, v in (("offset_bound", offset_bound), ("feature_scale", feature_scale)):
+        if action not in ONLINE_ACTIONS:
+            raise ValueError(f"action must be one of {ONLINE_ACTIONS}, got {action!r}")
+        for name, v in (
+            ("offset_bound", offset_bound),
+            ("increment_bound", increment_bound),
+            ("feature_scale", feature_scale),
+        ):
             if not (isinstance(v, (int, float)) and v > 0):
                 raise ValueError(f"{name} must be a float > 0 (m), got {v!r}")
         self.lookahead = [int(h) for h in lookahead]
@@ -183,6 +204,7 @@ class ClosedLoopTrackingEnv(EnvBase):
         self.dyn, self.control_dt, self.sample_dt = dyn, float(control_dt), float(sample_dt)
         self.samples_per_episode = samples_per_episode
         self.offset_bound, self.feature_scale = float(offset_bound), float(feature_scale)
+        self.action_kind, self.increment_bound = action, float(increment_bound)
         self.reward_source, self.start, self.num_envs, self.dtype = reward, start, num_envs, dtype
         self.plant = plant(num_envs)
         self.controller = make_controller(dyn)
@@ -219,7 +241,8 @@ class ClosedLoopTrackingEnv(EnvBase):
             shape=(b,),
             device=dev,
         )
-        high = torch.full((b, 3), self.offset_bound, dtype=dt, device=dev)
+        bound = self.offset_bound if self.action_kind == "offset" else self.increment_bound
+        high = torch.full((b, 3), bound, dtype=dt, device=dev)
         self.action_spec = Bounded(low=-high, high=high, shape=(b, 3), dtype=dt, device=dev)
         self.reward_spec = Unbounded(shape=(b, 1), dtype=dt, device=dev)
         flag = dict(n=1, shape=(b, 1), dtype=torch.bool, device=dev)
@@ -298,7 +321,7 @@ class ClosedLoopTrackingEnv(EnvBase):
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         a = tensordict.get("action").to(**self._sim_kw)
-        self._offset = torch.clamp(a, -self.offset_bound, self.offset_bound)
+        self._offset = next_offset(a, self._offset, self.action_kind, self.offset_bound)
         rows = torch.arange(self.num_envs)
         dist = torch.zeros(self.num_envs, self.dyn.n_dof, **self._sim_kw)
         last = self._X.shape[1] - 1
@@ -335,4 +358,6 @@ __all__ = [
     "merge_rows",
     "ONLINE_REWARDS",
     "ONLINE_STARTS",
+    "ONLINE_ACTIONS",
+    "next_offset",
 ]

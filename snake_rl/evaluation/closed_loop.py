@@ -28,7 +28,7 @@ import torch
 
 from snake_rl.controllers import closed_loop
 from snake_rl.controllers.ilc import ILCConfig, SetpointILC
-from snake_rl.envs.closed_loop_tracking import online_observation
+from snake_rl.envs.closed_loop_tracking import next_offset, online_observation
 from snake_rl.envs.dataset_tracking import CorrectorSpec
 from snake_rl.evaluation.dataset import Actor, apply_actor
 from snake_rl.evaluation.metrics import error_stats, tip_errors
@@ -226,13 +226,15 @@ def online_setpoint(
     offset_bound: float,
     actor_dtype: torch.dtype = torch.float32,
     base: SetpointMethod = None,
+    action: str = "offset",
 ) -> Callable:
     """The online (closed-loop residual RL) corrector as a set-point method: at every sample its
     input is :func:`~snake_rl.envs.closed_loop_tracking.online_observation` of the desired tip,
     ``trajectories[i]`` at the ``lookahead`` samples ahead, the measured tip and the offset it
     gave at the previous sample (zero at the first), exactly as in
     :class:`~snake_rl.envs.closed_loop_tracking.ClosedLoopTrackingEnv`; set-point = ``x_des`` (or
-    ``base``'s set-point) + its offset, clipped to ``offset_bound``."""
+    ``base``'s set-point) + its offset (``action="increment"``: the previous offset + its action),
+    clipped to ``offset_bound`` (:func:`~snake_rl.envs.closed_loop_tracking.next_offset`)."""
     trajectories = list(trajectories)
     ahead_dt = torch.tensor([int(h) for h in lookahead], dtype=torch.float64) * float(sample_dt)
     prev: dict = {}
@@ -241,7 +243,7 @@ def online_setpoint(
         ahead = torch.stack([trajectories[i].positions(t + ahead_dt) for i in range(len(rows))]).to(x_des)
         offset = prev.get("offset", torch.zeros_like(x_des))
         obs = online_observation(x_des, ahead, x_meas, offset, feature_scale, offset_bound).to(actor_dtype)
-        a = apply_actor(actor, obs, action_dim=3).to(x_des).clamp(-offset_bound, offset_bound)
+        a = next_offset(apply_actor(actor, obs, action_dim=3).to(x_des), offset, action, offset_bound)
         prev["offset"] = a
         return (x_des if base is None else base(t, x_meas, x_des, q, rows)) + a
 

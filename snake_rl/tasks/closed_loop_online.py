@@ -32,7 +32,7 @@ import torch
 from snake_rl.checks import choice, float_range, need, pos_int
 from snake_rl.data.build import make_arm, make_controller, make_plant
 from snake_rl.data.trajectory_set import TrajectorySetConfig, make_trajectory_set
-from snake_rl.envs.closed_loop_tracking import ONLINE_REWARDS, ONLINE_STARTS, ClosedLoopTrackingEnv
+from snake_rl.envs.closed_loop_tracking import ONLINE_ACTIONS, ONLINE_REWARDS, ONLINE_STARTS, ClosedLoopTrackingEnv
 from snake_rl.evaluation.closed_loop import compare_methods, integral_setpoint, online_setpoint
 from snake_rl.evaluation.rollouts import greedy_rollout
 from snake_rl.tasks.dataset_closed_loop import QUERY_DT
@@ -57,6 +57,10 @@ class OnlineConfig:
         sample_dt: seconds per env step (set-point period; > 0, a multiple of the build's control_dt).
         lookahead: the desired tip's look-ahead points, in samples ahead (integers >= 1).
         feature_scale: metres (> 0) dividing the look-ahead displacements and the tracking error.
+        action: ``offset`` (the action is the set-point offset, in ``[-offset_bound, offset_bound]^3``)
+            or ``increment`` (the action is added to the offset, in ``[-increment_bound, increment_bound]^3``
+            per sample; the offset stays within ``offset_bound``).
+        increment_bound: metres per sample (> 0), of ``action=increment``.
         reward: ``x_meas`` (the tracker's tip: what the real robot has) or ``x_tip`` (the true tip).
         start: ``random`` (episode start times on the sample grid) or ``zero``.
         trajectories: ``generated`` (``n_trajectories`` drawn by the build's generators with
@@ -69,6 +73,8 @@ class OnlineConfig:
     sample_dt: float = QUERY_DT
     lookahead: List[int] = field(default_factory=lambda: [1, 5, 10])
     feature_scale: float = 0.01
+    action: str = "offset"
+    increment_bound: float = 0.002
     reward: str = "x_meas"
     start: str = "random"
     trajectories: str = "generated"
@@ -96,6 +102,8 @@ def validate_online(online, prefix: str = "env.corrector.online") -> None:
         "a non-empty list of integers >= 1 (samples ahead)",
         look,
     )
+    float_range(online, prefix, "increment_bound", 0.0, float("inf"), lo_open=True, hi_open=True)
+    choice(online, prefix, "action", ONLINE_ACTIONS)
     choice(online, prefix, "reward", ONLINE_REWARDS)
     choice(online, prefix, "start", ONLINE_STARTS)
     choice(online, prefix, "trajectories", TRAJECTORY_SOURCES)
@@ -169,6 +177,8 @@ def make_online_env(
         samples_per_episode=int(samples_per_episode),
         lookahead=list(online.lookahead),
         offset_bound=float(offset_bound),
+        action=online.action,
+        increment_bound=float(online.increment_bound),
         feature_scale=float(online.feature_scale),
         reward=online.reward,
         start=online.start,
@@ -251,7 +261,7 @@ def online_factories(actor, online: OnlineConfig, offset_bound: float, sample_dt
     look, scale = list(online.lookahead), float(online.feature_scale)
 
     def cor(trs, base=None):
-        return online_setpoint(actor, trs, look, sample_dt, scale, offset_bound, base=base)
+        return online_setpoint(actor, trs, look, sample_dt, scale, offset_bound, base=base, action=online.action)
 
     return {
         "pid": lambda trs, d, cal: None,

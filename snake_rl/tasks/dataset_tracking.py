@@ -392,9 +392,9 @@ class DatasetTrackingTask(Task):
         group.add_argument(
             "--sample-dt",
             type=float,
-            default=QUERY_DT,
-            help=f"seconds between set-point queries and error samples (default {QUERY_DT}; "
-            "a multiple of the control period dividing the duration)",
+            default=None,
+            help=f"seconds between set-point queries and error samples (default {QUERY_DT}; online runs: "
+            "their env.corrector.online.sample_dt; a multiple of the control period dividing the duration)",
         )
 
     def evaluate_closed_loop(self, actor, cfg, env, args) -> tuple[str, Any]:
@@ -404,6 +404,9 @@ class DatasetTrackingTask(Task):
         train, _ = rows(cfg.env, db.n_trajectories)
         trajectories = self._closed_loop_trajectories(cfg, db, args)
         head = f"Corrector from `{args.run_dir}` ({args.checkpoint} checkpoint). "
+        if args.sample_dt is None:
+            online = is_online(cfg.env)
+            args.sample_dt = float(corrector_config(cfg.env).online.sample_dt) if online else QUERY_DT
         if is_online(cfg.env):
             text, res = self._online_closed_loop(actor, cfg, db, train, trajectories, args)
             return head + text, res
