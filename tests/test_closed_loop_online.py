@@ -55,7 +55,7 @@ def make_env(B=3, seed=0, start="random", trajs=TRAJS, n=5, **kw):
 
 def actions(B, steps, seed=1):
     g = torch.Generator().manual_seed(seed)
-    return [0.02 * (2 * torch.rand(B, 3, generator=g) - 1) for _ in range(steps)]
+    return [2 * torch.rand(B, 3, generator=g) - 1 for _ in range(steps)]
 
 
 def run(env, acts, td=None):
@@ -73,19 +73,18 @@ def test_env_specs_and_observation_layout():
     check_env_specs(env)
     td = env.reset()
     assert td.get("observation").shape == (3, 9 + 3 * 2)
-    assert env.action_spec.space.high.max() == pytest.approx(0.02)
+    assert env.action_spec.space.high.max() == pytest.approx(1.0)  # in units of offset_bound (0.02 m)
     nxt = run(env, actions(3, 2))[-1]
     assert nxt.get("reward").shape == (3, 1)
     assert torch.allclose(nxt.get("reward"), -nxt.get("error"))  # reward = minus the measured error
     # the previous offset is the observation's last three values, scaled by the bound
-    assert torch.allclose(nxt.get("observation")[:, -3:], actions(3, 2)[-1] / 0.02, atol=1e-6)
+    assert torch.allclose(nxt.get("observation")[:, -3:], actions(3, 2)[-1], atol=1e-6)
 
 
 def test_increment_action_accumulates_within_the_bound():
     env = make_env(B=2, n=12, action="increment", increment_bound=0.004)
     check_env_specs(env)
-    assert env.action_spec.space.high.max() == pytest.approx(0.004)
-    out = run(env, [torch.full((2, 3), 0.004)] * 7)
+    out = run(env, [torch.ones(2, 3)] * 7)
     offsets = [x.get("observation")[:, -3:] * 0.02 for x in out]
     assert torch.allclose(offsets[2], torch.full((2, 3), 0.012), atol=1e-7)
     assert torch.allclose(offsets[-1], torch.full((2, 3), 0.02), atol=1e-7)  # held at offset_bound
@@ -152,7 +151,7 @@ def test_zero_action_is_the_plain_controller():
     assert max(errs) == pytest.approx(res["methods"]["pid"]["max_error"], rel=1e-6, abs=1e-9)
     # and a non-zero offset changes the tip's path
     env2 = make_env(B=1, start="zero", trajs=TRAJS[:1], n=n)
-    other = [float(x.get("tip_error")) for x in run(env2, [torch.full((1, 3), 0.02)] * n)]
+    other = [float(x.get("tip_error")) for x in run(env2, [torch.ones(1, 3)] * n)]
     assert abs(sum(other) - sum(errs[1:])) > 1e-3
 
 

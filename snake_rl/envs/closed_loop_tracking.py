@@ -10,9 +10,9 @@ observation only its tracker):
   desired tip ``lookahead`` samples ahead relative to now, the measured tracking error
   ``x_meas - x_des`` now (both divided by ``feature_scale``) and the offset held since the last
   step (divided by ``offset_bound``: with it a memoryless policy can act like an integrator);
-* action: a set-point offset in ``[-offset_bound, offset_bound]^3`` (m, ``action="offset"``), or a
-  change of the offset in ``[-increment_bound, increment_bound]^3`` per sample (``"increment"``,
-  the offset kept within ``offset_bound``: :func:`next_offset`); the controller's set-point
+* action: in ``[-1, 1]^3``, a set-point offset of ``offset_bound`` x the action (m, ``action="offset"``),
+  or a change of the offset by ``increment_bound`` x the action per sample (``"increment"``, the
+  offset kept within ``offset_bound``: :func:`next_offset`); the controller's set-point
   is ``x_des(t) + offset`` over the next sample period (the offset held along the path, as
   :func:`~snake_rl.controllers.closed_loop`'s ``setpoint_hold="offset"``);
 * reward: ``-|x - x_des|`` at the next sample, ``x`` the tracker's ``x_meas`` (``reward="x_meas"``,
@@ -50,10 +50,16 @@ ONLINE_STARTS = ("random", "zero")
 ONLINE_ACTIONS = ("offset", "increment")
 
 
-def next_offset(action: torch.Tensor, previous: torch.Tensor, kind: str, offset_bound: float) -> torch.Tensor:
-    """The set-point offset an action gives: the action itself (``"offset"``) or the previous offset
-    plus the action (``"increment"``), clipped to ``[-offset_bound, offset_bound]``."""
-    out = action if kind == "offset" else previous + action
+def next_offset(
+    action: torch.Tensor, previous: torch.Tensor, kind: str, offset_bound: float, increment_bound: float
+) -> torch.Tensor:
+    """The set-point offset (m) of an action in ``[-1, 1]^3``: ``offset_bound`` x the action (``"offset"``)
+    or the previous offset plus ``increment_bound`` x the action (``"increment"``), clipped to
+    ``[-offset_bound, offset_bound]``. The action is in units of its bound so that the critic sees
+    it at the scale of its other inputs (in metres, +-3 cm, every ReLU of the critic's action layer
+    stayed on one side of its kink: Q was linear in the action and the actor went to the bound)."""
+    a = action.clamp(-1.0, 1.0)
+    out = offset_bound * a if kind == "offset" else previous + increment_bound * a
     return out.clamp(-offset_bound, offset_bound)
 
 
@@ -129,8 +135,8 @@ class ClosedLoopTrackingEnv(EnvBase):
         samples_per_episode: env steps per episode (>= 1).
         lookahead: positive sample counts of the look-ahead points (e.g. ``(1, 5, 10)``).
         offset_bound: metres, the offset's box ``[-b, b]^3`` (> 0).
-        action: ``"offset"`` (the action is the offset; its box is the offset's) or ``"increment"``
-            (the action is added to the offset; its box is ``[-increment_bound, increment_bound]^3``).
+        action: ``"offset"`` (offset = ``offset_bound`` x action) or ``"increment"`` (offset +=
+            ``increment_bound`` x action); the action box is ``[-1, 1]^3`` (:func:`next_offset`).
         increment_bound: metres per sample (> 0), for ``action="increment"``.
         feature_scale: metres (> 0), the scale of the relative observation features.
         reward: ``"x_meas"`` or ``"x_tip"`` (:data:`ONLINE_REWARDS`).
@@ -241,8 +247,7 @@ class ClosedLoopTrackingEnv(EnvBase):
             shape=(b,),
             device=dev,
         )
-        bound = self.offset_bound if self.action_kind == "offset" else self.increment_bound
-        high = torch.full((b, 3), bound, dtype=dt, device=dev)
+        high = torch.ones(b, 3, dtype=dt, device=dev)
         self.action_spec = Bounded(low=-high, high=high, shape=(b, 3), dtype=dt, device=dev)
         self.reward_spec = Unbounded(shape=(b, 1), dtype=dt, device=dev)
         flag = dict(n=1, shape=(b, 1), dtype=torch.bool, device=dev)
@@ -321,7 +326,7 @@ class ClosedLoopTrackingEnv(EnvBase):
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         a = tensordict.get("action").to(**self._sim_kw)
-        self._offset = next_offset(a, self._offset, self.action_kind, self.offset_bound)
+        self._offset = next_offset(a, self._offset, self.action_kind, self.offset_bound, self.increment_bound)
         rows = torch.arange(self.num_envs)
         dist = torch.zeros(self.num_envs, self.dyn.n_dof, **self._sim_kw)
         last = self._X.shape[1] - 1

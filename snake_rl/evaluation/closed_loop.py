@@ -227,6 +227,7 @@ def online_setpoint(
     actor_dtype: torch.dtype = torch.float32,
     base: SetpointMethod = None,
     action: str = "offset",
+    increment_bound: float = 0.0,
 ) -> Callable:
     """The online (closed-loop residual RL) corrector as a set-point method: at every sample its
     input is :func:`~snake_rl.envs.closed_loop_tracking.online_observation` of the desired tip,
@@ -243,7 +244,8 @@ def online_setpoint(
         ahead = torch.stack([trajectories[i].positions(t + ahead_dt) for i in range(len(rows))]).to(x_des)
         offset = prev.get("offset", torch.zeros_like(x_des))
         obs = online_observation(x_des, ahead, x_meas, offset, feature_scale, offset_bound).to(actor_dtype)
-        a = next_offset(apply_actor(actor, obs, action_dim=3).to(x_des), offset, action, offset_bound)
+        a = apply_actor(actor, obs, action_dim=3).to(x_des)
+        a = next_offset(a, offset, action, offset_bound, increment_bound)
         prev["offset"] = a
         return (x_des if base is None else base(t, x_meas, x_des, q, rows)) + a
 

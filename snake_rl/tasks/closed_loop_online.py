@@ -57,9 +57,9 @@ class OnlineConfig:
         sample_dt: seconds per env step (set-point period; > 0, a multiple of the build's control_dt).
         lookahead: the desired tip's look-ahead points, in samples ahead (integers >= 1).
         feature_scale: metres (> 0) dividing the look-ahead displacements and the tracking error.
-        action: ``offset`` (the action is the set-point offset, in ``[-offset_bound, offset_bound]^3``)
-            or ``increment`` (the action is added to the offset, in ``[-increment_bound, increment_bound]^3``
-            per sample; the offset stays within ``offset_bound``).
+        action: ``offset`` (the set-point offset is ``offset_bound`` x the action, in ``[-1, 1]^3``)
+            or ``increment`` (``increment_bound`` x the action is added to the offset per sample; the
+            offset stays within ``offset_bound``).
         increment_bound: metres per sample (> 0), of ``action=increment``.
         reward: ``x_meas`` (the tracker's tip: what the real robot has) or ``x_tip`` (the true tip).
         start: ``random`` (episode start times on the sample grid) or ``zero``.
@@ -261,7 +261,17 @@ def online_factories(actor, online: OnlineConfig, offset_bound: float, sample_dt
     look, scale = list(online.lookahead), float(online.feature_scale)
 
     def cor(trs, base=None):
-        return online_setpoint(actor, trs, look, sample_dt, scale, offset_bound, base=base, action=online.action)
+        return online_setpoint(
+            actor,
+            trs,
+            look,
+            sample_dt,
+            scale,
+            offset_bound,
+            base=base,
+            action=online.action,
+            increment_bound=float(online.increment_bound),
+        )
 
     return {
         "pid": lambda trs, d, cal: None,
