@@ -128,10 +128,21 @@ def test_paper_experiments_settings():
         5.0,
     )
     assert cfg.train.episodes == 1800 and cfg.env.disturbance == "none"
-    assert (cfg.agent.name, cfg.agent.actor_lr, cfg.agent.critic_lr, cfg.agent.tau) == ("ddpg", 1e-3, 5e-4, 0.01)
-    assert (cfg.agent.ou_theta, cfg.agent.ou_sigma) == (0.15, 0.3)
+    # issue 10's learner on the paper's task, networks and learning rates
+    assert (cfg.agent.name, cfg.agent.actor_lr, cfg.agent.critic_lr, cfg.agent.tau) == ("td3", 1e-3, 5e-4, 0.01)
+    assert (cfg.agent.value_transform, cfg.agent.reward_scale, cfg.agent.policy_delay) == ("sqrt", 1.0, 2)
+    assert (cfg.agent.batch_size, cfg.train.updates_per_batch, cfg.env.dynamics_algorithm) == (128, 400, "closed_form")
+    paper = validate(compose(["+experiment=model_based_paper"]))  # the paper's DDPG learner
+    assert (paper.agent.name, paper.agent.actor_lr, paper.agent.critic_lr, paper.agent.tau) == ("ddpg", 1e-3, 5e-4, 0.01)
+    assert (paper.agent.value_transform, paper.agent.batch_size, paper.train.updates_per_batch) == ("none", 64, 1600)
+    assert paper.network == cfg.network and paper.train.episodes == cfg.train.episodes
+    task = ("n_links", "dt", "max_steps", "tau_max", "w_q", "w_qd", "init_q_range", "disturbance")
+    assert all(paper.env[k] == cfg.env[k] for k in task)  # the same task
+    fast = validate(compose(["+experiment=model_based_fast"]))  # the paper's learner at a quarter of the updates
+    assert (fast.agent.name, fast.agent.batch_size, fast.train.updates_per_batch) == ("ddpg", 128, 400)
     dist = validate(compose(["+experiment=model_based_disturbed"]))
     assert (dist.env.disturbance, dist.env.disturbance_scale, dist.train.episodes) == ("constant", 1.0, 1800)
+    assert dist.agent == cfg.agent
 
 
 @pytest.mark.parametrize("group", ["env", "agent", "network", "buffer", "logger"])
@@ -208,16 +219,13 @@ def test_snake_arm_schema_is_the_env_options():
 
 def test_main_job_preset_composes():
     cfg = validate(compose(["preset=main_job"]))
-    # the paper's DDPG and learning rates with the model_based experiment's agent settings
-    assert (cfg.agent.name, cfg.agent.actor_lr, cfg.agent.critic_lr) == ("ddpg", 1e-3, 5e-4)
+    # the model_based experiment's learner, with a shorter budget only
     mb = validate(compose(["+experiment=model_based"]))
-    for key in ("gamma", "reward_scale", "exploration", "gauss_sigma_init", "gauss_sigma_end", "gauss_annealing_steps"):
-        assert cfg.agent[key] == mb.agent[key], key
-    assert cfg.network.actor_out_init == mb.network.actor_out_init and cfg.env == mb.env
+    assert cfg.agent == mb.agent and cfg.network == mb.network and cfg.env == mb.env
     assert (cfg.train.episodes, cfg.train.num_envs, cfg.train.updates_per_batch, cfg.run_name) == (
         192,
         8,
-        1600,
+        400,
         "main_job",
     )
     plain = validate(compose([]))  # without the preset: the groups' defaults (DDPG, the paper's rates)

@@ -1,36 +1,29 @@
 # @package _global_
-# The paper's Section 3: DDPG on the 2-link model-based snake arm (geared joints, angles wrapped
-# to (-pi, pi]), torque actions tanh x 5 N m, 200 steps of 0.05 s per episode, reward
-# -(7 |q|^2 + |qd|^2), target q = 0, 1800 episodes. The paper's networks, learning rates
-# (actor 1e-3, critic 5e-4), tau 0.01 and batch 64 are kept; what makes it learnable (Gaussian
-# exploration annealed over 300k frames, reward scale, discount, a near-zero initial actor) and
-# what was measured: docs/training.md, "Model-based: what makes it learnable".
+# The paper's Section 3 task: the 2-link model-based snake arm (geared joints, angles wrapped to
+# (-pi, pi]), torque actions tanh x 5 N m, 200 steps of 0.05 s per episode, reward
+# -(7 |q|^2 + |qd|^2), target q = 0, 1800 episodes, the paper's networks and learning rates
+# (actor 1e-3, critic 5e-4, tau 0.01): the task of +experiment=model_based_paper, with the learner
+# that beats PD + gravity on it (issue 10; the ablation behind each change: docs/results.md,
+# "Model-based results"):
+# - TD3 (twin critics, target-policy smoothing 0.2 N m clipped at 0.5, actor and targets every
+#   second update) instead of DDPG;
+# - the critic learns h(Q), h the invertible square-root value transform (agent.value_transform),
+#   with the rewards unscaled (agent.reward_scale 1): the near-target values keep their resolution;
+# - batch 128, one update per 4 transitions (400 per iteration of 8 envs x 200 steps), and the
+#   closed-form float64 2-link step (equal to the default step to 1e-11): a quarter of the CPU time.
 # Run: python -m snake_rl.train +experiment=model_based
 defaults:
-  - override /preset: none
-  - override /env: snake_arm
-  - override /agent: ddpg
-  - override /network: paper
+  - model_based_paper
+  - _self_
 
 run_name: model_based
 env:
-  disturbance: none
-  init_q_range: [-1.0, 1.0]
+  dynamics_algorithm: closed_form
 agent:
-  gamma: 0.95
-  reward_scale: 0.1
-  exploration: gaussian
-  gauss_sigma_init: 1.5
-  gauss_sigma_end: 0.3
-  gauss_annealing_steps: 300000
-network:
-  actor_out_init: 3.0e-3
+  name: td3
+  policy_delay: 2
+  value_transform: sqrt
+  reward_scale: 1.0
+  batch_size: 128
 train:
-  episodes: 1800
-  num_envs: 8
-  # MATLAB's ratio: one gradient update per collected transition (8 envs x 200 steps)
-  updates_per_batch: 1600
-  warmup_frames: 1600
-  eval_at: [0, 12, 100, 200, 400, 600, 800, 1000, 1200, 1400, 1600, 1800]
-  eval_envs: 32
-  checkpoint_every: 200
+  updates_per_batch: 400
