@@ -133,7 +133,12 @@ def test_paper_experiments_settings():
     assert (cfg.agent.value_transform, cfg.agent.reward_scale, cfg.agent.policy_delay) == ("sqrt", 1.0, 2)
     assert (cfg.agent.batch_size, cfg.train.updates_per_batch, cfg.env.dynamics_algorithm) == (128, 400, "closed_form")
     paper = validate(compose(["+experiment=model_based_paper"]))  # the paper's DDPG learner
-    assert (paper.agent.name, paper.agent.actor_lr, paper.agent.critic_lr, paper.agent.tau) == ("ddpg", 1e-3, 5e-4, 0.01)
+    assert (paper.agent.name, paper.agent.actor_lr, paper.agent.critic_lr, paper.agent.tau) == (
+        "ddpg",
+        1e-3,
+        5e-4,
+        0.01,
+    )
     assert (paper.agent.value_transform, paper.agent.batch_size, paper.train.updates_per_batch) == ("none", 64, 1600)
     assert paper.network == cfg.network and paper.train.episodes == cfg.train.episodes
     task = ("n_links", "dt", "max_steps", "tau_max", "w_q", "w_qd", "init_q_range", "disturbance")
