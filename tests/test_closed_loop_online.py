@@ -2,6 +2,7 @@
 plain controller), its config checks, and a tiny training run with its closed-loop evaluation."""
 
 import json
+from collections import deque
 
 import pytest
 import torch
@@ -120,8 +121,6 @@ def test_partial_reset_keeps_the_other_rows():
 
 
 def test_merge_rows_pads_histories():
-    from collections import deque
-
     keep = torch.tensor([True, False])
     old = deque([torch.ones(2, 1), 2 * torch.ones(2, 1)], maxlen=3)
     new = deque([torch.zeros(2, 1)], maxlen=3)

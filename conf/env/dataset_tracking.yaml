@@ -35,9 +35,9 @@ dtype: float32
 # robot and controller (snake_rl/tasks/closed_loop_online.py, +experiment=closed_loop_online): the
 # observation is the desired tip now and `online.lookahead` samples ahead (relative to now) plus the
 # measured tracking error x_meas - x_des (both / online.feature_scale) and the previous offset
-# (/ offset_bound); the action (online.action) a set-point offset in [-offset_bound, offset_bound]^3
-# (m) added to x_des (offset) or a change of that offset of at most online.increment_bound (m) per
-# sample (increment); the reward minus the next sample's |x - x_des|, x = online.reward (x_meas: the tracker, what
+# (/ offset_bound); the action in [-1, 1]^3 (online.action): offset_bound (m) x action is the
+# set-point offset added to x_des (offset), or increment_bound (m) x action is added to that offset
+# each sample (increment; the offset stays within offset_bound); the reward minus the next sample's |x - x_des|, x = online.reward (x_meas: the tracker, what
 # a real robot has | x_tip: the true tip); an episode = samples_per_episode env steps of
 # online.sample_dt s along a trajectory drawn from online.trajectories (generated: n_trajectories
 # drawn by the build's generators with trajectory_seed | database: the train rows; never the

@@ -30,7 +30,7 @@ env:
 agent:
   # The action is in units of the offset bound ([-1, 1]^3, x 3 cm). Pilots (seed 0, 2 iterations;
   # greedy mean tip error, the PID 10.8 mm on the same episodes) with the action in metres instead
-  # (+-0.03: every ReLU of the critic's action layer on one side of its kink, Q linear in the action,
+  # (+-0.03; our reading: every ReLU of the critic's action layer on one side of its kink, Q linear in it,
   # the actor at the bound within one iteration and stuck there): gamma 0, actor_lr 1e-4,
   # exploration 15 mm: 40.1 mm; action=increment (2 mm per sample), gamma 0.9: 43.9 mm; gamma 0.9,
   # actor_lr 1e-3, exploration 6 mm: exploring episodes 13.5 -> 44 -> 48 mm; gamma 0.95, actor_lr
