@@ -3,6 +3,7 @@ actor's actions (1e-6) for a model-based and a data-driven run, in TorchScript a
 without torchrl / Hydra, and the CLI's errors are one line with exit code 2."""
 
 import importlib.util
+import io
 import json
 import os
 import subprocess
@@ -94,7 +95,7 @@ def test_layout_json_describes_observation_action_and_source(runs, tmp_path):
         "best",
         best["episode"],
         "snake_arm",
-        "ddpg",
+        "td3",  # +experiment=model_based's learner
     )
     assert info["format"] == "torchscript" and info["file"] == "policy.pt" and info["dtype"] == "float32"
     dd = json.loads((export.export(runs["data_driven"], "torchscript", out=tmp_path / "d") / "policy.json").read_text())
@@ -164,7 +165,9 @@ def test_existing_export_is_kept_unless_force(runs, tmp_path, capsys):
         not (out / "mine.txt").exists()
         and json.loads((out / "policy.json").read_text())["source"]["checkpoint"] == "best"
     )
-    assert (out / "policy.pt").stat().st_size == len(before)  # same architecture, a fresh file
+    # same architecture (parameter names and shapes), a fresh file
+    shapes = lambda m: [(k, tuple(v.shape)) for k, v in m.state_dict().items()]  # noqa: E731
+    assert shapes(torch.jit.load(io.BytesIO(before))) == shapes(torch.jit.load(str(out / "policy.pt")))
 
 
 def test_failed_verification_writes_nothing(runs, tmp_path, monkeypatch):
