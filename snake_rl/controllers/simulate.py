@@ -75,6 +75,31 @@ def sample_trajectories(trajectories, times: torch.Tensor, batch_size: Optional[
     return X, XD
 
 
+def control_torque(
+    tracker: ReferenceTracker, plant: Plant, controller, x_set: torch.Tensor, xd_set: torch.Tensor, t: torch.Tensor
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """One control period's torque and joint reference: the tracker turns the set-point ``x_set``,
+    ``xd_set`` (B, 3) into joint references, the controller computes the torque from the plant's
+    (delayed) readings at times ``t`` (B,). Returns ``(tau, q_ref)``; shared by :func:`closed_loop`
+    and the online corrector's env."""
+    q_ref, qd_ref, qdd_ref = tracker.update(x_set, xd_set)
+    q_c, qd_c = plant.controller_state()
+    state = {"q": q_c, "qd": qd_c, "t": t}
+    reference = {"q_ref": q_ref, "qd_ref": qd_ref, "qdd_ref": qdd_ref, "x_ref": x_set, "xd_ref": xd_set}
+    return controller(state, reference), q_ref
+
+
+def step_plant(plant: Plant, tau: torch.Tensor, dist: torch.Tensor, when: str = "") -> None:
+    """Step the plant over one control period with ``tau`` + ``dist``; a non-finite joint state raises
+    ``FloatingPointError`` naming the batch rows (``when``: where in the run, for the message)."""
+    plant.step(tau, dist)
+    bad = ~(torch.isfinite(plant.q).all(-1) & torch.isfinite(plant.qd).all(-1))
+    if bool(bad.any()):
+        raise FloatingPointError(
+            f"closed loop diverged{when}: non-finite joint state in batch rows {bad.nonzero().flatten().tolist()}"
+        )
+
+
 def closed_loop(
     dyn,
     controller,
@@ -177,23 +202,13 @@ def closed_loop(
             x_set, xd_set = x_des + held, xd_des
         else:
             x_set, xd_set = held, torch.zeros_like(xd_des)
-        q_ref, qd_ref, qdd_ref = tracker.update(x_set, xd_set)
-        q_c, qd_c = plant.controller_state()
-        state = {"q": q_c, "qd": qd_c, "t": torch.full((B,), t, **kw)}
-        reference = {"q_ref": q_ref, "qd_ref": qd_ref, "qdd_ref": qdd_ref, "x_ref": x_set, "xd_ref": xd_set}
-        tau = controller(state, reference)
+        tau, q_ref = control_torque(tracker, plant, controller, x_set, xd_set, torch.full((B,), t, **kw))
         if sample:
             q_r, qd_r = plant.reading()
             for name, val in zip(names3 + namesq, (x_des, x_set, x_tip, x_meas, q_r, qd_r, plant.q_link, q_ref, tau)):
                 rec[name].append(val)
         if k < n_ctrl:
-            plant.step(tau, dist_fn(t, plant.q, plant.qd))
-            bad = ~(torch.isfinite(plant.q).all(-1) & torch.isfinite(plant.qd).all(-1))
-            if bool(bad.any()):
-                raise FloatingPointError(
-                    f"closed loop diverged at t = {t:.3f} s: non-finite joint state in batch rows "
-                    f"{bad.nonzero().flatten().tolist()}"
-                )
+            step_plant(plant, tau, dist_fn(t, plant.q, plant.qd), f" at t = {t:.3f} s")
     out = {name: torch.stack(v, 1) for name, v in rec.items()}
     out["t"] = times[::every].expand(B, -1).clone()
     return TensorDict(out, batch_size=[B, n_samples + 1])

@@ -23,7 +23,9 @@ observation only its tracker):
   (``"zero"``), starting at rest at the nominal IK of the first point, as ``closed_loop`` does;
   ``truncated`` at its end, never terminated.
 
-Each control period (``control_dt``) runs the same pieces as ``closed_loop``: the
+Each control period (``control_dt``) runs the same code as ``closed_loop``
+(:func:`~snake_rl.controllers.simulate.control_torque`, then
+:func:`~snake_rl.controllers.simulate.step_plant`): the
 :class:`~snake_rl.kinematics.ReferenceTracker` turns the set-point into joint references, the
 controller computes the torque from the plant's delayed readings, the plant steps. A zero action
 therefore reproduces the plain controller of ``closed_loop`` / ``compare_methods``.
@@ -43,6 +45,7 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Binary, Bounded, Composite, Unbounded
 from torchrl.envs import EnvBase
 
+from snake_rl.controllers.simulate import control_torque, step_plant
 from snake_rl.kinematics import ReferenceTracker, solve_ik
 
 ONLINE_REWARDS = ("x_meas", "x_tip")
@@ -333,19 +336,9 @@ class ClosedLoopTrackingEnv(EnvBase):
         for j in range(self.every):
             k = (self._count * self.every + j).clamp(max=last)  # each row's control step inside its episode
             x_des, xd_des = self._X[rows, k], self._XD[rows, k]
-            x_set = x_des + self._offset
-            q_ref, qd_ref, qdd_ref = self.tracker.update(x_set, xd_des)
-            q_c, qd_c = self.plant.controller_state()
-            tau = self.controller(
-                {"q": q_c, "qd": qd_c, "t": self._t0 + k.to(self._t0) * self.control_dt},
-                {"q_ref": q_ref, "qd_ref": qd_ref, "qdd_ref": qdd_ref, "x_ref": x_set, "xd_ref": xd_des},
-            )
-            self.plant.step(tau, dist)
-            ok = torch.isfinite(self.plant.q).all(-1) & torch.isfinite(self.plant.qd).all(-1)
-            if not bool(ok.all()):
-                raise FloatingPointError(
-                    f"closed loop diverged: non-finite joint state in env rows {(~ok).nonzero().flatten().tolist()}"
-                )
+            t = self._t0 + k.to(self._t0) * self.control_dt
+            tau, _ = control_torque(self.tracker, self.plant, self.controller, x_des + self._offset, xd_des, t)
+            step_plant(self.plant, tau, dist)
         self._count = self._count + 1
         self._measure()
         return self._outputs(True, (self._count >= self.samples_per_episode).unsqueeze(-1))
