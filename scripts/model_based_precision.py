@@ -25,8 +25,6 @@ from omegaconf import OmegaConf
 from tensordict import TensorDict
 
 from snake_rl.agents import Agent
-from snake_rl.agents.agent import VALUE_KEY
-from snake_rl.agents.value_transforms import VALUE_TRANSFORMS
 from snake_rl.cli.runs import checkpoint_file
 from snake_rl.evaluation.rollouts import greedy_rollout
 from snake_rl.tasks import get_task
@@ -46,15 +44,8 @@ def load_agent(run_dir: Path) -> tuple[Agent, object]:
 
 
 def critic_q(agent: Agent, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
-    """Q(s, a) of the (first) critic in reward units (``agent.value_transform``'s inverse applied)."""
-    td = TensorDict({"observation": obs, "action": action}, batch_size=obs.shape[:1])
-    if agent.is_ddpg:
-        q = agent.critic(td).get(VALUE_KEY).squeeze(-1)
-    else:  # TD3: the first of the twin critics
-        with agent.loss.qvalue_network_params[0].to_module(agent.critic):
-            q = agent.critic(td).get(VALUE_KEY).squeeze(-1)
-    h_inv = VALUE_TRANSFORMS[getattr(agent.cfg, "value_transform", "none")][1]
-    return h_inv(q) / float(agent.cfg.reward_scale)
+    """Q(s, a) of the (first) critic in reward units (:meth:`snake_rl.agents.Agent.q`)."""
+    return agent.q(TensorDict({"observation": obs, "action": action}, batch_size=obs.shape[:1]))
 
 
 def main() -> None:

@@ -27,7 +27,6 @@ import torch
 from omegaconf import OmegaConf
 
 from snake_rl.tasks import eval_seed, get_task
-from snake_rl.tasks.snake_arm import pd_gravity_policy
 
 
 def read_csv(path: Path) -> list[dict]:
@@ -41,7 +40,7 @@ def pd_level(run: Path) -> dict:
     no ``cpu_time``) and ``frames`` at that episode, and ``pd_reward``."""
     evals, metrics = read_csv(run / "eval.csv"), read_csv(run / "metrics.csv")
     cfg = OmegaConf.load(run / ".hydra" / "config.yaml")
-    pd = get_task(cfg.env.kind).evaluate(pd_gravity_policy(cfg), cfg, torch.device("cpu"), eval_seed(cfg))
+    pd = get_task(cfg.env.kind).baseline_metrics(cfg, torch.device("cpu"), eval_seed(cfg))  # PD + gravity
     hit = next((int(e["episode"]) for e in evals if e["episode"] > 0 and e["eval_reward"] >= pd["eval_reward"]), None)
     m = {int(r["episode"]): r for r in metrics}.get(hit, {})
     return {
@@ -59,7 +58,7 @@ def pd_level(run: Path) -> dict:
 
 def run_row(run: Path, last: int) -> dict:
     rows = {r["controller"]: r for r in json.loads((run / "closed_loop.json").read_text())}
-    evals, metrics = read_csv(run / "eval.csv"), read_csv(run / "metrics.csv")
+    evals = read_csv(run / "eval.csv")
     end = max(e["episode"] for e in evals)
     tail = [e["eval_reward"] for e in evals if e["episode"] >= end - last]
     swing = (max(tail) - min(tail)) / abs(float(np.mean(tail)))
@@ -75,7 +74,7 @@ def run_row(run: Path, last: int) -> dict:
         "swing": swing,
         "pd_episode": hit,
         "t_pd": t_pd,
-        "wall": metrics[-1]["wall_time"],
+        "wall": level["run_wall_s"],
     }
 
 

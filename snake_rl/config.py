@@ -26,6 +26,7 @@ from hydra.core.config_store import ConfigStore
 from hydra.core.global_hydra import GlobalHydra
 from omegaconf import MISSING, DictConfig, OmegaConf
 
+from snake_rl.agents.agent import FAST_UPDATES
 from snake_rl.agents.optim import LR_SCHEDULES
 from snake_rl.agents.value_transforms import VALUE_TRANSFORMS
 from snake_rl.checks import choice, float_range, layers, need, pos_int
@@ -283,9 +284,9 @@ def validate(cfg: DictConfig) -> DictConfig:
     choice(a, "agent", "value_transform", tuple(VALUE_TRANSFORMS))
     if a.value_transform != "none":
         need(
-            a.fast_update and a.name in ("ddpg", "td3"),
+            a.fast_update and a.name in FAST_UPDATES,
             "agent.value_transform",
-            "none unless agent.name is ddpg or td3 with agent.fast_update=true (the transformed target is "
+            f"none unless agent.name is one of {tuple(FAST_UPDATES)} with agent.fast_update=true (the transformed target is "
             "implemented in the fast updates only)",
             a.value_transform,
         )

@@ -116,6 +116,8 @@ class Agent:
         )
         self.loss = make_loss(a, self.actor, self.critic, action_spec)
         self.is_ddpg = a.name == "ddpg"
+        # (h, h^-1) of agent.value_transform: the critic's output is h(Q) (the fast updates' targets use it too)
+        self.value_transform = VALUE_TRANSFORMS[getattr(a, "value_transform", "none")]
         self._critic_params = self.loss.value_network_params if self.is_ddpg else self.loss.qvalue_network_params
         self.target_updater = SoftUpdate(self.loss, tau=a.tau)
         self.adam_impl = adam_impl
@@ -196,17 +198,21 @@ class Agent:
         return f
 
     # ------------------------------------------------------------------ inspection
-    @torch.no_grad()
-    def q_value(self, td: TensorDictBase) -> torch.Tensor:
-        """Q(s, actor(s)) of the current (first) critic for the observations in ``td``, in reward
-        units (``agent.value_transform``'s inverse, divided by ``agent.reward_scale``); shape (*batch,)."""
-        td = self.actor(td.select("observation").to(self.device))
+    def q(self, td: TensorDictBase) -> torch.Tensor:
+        """Q(s, a) of the current (first) critic for the ``observation`` and ``action`` in ``td``, in
+        reward units (``agent.value_transform``'s inverse, divided by ``agent.reward_scale``); shape
+        (*batch,). Differentiable in the action."""
         if self.is_ddpg:
             q = self.critic(td).get(VALUE_KEY).squeeze(-1)
         else:
             with self._critic_params[0].to_module(self.critic):
                 q = self.critic(td).get(VALUE_KEY).squeeze(-1)
-        return VALUE_TRANSFORMS[getattr(self.cfg, "value_transform", "none")][1](q) / self.cfg.reward_scale
+        return self.value_transform[1](q) / self.cfg.reward_scale
+
+    @torch.no_grad()
+    def q_value(self, td: TensorDictBase) -> torch.Tensor:
+        """Q(s, actor(s)) (:meth:`q`) for the observations in ``td``; shape (*batch,)."""
+        return self.q(self.actor(td.select("observation").to(self.device)))
 
     # ------------------------------------------------------------------ state
     def state_dict(self) -> dict:

@@ -42,7 +42,6 @@ from torch import nn
 
 from snake_rl.agents.networks import PaperCritic
 from snake_rl.agents.optim import GradientStep
-from snake_rl.agents.value_transforms import VALUE_TRANSFORMS
 
 #: The key of a transition's n-step horizon (TorchRL's ``MultiStep``; ``agent.n_steps``).
 STEPS_KEY = "steps_to_next_obs"
@@ -171,7 +170,7 @@ class FastDDPGUpdate:
         self.loss_fn = _LOSSES[self.loss_kind]
         self.gamma = float(agent.cfg.gamma)
         self.reward_scale = float(agent.cfg.reward_scale)
-        self.h, self.h_inv = VALUE_TRANSFORMS[getattr(agent.cfg, "value_transform", "none")]
+        self.h, self.h_inv = agent.value_transform
         self.backward = backward
         self.rebind()
 
