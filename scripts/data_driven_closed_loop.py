@@ -28,7 +28,7 @@ def main(argv=None) -> None:
     from snake_rl.cli.runs import load_run
     from snake_rl.controllers.calibration import calibrate
     from snake_rl.controllers.ilc import ILCConfig
-    from snake_rl.data.build import make_arm, make_controller
+    from snake_rl.data.build import make_arm
     from snake_rl.evaluation.closed_loop import (
         calibrated_setpoint,
         compare_methods,
@@ -36,7 +36,13 @@ def main(argv=None) -> None:
         methods_table,
         run_ilc,
     )
-    from snake_rl.tasks.dataset_closed_loop import DEFAULT_TRAJECTORIES, QUERY_DT, load_trajectory_file, robot_factory
+    from snake_rl.tasks.dataset_closed_loop import (
+        DEFAULT_TRAJECTORIES,
+        QUERY_DT,
+        controller_factory,
+        load_trajectory_file,
+        robot_factory,
+    )
     from snake_rl.tasks.dataset_tracking import corrector_spec, database, rows
 
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
@@ -73,8 +79,7 @@ def main(argv=None) -> None:
     cal = calibrated_setpoint(model)
     methods = {"pid": None, "calibrated": cal}
 
-    def make_ctrl(m):
-        return make_controller(build["controller"], m, build["control_dt"], build.get("controller_params"))[0]
+    make_ctrl = controller_factory(build)
 
     for path, r in zip(args.runs, runs):
         spec = corrector_spec(r.cfg.env)

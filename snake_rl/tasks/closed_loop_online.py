@@ -30,12 +30,12 @@ from typing import List
 import torch
 
 from snake_rl.checks import choice, float_range, need, pos_int
-from snake_rl.data.build import make_arm, make_controller, make_plant
+from snake_rl.data.build import make_arm
 from snake_rl.data.trajectory_set import TrajectorySetConfig, make_trajectory_set
 from snake_rl.envs.closed_loop_tracking import ONLINE_ACTIONS, ONLINE_REWARDS, ONLINE_STARTS, ClosedLoopTrackingEnv
 from snake_rl.evaluation.closed_loop import compare_methods, integral_setpoint, online_setpoint
 from snake_rl.evaluation.rollouts import greedy_rollout
-from snake_rl.tasks.dataset_closed_loop import QUERY_DT
+from snake_rl.tasks.dataset_closed_loop import QUERY_DT, controller_factory, robot_factory
 
 TRAJECTORY_SOURCES = ("generated", "database")
 #: Methods of the online run's closed-loop evaluation; the default set leaves ``calibrated+online`` out.
@@ -125,17 +125,6 @@ def generated_trajectories(db, online: OnlineConfig) -> list:
     return trs
 
 
-def robot(build: dict, seed=None):
-    """``n_rows -> Plant``: the database's robot (another ``plant_seed`` with ``seed``: transfer)."""
-    cfg = build if seed is None else {**build, "plant_seed": int(seed)}
-    return lambda n: make_plant(cfg)
-
-
-def controller_factory(build: dict):
-    """``dyn -> Controller``: the database's controller on a nominal model."""
-    return lambda m: make_controller(build["controller"], m, build["control_dt"], build.get("controller_params"))[0]
-
-
 def make_online_env(
     db,
     pool: list,
@@ -168,7 +157,7 @@ def make_online_env(
     )
     return ClosedLoopTrackingEnv(
         make_arm(build),
-        robot(build, plant_seed),
+        robot_factory(build, plant_seed),
         controller_factory(build),
         pool,
         duration,
@@ -238,7 +227,7 @@ def tune_integrator(db, pool: list, online: OnlineConfig, offset_bound: float, g
     res = compare_methods(
         methods,
         make_arm(build),
-        robot(build),
+        robot_factory(build),
         controller_factory(build),
         trs,
         min(INTEGRATOR_TUNE_DURATION, float(build["duration"])),

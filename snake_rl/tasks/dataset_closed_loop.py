@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import importlib.resources
 from pathlib import Path
-from typing import Any
+from typing import Any, Optional
 
 import torch
 import yaml
@@ -67,9 +67,16 @@ def load_trajectory_file(path: Path) -> list[tuple[str, Any, float]]:
     return out
 
 
-def robot_factory(build: dict, seed: int):
-    """``n_rows -> Plant``: the database's robot (``build``'s plant) drawn with ``seed``."""
-    return lambda n: make_plant({**build, "plant_seed": int(seed)})
+def robot_factory(build: dict, seed: Optional[int] = None):
+    """``n_rows -> Plant``: the database's robot (``build``'s plant) drawn with ``seed`` (None: the
+    database's own ``plant_seed``; another seed: a transfer robot)."""
+    seed = int(build.get("plant_seed", 0)) if seed is None else int(seed)
+    return lambda n: make_plant({**build, "plant_seed": seed})
+
+
+def controller_factory(build: dict):
+    """``nominal dyn -> Controller``: the database's controller (its kind, period and parameters)."""
+    return lambda m: make_controller(build["controller"], m, build["control_dt"], build.get("controller_params"))[0]
 
 
 def run_methods(
@@ -109,7 +116,7 @@ def run_methods(
         methods,
         dyn,
         robot_factory(build, seed),
-        lambda m: make_controller(build["controller"], m, build["control_dt"], build.get("controller_params"))[0],
+        controller_factory(build),
         trs,
         duration,
         build["control_dt"],
@@ -168,4 +175,5 @@ __all__ = [
     "evaluate_methods",
     "run_methods",
     "robot_factory",
+    "controller_factory",
 ]
