@@ -89,8 +89,8 @@ def parse_args(argv=None) -> argparse.Namespace:
     ap.add_argument(
         "--gym-peers",
         nargs="*",
-        default=["InvertedDoublePendulum-v5", "Reacher-v5"],
-        help="Gymnasium MuJoCo ids timed beside SnakeArm-v0 (need gymnasium[mujoco])",
+        default=["CartPole-v1", "InvertedDoublePendulum-v5", "Reacher-v5"],
+        help="Gymnasium ids timed beside SnakeArm-v0 (the MuJoCo ones need gymnasium[mujoco])",
     )
     ap.add_argument("--small-batch", action="store_true", help="only the small-batch SnakeEnv rows (one thread)")
     ap.add_argument("--small-batch-size", type=int, default=8)
@@ -227,6 +227,7 @@ def gym_main(args) -> int:
     env_id, n, slow = "snake_rl/SnakeArm-v0", args.gym_steps, max(50, args.gym_steps // 100)
     rows = {  # name: (callable, env steps per call)
         "SnakeArm-v0 numpy, geared (default)": (gym_fn(lambda: gym.make(env_id), n), n),
+        "SnakeArm-v0 numpy, geared, jit=False (Python kernels)": (gym_fn(lambda: gym.make(env_id, jit=False), n), n),
         "SnakeArm-v0 numpy, light": (gym_fn(lambda: gym.make(env_id, joints="light"), n), n),
         "SnakeArm-v0 numpy, paper kinematics": (gym_fn(lambda: gym.make(env_id, kinematics="paper"), n), n),
         "SnakeArm-v0 torch, geared": (gym_fn(lambda: gym.make(env_id, backend="torch"), slow), slow),
@@ -241,7 +242,11 @@ def gym_main(args) -> int:
     best = best_of({k: fn for k, (fn, _) in rows.items()}, args.repeats)
     rate = {k: rows[k][1] / t for k, t in best.items()}
     base = rate["SnakeArm-v0 numpy, geared (default)"]
-    print(f"gymnasium {gym.__version__}, 1 thread, best of {args.repeats}, env steps/s (gym.make wrappers included)")
+    jit = gym.make(env_id).unwrapped.task.jit
+    print(
+        f"gymnasium {gym.__version__}, 1 thread, best of {args.repeats}, env steps/s (gym.make wrappers included);"
+        f" default numpy backend compiled with Numba: {jit}"
+    )
     lines = ["| env | steps/s | x numpy |", "|---|---|---|"]
     lines += [f"| {k} | {fmt(r)} | {fmt(r / base)} |" for k, r in rate.items()]
     print("\n".join(lines))

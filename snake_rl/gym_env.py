@@ -59,6 +59,10 @@ class SnakeArmEnv(gym.Env):
             ``"torch"``), ``"numpy"`` or ``"torch"`` (module docstring).
         dtype: precision of the simulation: ``"float64"`` only for numpy (the default there),
             ``"float32"`` (the default) or ``"float64"`` for torch; observations are float32 either way.
+        jit: numpy backend only: ``None`` (default) runs the Numba-compiled dynamics
+            (:mod:`snake_rl.dynamics.numba_arm`) when Numba is installed, the Python-float kernels
+            otherwise; ``True`` requires Numba; ``False`` always runs the Python kernels. The same
+            arithmetic either way (agreement to 1e-12 is tested).
         **options: :class:`SnakeArmConfig` options (``max_steps`` excluded).
     """
 
@@ -66,7 +70,12 @@ class SnakeArmEnv(gym.Env):
     metadata = {"render_modes": [m for m in RENDER_MODES if m != "human" or has_display()], "render_fps": 20}
 
     def __init__(
-        self, render_mode: Optional[str] = None, backend: str = "auto", dtype: Optional[str] = None, **options: Any
+        self,
+        render_mode: Optional[str] = None,
+        backend: str = "auto",
+        dtype: Optional[str] = None,
+        jit: Optional[bool] = None,
+        **options: Any,
     ) -> None:
         if render_mode is not None and render_mode not in RENDER_MODES:
             raise ValueError(f"render_mode must be None or one of {RENDER_MODES}, got {render_mode!r}")
@@ -85,9 +94,11 @@ class SnakeArmEnv(gym.Env):
         if backend == "numpy":
             if dtype not in (None, "float64"):
                 raise ValueError(f"dtype must be 'float64' (or None) with backend='numpy', got {dtype!r}")
-            self.task = NumpyArmTask(self.config)
+            self.task = NumpyArmTask(self.config, jit=jit)
             self.core = None
         else:
+            if jit is not None:
+                raise ValueError(f"jit is an option of backend='numpy', got jit={jit!r} with backend='torch'")
             torch_dtype = float_dtype("float32" if dtype is None else dtype)
             self.core = SnakeArmCore(self.config, 1, device="cpu", dtype=torch_dtype, seed=0)
             self.task = None

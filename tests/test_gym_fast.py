@@ -10,11 +10,13 @@ from gymnasium.utils.env_checker import check_env
 from tensordict import TensorDict
 
 import snake_rl  # noqa: F401  (registers snake_rl/SnakeArm-v0)
-from snake_rl.dynamics import SnakeDynamics, SnakeParams
+from snake_rl.dynamics import SnakeDynamics, SnakeParams, numba_arm
 from snake_rl.dynamics.numpy_arm import NumpyArm
 from snake_rl.envs import SnakeEnv
 
 ENV_ID = "snake_rl/SnakeArm-v0"
+#: the Python-float kernels always; the Numba-compiled ones where Numba is installed (the dev extras have it)
+JITS = [False] + ([True] if numba_arm.AVAILABLE else [])
 
 
 def _params(kinematics, seed=0):
@@ -66,9 +68,9 @@ def test_closed_form_per_row_model_scales():
     np.testing.assert_allclose(ours, ref, rtol=0, atol=1e-12 * np.abs(ref).max())
 
 
-def _episode_pair(steps=200, seed=0, **options):
+def _episode_pair(steps=200, seed=0, jit=None, **options):
     """The same start state and actions through SnakeEnv (float64) and the numpy gym env."""
-    genv = gym.make(ENV_ID, backend="numpy", max_episode_steps=steps, **options)
+    genv = gym.make(ENV_ID, backend="numpy", max_episode_steps=steps, jit=jit, **options)
     tenv = SnakeEnv(batch_size=[1], dtype=torch.float64, seed=0, max_steps=steps, **options)
     rng = np.random.default_rng(seed)
     q0, qd0 = rng.uniform(-1.0, 1.0, 4), rng.uniform(-1.0, 1.0, 4)
@@ -113,8 +115,9 @@ def _episode_pair(steps=200, seed=0, **options):
     ],
     ids=["geared", "light", "paper-disturbed", "euler-extras"],
 )
-def test_episode_matches_snake_env_float64(options):
-    worst = _episode_pair(**options)
+@pytest.mark.parametrize("jit", JITS, ids=lambda j: "numba" if j else "python")
+def test_episode_matches_snake_env_float64(options, jit):
+    worst = _episode_pair(jit=jit, **options)
     assert worst["q"] < 1e-6 and worst["qd"] < 1e-6 and worst["reward"] < 1e-6, worst
 
 
@@ -163,8 +166,9 @@ def test_seeding_and_random_disturbances():
     assert abs(g.std() - 0.3) < 0.03 and abs(g.mean()) < 0.03
 
 
-def test_divergence_terminates_and_freezes():
-    env = gym.make(ENV_ID, qd_max=50.0)
+@pytest.mark.parametrize("jit", JITS, ids=lambda j: "numba" if j else "python")
+def test_divergence_terminates_and_freezes(jit):
+    env = gym.make(ENV_ID, qd_max=50.0, jit=jit)
     env.reset(seed=0, options={"q": np.zeros(4), "qd": np.array([0.0, 0.0, 80.0, 0.0])})
     obs, rew, term, trunc, info = env.step(np.zeros(4, np.float32))
     assert term and not trunc and info["diverged"] and np.isfinite(obs).all() and np.isfinite(rew)
@@ -179,6 +183,40 @@ def test_divergence_terminates_and_freezes():
         env.reset(options={"tau": 1.0})
     with pytest.raises(ValueError, match="q must have shape"):
         env.reset(options={"q": np.zeros(3)})
+
+
+@pytest.mark.skipif(not numba_arm.AVAILABLE, reason="numba is not installed")
+def test_numba_transition_equals_python_one():
+    """The compiled step is the Python one compiled: the same numbers on random states, NaN and huge actions."""
+    from snake_rl.envs.config import SnakeArmConfig
+    from snake_rl.envs.gym_numpy import NumpyArmTask
+
+    rng = np.random.default_rng(5)
+    for options in ({}, {"kinematics": "paper", "integrator": "semi_implicit_euler", "wrap_angles": False}):
+        cfg = SnakeArmConfig(max_steps=None, w_tau=0.1, disturbance="gaussian", **options)
+        tasks = [NumpyArmTask(cfg, jit=j) for j in (False, True)]
+        assert [t.jit for t in tasks] == [False, True]
+        for trial in range(20):
+            q, qd = rng.uniform(-3, 3, 4), rng.uniform(-8, 8, 4)
+            action = rng.uniform(-9, 9, 4).tolist()
+            action[trial % 4] = [np.nan, 1e30, -np.inf, 2.0][trial % 4]
+            outs = []
+            for t in tasks:
+                t.reset(np.random.default_rng(trial), q=q, qd=qd)
+                r, term = t.step(action, np.random.default_rng(trial))
+                outs.append((t.q + t.qd, r, term, t.info))
+            np.testing.assert_allclose(outs[1][0], outs[0][0], rtol=1e-12, atol=1e-12)
+            assert outs[1][1] == pytest.approx(outs[0][1], rel=1e-12) and outs[1][2] == outs[0][2]
+            assert outs[1][3]["diverged"] == outs[0][3]["diverged"]
+
+
+def test_jit_option_is_checked():
+    with pytest.raises(ValueError, match="jit"):
+        gym.make(ENV_ID, jit="yes")
+    with pytest.raises(ValueError, match="backend='numpy'"):
+        gym.make(ENV_ID, backend="torch", jit=True)
+    assert gym.make(ENV_ID, jit=False).unwrapped.task.jit is False
+    assert gym.make(ENV_ID).unwrapped.task.jit is numba_arm.AVAILABLE  # None: Numba when installed
 
 
 def test_model_randomization_draws_scales_per_episode():

@@ -16,7 +16,7 @@ from typing import Any, Optional
 
 import numpy as np
 
-from snake_rl.dynamics import numpy_arm
+from snake_rl.dynamics import numba_arm, numpy_arm
 from snake_rl.envs.config import SnakeArmConfig
 
 _TWO_PI = 2.0 * math.pi
@@ -29,10 +29,87 @@ def _wrap(x: float) -> float:
     return math.pi - (math.pi - x) % _TWO_PI
 
 
+def _clip(a: float, m: float) -> float:
+    """The applied torque of action ``a``: NaN -> 0, then clipped to [-m, m]."""
+    if a != a:
+        return 0.0
+    return min(max(a, -m), m)
+
+
+def _floor(r: float) -> float:
+    """A reward part kept finite (NaN and -inf -> the floor)."""
+    if r != r:
+        return _REWARD_FLOOR
+    return max(r, _REWARD_FLOOR)
+
+
+def _finite(q, qd) -> bool:
+    """Whether all 8 values are finite (the sum first: one test in the common case)."""
+    if math.isfinite(q[0] + q[1] + q[2] + q[3] + qd[0] + qd[1] + qd[2] + qd[3]):
+        return True
+    ok = True
+    for x in (q[0], q[1], q[2], q[3], qd[0], qd[1], qd[2], qd[3]):
+        ok = ok and math.isfinite(x)
+    return ok
+
+
+def step(q, qd, tau, P, h, substeps, integrator):
+    """The global that :func:`_transition` calls; :func:`transition` binds it (this one refuses)."""
+    raise TypeError("gym_numpy._transition is a template: use transition(step, jit)")
+
+
+def _transition(q, qd, action, tau_max, dist, q_target, P, h, substeps, integrator, frozen, wrap, w, qd_max):
+    """One env step of the 2-link arm, written out for 4 coordinates (tuples of floats).
+
+    Returns ``(q, qd, tau, r_q, r_qd, r_tau, diverged)``: the next state (the old one when the
+    step is ``frozen`` or blows up), the applied torque, the floored reward parts (weights ``w``)
+    and the divergence flag. ``step`` (the 2-link integrator), ``_clip``, ``_wrap``,
+    ``_floor`` and ``_finite`` are globals: :mod:`snake_rl.dynamics.numba_arm` compiles this same function with
+    compiled ones.
+    """
+    tau = (
+        _clip(action[0], tau_max[0]),
+        _clip(action[1], tau_max[1]),
+        _clip(action[2], tau_max[2]),
+        _clip(action[3], tau_max[3]),
+    )
+    nq, nqd, diverged = q, qd, True
+    if not frozen:
+        total = (tau[0] + dist[0], tau[1] + dist[1], tau[2] + dist[2], tau[3] + dist[3])
+        q1, qd1 = step(q, qd, total, P, h, substeps, integrator)
+        if _finite(q1, qd1):
+            nq, nqd = q1, qd1
+            diverged = max(max(abs(qd1[0]), abs(qd1[1])), max(abs(qd1[2]), abs(qd1[3]))) > qd_max
+    if wrap:
+        nq = (_wrap(nq[0]), _wrap(nq[1]), _wrap(nq[2]), _wrap(nq[3]))
+        e = (
+            _wrap(nq[0] - q_target[0]),
+            _wrap(nq[1] - q_target[1]),
+            _wrap(nq[2] - q_target[2]),
+            _wrap(nq[3] - q_target[3]),
+        )
+    else:
+        e = (nq[0] - q_target[0], nq[1] - q_target[1], nq[2] - q_target[2], nq[3] - q_target[3])
+    r_q = _floor(-w[0] * (e[0] * e[0] + e[1] * e[1] + e[2] * e[2] + e[3] * e[3]))
+    r_qd = _floor(-w[1] * (nqd[0] * nqd[0] + nqd[1] * nqd[1] + nqd[2] * nqd[2] + nqd[3] * nqd[3]))
+    r_tau = _floor(-w[2] * (tau[0] * tau[0] + tau[1] * tau[1] + tau[2] * tau[2] + tau[3] * tau[3]))
+    return nq, nqd, tau, r_q, r_qd, r_tau, diverged
+
+
+def transition(step, jit: bool):
+    """:func:`_transition` with ``step`` as its integrator; compiled by Numba when ``jit``."""
+    name = f"transition_{step.__name__}"
+    if jit:
+        return numba_arm.compile_with(
+            _transition, name, step=step, _clip=_clip, _wrap=_wrap, _floor=_floor, _finite=_finite
+        )
+    return numpy_arm._rebind(_transition, name, step=step)
+
+
 class NumpyArmTask:
     """State and transition of one 2-link snake arm (options: :class:`SnakeArmConfig`)."""
 
-    def __init__(self, config: SnakeArmConfig) -> None:
+    def __init__(self, config: SnakeArmConfig, jit: Optional[bool] = None) -> None:
         if config.n_links != numpy_arm.N_LINKS:
             raise ValueError(
                 f"backend='numpy' needs n_links = {numpy_arm.N_LINKS}, got {config.n_links} (use backend='torch')"
@@ -41,9 +118,18 @@ class NumpyArmTask:
             raise ValueError("compile_dynamics=True is an option of backend='torch'")
         self.config = cfg = config
         self.params = cfg.params()
-        self._kernel = numpy_arm.KERNELS[cfg.kinematics]
+        if jit not in (None, True, False):
+            raise ValueError(f"jit must be None (Numba when installed), True or False, got {jit!r}")
+        if jit and not numba_arm.AVAILABLE:
+            raise ValueError("jit=True needs numba: pip install 'snake_rl[fast]' (or jit=None / False)")
+        #: whether the step runs the Numba-compiled dynamics
+        self.jit = numba_arm.AVAILABLE if jit is None else jit
+        step = (numba_arm.stepper if self.jit else numpy_arm.stepper)(cfg.kinematics)
+        self._transition = transition(step, self.jit)
+        self._integrator = cfg.integrator
+        self._consts = (cfg.wrap_angles, (cfg.w_q, cfg.w_qd, cfg.w_tau), cfg.qd_max)
         self._h = cfg.dt / cfg.substeps
-        self._tau_max = tuple(cfg.tau_max)
+        self._tau_max = tuple(float(t) for t in cfg.tau_max)
         nd = cfg.n_dof
         self.q, self.qd = [0.0] * nd, [0.0] * nd
         self.q_target = list(cfg.q_target)
@@ -55,7 +141,6 @@ class NumpyArmTask:
 
     def _set_model(self) -> None:
         self.model = numpy_arm.arm_model(self.params, self.length_scale, self.mass_scale)
-        self._qdd = self._kernel(self.model)
 
     def _zero_info(self) -> None:
         self.info = {"reward_q": 0.0, "reward_qd": 0.0, "reward_tau": 0.0, "diverged": False}
@@ -108,46 +193,29 @@ class NumpyArmTask:
             self._held = (np.asarray(scale) * (2.0 * rng.random(cfg.n_dof) - 1.0)).tolist()
         return self._held
 
-    def _integrate(self, tau: list[float]):
-        try:
-            q, qd = numpy_arm.step(
-                self.q, self.qd, tau, self._qdd, self._h, self.config.substeps, self.config.integrator
-            )
-        except numpy_arm.FLOAT_ERRORS:
-            return None
-        if not math.isfinite(sum(q) + sum(qd)) and not all(map(math.isfinite, q + qd)):
-            return None
-        return list(q), list(qd)
-
     def step(self, action, rng: np.random.Generator) -> tuple[float, bool]:
         """Advance by ``dt`` under ``action`` (4 torques, NaN -> 0, clipped); returns (reward, terminated)."""
         cfg = self.config
-        tau = [0.0 if a != a else min(max(a, -m), m) for a, m in zip(action, self._tau_max)]
         dist = self._next_disturbance(rng)
-        # a diverged arm that was not reset stays where it was, as in SnakeArmCore
-        new = None if self.info["diverged"] else self._integrate([t + d for t, d in zip(tau, dist)])
-        if new is None:
-            q, qd, diverged = self.q, self.qd, True
-        else:
-            (q, qd), m = new, cfg.qd_max
-            diverged = max(map(abs, qd)) > m
-        qt = self.q_target
-        if cfg.wrap_angles:
-            q = [_wrap(x) for x in q]
-            err = [_wrap(x - t) for x, t in zip(q, qt)]
-        else:
-            err = [x - t for x, t in zip(q, qt)]
-        parts = (
-            -cfg.w_q * sum(e * e for e in err),
-            -cfg.w_qd * sum(v * v for v in qd),
-            -cfg.w_tau * sum(t * t for t in tau),
+        args = (
+            tuple(self.q),
+            tuple(self.qd),
+            tuple([float(a) for a in action]),
+            self._tau_max,
+            tuple(dist),
+            tuple(self.q_target),
         )
-        # a finite but huge state can overflow a square: keep every part finite (and their sum)
-        r_q, r_qd, r_tau = (max(r, _REWARD_FLOOR) if r == r else _REWARD_FLOOR for r in parts)
+        # a diverged arm that was not reset stays where it was, as in SnakeArmCore
+        frozen = self.info["diverged"]
+        try:
+            out = self._transition(*args, self.model, self._h, cfg.substeps, self._integrator, frozen, *self._consts)
+        except numpy_arm.FLOAT_ERRORS:  # blown up inside the integrator: as a non-finite state
+            out = self._transition(*args, self.model, self._h, cfg.substeps, self._integrator, True, *self._consts)
+        q, qd, _, r_q, r_qd, r_tau, diverged = out
         reward = r_q + r_qd + r_tau
         if cfg.divergence_penalty and diverged:
             reward -= cfg.divergence_penalty
-        self.q, self.qd, self.disturbance = q, qd, dist
+        self.q, self.qd, self.disturbance = list(q), list(qd), dist
         self.step_count += 1
         self.info = {"reward_q": r_q, "reward_qd": r_qd, "reward_tau": r_tau, "diverged": diverged}
         return reward, diverged

@@ -1,0 +1,57 @@
+"""The 2-link closed form of :mod:`snake_rl.dynamics.numpy_arm`, compiled with Numba when it is installed.
+
+Numba compiles the very functions of ``numpy_arm`` (its qdd bodies bound to ``math.sin`` /
+``math.cos``, and its ``_step``) and, through :func:`compile_with`, the Gymnasium env's
+transition: there is no second copy of the dynamics. One env step (16 qdd evaluations) then costs
+one compiled call instead of 16 interpreted kernels. Compiled code is cached on disk
+(``cache=True``, in ``__pycache__`` beside the sources or ``NUMBA_CACHE_DIR``), so only the first
+process on a machine pays the compile time. Numba is optional (``pip install 'snake_rl[fast]'``;
+the dev extras have it): without it :data:`AVAILABLE` is ``False`` and the Python-float kernels
+run instead. Numba is imported on the first compile, not with this module.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+from typing import Callable
+
+from snake_rl.dynamics import numpy_arm
+
+#: whether the compiled path can be used
+AVAILABLE = importlib.util.find_spec("numba") is not None
+
+_COMPILED: dict[str, Callable] = {}
+
+
+def _numba():
+    if not AVAILABLE:
+        raise RuntimeError("the compiled 2-link path needs numba: pip install 'snake_rl[fast]'")
+    import numba
+
+    return numba
+
+
+def compile_with(fn: Callable, name: str, **globals_: Callable) -> Callable:
+    """``fn`` compiled (cached on disk) with its globals ``globals_`` replaced by compiled functions.
+
+    Plain functions among ``globals_`` are compiled too. Compiled once per ``name`` in a process:
+    ``name`` must identify ``fn`` and its bindings (it also keys Numba's on-disk cache).
+    """
+    if name not in _COMPILED:
+        numba = _numba()
+        jit = numba.njit(cache=True)
+        bound = {k: v if isinstance(v, numba.core.dispatcher.Dispatcher) else jit(v) for k, v in globals_.items()}
+        _COMPILED[name] = jit(numpy_arm._rebind(fn, name, **bound))
+    return _COMPILED[name]
+
+
+def stepper(kinematics: str) -> Callable:
+    """Compiled ``step(q, qd, tau, P, h, substeps, integrator) -> (q, qd)`` for ``kinematics``.
+
+    ``q``, ``qd``, ``tau``: tuples of 4 floats; ``P``: an :class:`~snake_rl.dynamics.numpy_arm.ArmModel`
+    of floats. Raises ``RuntimeError`` when Numba is not installed.
+    """
+    if kinematics not in numpy_arm.BODIES:
+        raise ValueError(f"kinematics must be one of {sorted(numpy_arm.BODIES)}, got {kinematics!r}")
+    qdd = compile_with(numpy_arm.bind(kinematics), f"{kinematics}_qdd_numba")
+    return compile_with(numpy_arm._step, f"{kinematics}_step_numba", qdd=qdd)
