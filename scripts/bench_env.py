@@ -35,6 +35,7 @@ Examples::
 from __future__ import annotations
 
 import argparse
+import contextlib
 import sys
 import time
 from typing import Callable, Optional
@@ -254,16 +255,27 @@ def gym_main(args) -> int:
 
 
 def small_batch_main(args) -> int:
+    from snake_rl.dynamics import numba_arm
     from snake_rl.envs import SnakeEnv
 
     torch.set_num_threads(1)
     B, steps = args.small_batch_size, 50
     fns = {}
-    for alg in ("auto", "closed_form"):
+    variants = [("auto", "auto", False), ("closed_form", "closed_form", False)]
+    if numba_arm.AVAILABLE:  # the closed form's rows compiled (default) and interpreted
+        variants.append(("closed_form, Python kernels", "closed_form", True))
+    for col, alg, python in variants:
         env = SnakeEnv(batch_size=[B], seed=0, dynamics_algorithm=alg)
         core, cfg = env.core, env.config
         td0 = env.reset()
         action = env.full_action_spec["action"].rand()
+
+        def off(fn, python=python):
+            def run():
+                with numba_arm.disabled() if python else contextlib.nullcontext():
+                    fn()
+
+            return run
 
         def env_step(env=env, td0=td0, action=action):
             td = td0
@@ -280,17 +292,18 @@ def small_batch_main(args) -> int:
                 core.dynamics.step(q, qd, action, cfg.dt)
 
         for name, fn in (("env.step", env_step), ("core.step", core_step), ("dynamics.step", dyn_step)):
-            fn()
-            fns[(name, alg)] = fn
+            off(fn)()
+            fns[(name, col)] = off(fn)
     best = best_of(fns, args.repeats)
+    cols = [c for c, _, _ in variants]
     print(
         f"SnakeEnv batch {B} (defaults: substeps {cfg.substeps}, {cfg.integrator}), 1 thread, best of {args.repeats};"
-        " ms per call"
+        f" ms per call; x = auto / closed_form; Numba: {numba_arm.AVAILABLE}"
     )
-    lines = ["| call | auto (default) | closed_form | x |", "|---|---|---|---|"]
+    lines = ["| call | " + " | ".join(cols) + " | x |", "|---" * (len(cols) + 2) + "|"]
     for name in ("env.step", "core.step", "dynamics.step"):
-        a, c = best[(name, "auto")] / steps * 1e3, best[(name, "closed_form")] / steps * 1e3
-        lines.append(f"| {name} | {a:.3g} | {c:.3g} | {a / c:.3g} |")
+        ms = [best[(name, c)] / steps * 1e3 for c in cols]
+        lines.append(f"| {name} | " + " | ".join(f"{m:.3g}" for m in ms) + f" | {ms[0] / ms[1]:.3g} |")
     print("\n".join(lines))
     return 0
 

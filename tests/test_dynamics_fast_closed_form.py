@@ -5,7 +5,7 @@ import math
 import pytest
 import torch
 
-from snake_rl.dynamics import SnakeDynamics, SnakeParams
+from snake_rl.dynamics import SnakeDynamics, SnakeParams, numba_arm, numpy_arm
 from snake_rl.dynamics.numpy_arm import ROW_LOOP_MAX_BATCH
 
 
@@ -68,3 +68,16 @@ def test_snake_env_with_closed_form_dynamics_matches():
         tds = [e.step(td.set("action", a))["next"] for e, td in zip(envs, tds)]
         torch.testing.assert_close(tds[1]["observation"], tds[0]["observation"], rtol=0, atol=1e-10)
         torch.testing.assert_close(tds[1]["reward"], tds[0]["reward"], rtol=1e-12, atol=1e-10)
+
+
+@pytest.mark.skipif(not numba_arm.AVAILABLE, reason="numba is not installed")
+@pytest.mark.parametrize("kinematics", ["rigid", "paper"])
+def test_compiled_row_step_is_bit_identical(kinematics):
+    """batch_step's rows run numba_arm's compiled step: the same function, so the same bits (training reproduces)."""
+    params = SnakeParams(armature=[0.1, 0.05, 0.02, 0.1], damping=0.3, kinematics=kinematics)
+    P = numpy_arm.arm_model(params)
+    q, qd, tau = (x.tolist() for x in _state(64, seed=3))
+    for integrator in ("rk4", "semi_implicit_euler"):
+        for row in zip(q, qd, tau):
+            args = (*map(tuple, row), P, 0.0125, 4, integrator)
+            assert numba_arm.stepper(kinematics)(*args) == numpy_arm.stepper(kinematics)(*args)

@@ -12,6 +12,7 @@ run instead. Numba is imported on the first compile, not with this module.
 
 from __future__ import annotations
 
+import contextlib
 import importlib.util
 from typing import Callable
 
@@ -21,6 +22,22 @@ from snake_rl.dynamics import numpy_arm
 AVAILABLE = importlib.util.find_spec("numba") is not None
 
 _COMPILED: dict[str, Callable] = {}
+_OFF = [False]  # set by disabled(): the Python kernels for batch_step (benchmarks, checks)
+
+
+def active() -> bool:
+    """Whether :func:`snake_rl.dynamics.numpy_arm.batch_step` runs its rows compiled now."""
+    return AVAILABLE and not _OFF[0]
+
+
+@contextlib.contextmanager
+def disabled():
+    """Within the block, ``batch_step`` (``SnakeDynamics(algorithm="closed_form")``) runs the Python kernels."""
+    old, _OFF[0] = _OFF[0], True
+    try:
+        yield
+    finally:
+        _OFF[0] = old
 
 
 def _numba():

@@ -334,9 +334,11 @@ def batch_step(
     lengths: Optional[np.ndarray] = None,
     masses: Optional[np.ndarray] = None,
 ):
-    """:func:`step` for float64 ``(B, 4)`` states; ``lengths`` / ``masses`` ``(B, 2)`` per-row models or ``None``.
+    """:func:`stepper`'s step for float64 ``(B, 4)`` states; ``lengths`` / ``masses`` ``(B, 2)`` per-row models or ``None``.
 
-    Returns ``(q, qd)`` as ``(B, 4)`` arrays; row by row up to :data:`ROW_LOOP_MAX_BATCH` rows.
+    Returns ``(q, qd)`` as ``(B, 4)`` arrays; row by row up to :data:`ROW_LOOP_MAX_BATCH` rows,
+    each row through the Numba-compiled step when Numba is installed (the same function
+    compiled: bit-identical results, ``tests/test_dynamics_fast_closed_form.py``).
     """
     B = q.shape[0]
     if B > ROW_LOOP_MAX_BATCH:
@@ -346,7 +348,9 @@ def batch_step(
             step = stepper(params.kinematics, np.sin, np.cos)
             q1, qd1 = step(tuple(q.T), tuple(qd.T), tuple(tau.T), P, h, substeps, integrator)
         return np.stack(q1, -1), np.stack(qd1, -1)
-    step = stepper(params.kinematics)
+    from snake_rl.dynamics import numba_arm  # here: numba_arm imports this module
+
+    step = (numba_arm.stepper if numba_arm.active() else stepper)(params.kinematics)
     shared = arm_model(params) if lengths is None and masses is None else None
     rows_q, rows_qd = [], []
     for i, (qi, qdi, ti) in enumerate(zip(q.tolist(), qd.tolist(), tau.tolist())):
@@ -356,7 +360,7 @@ def batch_step(
             masses=None if masses is None else masses[i].tolist(),
         )
         try:
-            qi, qdi = step(qi, qdi, ti, P, h, substeps, integrator)
+            qi, qdi = step(tuple(qi), tuple(qdi), tuple(ti), P, h, substeps, integrator)
         except FLOAT_ERRORS:  # a blown-up row turns non-finite, as in torch
             qi = qdi = (math.nan,) * (2 * N_LINKS)
         rows_q.append(qi)
