@@ -421,6 +421,8 @@ def test_energy_conserved_without_torque_and_damping(gravity, tol):
         (dict(length_scale_range=(1.2, 1.1)), "length_scale_range"),
         (dict(compile_dynamics="yes"), "compile_dynamics"),
         (dict(wrap_angles="yes"), "wrap_angles"),
+        (dict(obs_q_scale=0.0), "obs_q_scale"),
+        (dict(obs_qd_scale=math.inf), "obs_qd_scale"),
         (dict(dtype=torch.float16), "dtype"),
         (dict(device="gpu0"), "device"),
         (dict(seed=1.5), "seed"),
@@ -431,6 +433,30 @@ def test_energy_conserved_without_torque_and_damping(gravity, tol):
 def test_bad_options_raise_naming_the_option(kwargs, name):
     with pytest.raises(ValueError, match=name):
         SnakeEnv(**kwargs)
+
+
+def test_fixed_observation_scale_in_both_envs():
+    """obs_q_scale / obs_qd_scale divide the observation's q and qd parts only, in SnakeEnv and SnakeArm-v0."""
+    import gymnasium as gym
+    import numpy as np
+
+    task = dict(extra_obs=("q_target",), q_target=0.2)
+    kw = dict(obs_q_scale=0.07, obs_qd_scale=0.3, **task)
+    plain, scaled = SnakeEnv(batch_size=[3], seed=4, **task), SnakeEnv(batch_size=[3], seed=4, **kw)
+    td0 = plain.reset()
+    td1 = scaled.reset()
+    action = torch.full((3, 4), 1.5)
+    n0 = plain.step(td0.set("action", action))["next"]
+    n1 = scaled.step(td1.set("action", action))["next"]
+    torch.testing.assert_close(n1["q"], n0["q"])
+    torch.testing.assert_close(n1["reward"], n0["reward"])
+    torch.testing.assert_close(n1["observation"][:, :4], n0["q"] / 0.07)
+    torch.testing.assert_close(n1["observation"][:, 4:8], n0["qd"] / 0.3)
+    torch.testing.assert_close(n1["observation"][:, 8:], n1["q_target"])
+    genv = gym.make("snake_rl/SnakeArm-v0", **kw)
+    q0, qd0 = np.array([0.1, -0.2, 0.3, 0.05]), np.array([0.5, 0.0, -1.0, 2.0])
+    obs, _ = genv.reset(seed=0, options={"q": q0, "qd": qd0})
+    np.testing.assert_allclose(obs, np.concatenate([q0 / 0.07, qd0 / 0.3, np.full(4, 0.2)]), rtol=1e-6)
 
 
 def test_config_object_and_sequences():

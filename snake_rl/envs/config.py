@@ -129,6 +129,11 @@ class SnakeArmConfig:
             order, to ``observation`` (default ``()``: observation = concat(q, qd), 4N values).
             ``q_target`` (2N), ``tip`` (3: tip position), ``tip_target`` (3: tip position at
             q_target), ``mass_scale`` (N), ``length_scale`` (N).
+        obs_q_scale, obs_qd_scale: a fixed observation normalisation (> 0; default 1: none):
+            ``observation`` carries ``q / obs_q_scale`` and ``qd / obs_qd_scale`` (the keys ``q``
+            and ``qd`` stay in rad and rad/s; extras are not scaled). What TorchRL's
+            ``ObservationNorm`` with loc 0 does, but part of the task, so every consumer of the env
+            (training, evaluation, the Gymnasium env, rendering, export) sees the same observation.
     Physics (passed to :class:`~snake_rl.dynamics.SnakeParams` / ``SnakeDynamics``):
         link_length (0.3 m), link_mass (0.5 kg), gravity (9.81), kinematics (``"rigid"`` |
         ``"paper"``), integrator (``"rk4"`` | ``"semi_implicit_euler"``), compile_dynamics (False:
@@ -176,6 +181,8 @@ class SnakeArmConfig:
     qd_max: float = 100.0
     divergence_penalty: float = 0.0
     extra_obs: Sequence[str] = ()
+    obs_q_scale: float = 1.0
+    obs_qd_scale: float = 1.0
     # the physics defaults are SnakeParams' own (one place to change them)
     link_length: FloatOrSeq = SnakeParams.link_length
     link_mass: FloatOrSeq = SnakeParams.link_mass
@@ -211,6 +218,8 @@ class SnakeArmConfig:
         set_(self, "init_q_range", _check_range("init_q_range", self.init_q_range, nd))
         set_(self, "init_qd_range", _check_range("init_qd_range", self.init_qd_range, nd))
         set_(self, "qd_max", _check_float("qd_max", self.qd_max, low=0.0, strict=True))
+        for key in ("obs_q_scale", "obs_qd_scale"):
+            set_(self, key, _check_float(key, getattr(self, key), low=0.0, strict=True))
         extra = (self.extra_obs,) if isinstance(self.extra_obs, str) else tuple(self.extra_obs)
         for name in extra:
             if name not in EXTRA_OBS:

@@ -277,5 +277,9 @@ class SnakeArmCore:
                 out[name] = self.mass_scale
             else:
                 out[name] = self.length_scale
-        out["observation"] = torch.cat(list(out.values()), -1)
+        parts = list(out.values())
+        for i, scale in enumerate((self.config.obs_q_scale, self.config.obs_qd_scale)):
+            if scale != 1.0:  # the fixed observation normalisation (SnakeArmConfig.obs_q_scale)
+                parts[i] = parts[i] / scale
+        out["observation"] = torch.cat(parts, -1)
         return out

@@ -225,7 +225,9 @@ class NumpyArmTask:
 
     def observation(self, out: Optional[np.ndarray] = None) -> np.ndarray:
         """concat(q, qd, extras) as float32 (``SnakeArmCore.observation()["observation"]``)."""
-        values = self.q + self.qd
+        cfg = self.config
+        values = list(self.q) if cfg.obs_q_scale == 1.0 else [x / cfg.obs_q_scale for x in self.q]
+        values += self.qd if cfg.obs_qd_scale == 1.0 else [x / cfg.obs_qd_scale for x in self.qd]
         for name in self.config.extra_obs:
             if name == "q_target":
                 values += self.q_target
