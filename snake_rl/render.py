@@ -37,11 +37,12 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from snake_rl.cli.runs import load_run
 from snake_rl.controllers import closed_loop
-from snake_rl.data.build import make_arm, make_controller
+from snake_rl.data.build import make_arm
 from snake_rl.envs.render import ArmRenderer, RenderConfig
 from snake_rl.errors import UserError
 from snake_rl.evaluation.closed_loop import actor_setpoint_fn
 from snake_rl.tasks import eval_seed
+from snake_rl.tasks.dataset_closed_loop import controller_factory
 from snake_rl.tasks.dataset_tracking import database, database_trajectories, rows
 from snake_rl.training.logging import group_name, init_wandb
 
@@ -190,7 +191,7 @@ def data_driven_frames(
     row = _trajectory_row(db, cfg.env, trajectory)
     dyn = make_arm(build)
     (traj,), (source,) = database_trajectories(db, [row], dyn)
-    controller = make_controller(build["controller"], dyn, build["control_dt"], build.get("controller_params"))[0]
+    controller = controller_factory(build)(dyn)
     duration = float(duration or build["duration"])
     try:
         td = closed_loop(

@@ -1,6 +1,8 @@
-"""Environments: the TorchRL :class:`SnakeEnv` (batched torque control of the snake arm) and
-the shared task pieces; the Gymnasium env ``snake_rl/SnakeArm-v0`` is in :mod:`snake_rl.gym_env`."""
+"""Environments: the TorchRL :class:`SnakeEnv` (batched torque control of the snake arm),
+:class:`DatasetTrackingEnv` (database replay), :class:`ClosedLoopTrackingEnv` (residual set-point
+offsets in the closed loop) and the shared task pieces; the Gymnasium env ``snake_rl/SnakeArm-v0`` is in :mod:`snake_rl.gym_env`."""
 
+from snake_rl.envs.closed_loop_tracking import ClosedLoopTrackingEnv
 from snake_rl.envs.config import (
     DISTURBANCES,
     EXTRA_OBS,
@@ -17,6 +19,7 @@ from snake_rl.envs.snake_env import SnakeEnv
 __all__ = [
     "SnakeEnv",
     "DatasetTrackingEnv",
+    "ClosedLoopTrackingEnv",
     "JOINT_PRESETS",
     "GEARED_JOINTS",
     "LIGHT_JOINTS",
