@@ -3,19 +3,22 @@
     python scripts/data_driven_data_size.py DB OUT_DIR [--sizes 1 2 4 8 16 32] [--experiment data_driven_extended]
         [--episodes 1000] [--jobs 2]
 
-DB is a database with at least max(--sizes) + 1 rows (e.g. ``python -m snake_rl.data.build out=DB
+DB is a database with at least max(--sizes) rows (one more keeps a database row held out for the
+trainings' own evaluation; e.g. ``python -m snake_rl.data.build out=DB
 n_trajectories=32 plant=realistic controller=pid failures.max_tip_error=0.2``). For every size N a
 corrector is trained on rows 0..N-1 (``env.train_trajectories``; the other rows held out) into
 ``OUT_DIR/n<N>`` (``--jobs`` trainings at a time, one torch thread each), then every corrector runs in
 ONE batched closed loop on the shipped held-out trajectories on the database's robot beside the PID
 and the calibrated PID (calibrated on the largest size's rows), via ``scripts/data_driven_closed_loop.py``.
-Writes ``OUT_DIR/data_size.md`` (table), ``data_size.png`` (figure) and ``data_size.json``.
+Writes ``OUT_DIR/data_size.md`` (table), ``data_size.png`` (figure) and ``data_size.json`` (with the
+CPU seconds of every training and of the closed loop).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import subprocess
 import sys
 import time
@@ -33,16 +36,27 @@ def main(argv=None) -> None:
     p.add_argument("--jobs", type=int, default=2)
     p.add_argument("--seeds", type=int, default=1, help="tracker-noise draws per held-out trajectory")
     args = p.parse_args(argv)
+    from snake_rl.data.loading import load_database
+
+    n_rows = load_database(args.db).n_trajectories
+    if min(args.sizes) < 1 or max(args.sizes) > n_rows:
+        raise SystemExit(
+            f"--sizes must lie in [1, {n_rows}] (the rows of {args.db}; build a larger database for more), "
+            f"got {sorted(args.sizes)}"
+        )
+    if args.jobs < 1:
+        raise SystemExit(f"--jobs must be an integer >= 1, got {args.jobs}")
     args.out.mkdir(parents=True, exist_ok=True)
     sizes = sorted(set(args.sizes), reverse=True)  # the largest first: its rows calibrate the baseline
 
-    def train(n: int) -> float:
+    def train(n: int) -> tuple[float, float]:
+        """(wall s, CPU s of the training process) of size n; (0, 0) when its run already exists."""
         run = args.out / f"n{n}"
         if (run / "checkpoints" / "last.pt").is_file():
-            return 0.0
+            return 0.0, 0.0
         t0 = time.perf_counter()
         rows = "[" + ",".join(str(i) for i in range(n)) + "]"
-        subprocess.run(
+        proc = subprocess.Popen(
             [
                 sys.executable,
                 "-m",
@@ -57,14 +71,19 @@ def main(argv=None) -> None:
                 "train.plots=false",
                 f"hydra.run.dir={run}",
             ],
-            check=True,
             stdout=subprocess.DEVNULL,
         )
-        return time.perf_counter() - t0
+        _, status, usage = os.wait4(proc.pid, 0)  # this child's own rusage (exact with --jobs > 1 too)
+        proc.returncode = os.waitstatus_to_exitcode(status)
+        if proc.returncode != 0:
+            raise SystemExit(f"training of size {n} failed (exit {proc.returncode}); its message is above")
+        return time.perf_counter() - t0, usage.ru_utime + usage.ru_stime
 
     with ThreadPoolExecutor(args.jobs) as pool:
-        walls = dict(zip(sizes, pool.map(train, sizes)))
-    print("trained:", {n: f"{w:.0f} s" for n, w in walls.items()}, flush=True)
+        times = dict(zip(sizes, pool.map(train, sizes)))
+    walls = {n: w for n, (w, _) in times.items()}
+    cpus = {n: c for n, (_, c) in times.items()}
+    print("trained:", {n: f"{w:.0f} s wall, {cpus[n]:.0f} s CPU" for n, w in walls.items()}, flush=True)
     here = Path(__file__).resolve().parent
     subprocess.run(
         [
@@ -91,12 +110,25 @@ def main(argv=None) -> None:
         c, cc = m[f"corrector[n{n}]"]["mean_error"], m[f"calibrated+corrector[n{n}]"]["mean_error"]
         pts.append((n, c, cc))
         table.append(f"| {n} | {1e3 * c:.3f} | {c / pid:.3f} | {1e3 * cc:.3f} | {cc / cal:.3f} |")
+    timing = res[robot].get("timing", {})
     table.append(
-        f"\nPID alone: {1e3 * pid:.3f} mm; calibrated PID (calibrated on {max(sizes)} rows): {1e3 * cal:.3f} mm"
+        f"\nPID alone: {1e3 * pid:.3f} mm; calibrated PID (calibrated on {max(sizes)} rows): {1e3 * cal:.3f} mm. "
+        f"Training CPU s per size: {', '.join(f'{n}: {cpus[n]:.0f}' for n in sorted(sizes))} (0: an existing run); "
+        f"closed loop: {timing.get('cpu_s', float('nan')):.0f} s CPU for {timing.get('rows', '?')} rows"
     )
     (args.out / "data_size.md").write_text("\n".join(table) + "\n")
     (args.out / "data_size.json").write_text(
-        json.dumps({"sizes": pts, "pid": pid, "calibrated": cal, "train_wall_s": walls}, indent=2)
+        json.dumps(
+            {
+                "sizes": pts,
+                "pid": pid,
+                "calibrated": cal,
+                "train_wall_s": walls,
+                "train_cpu_s": cpus,
+                "closed_loop": timing,
+            },
+            indent=2,
+        )
     )
     from matplotlib.figure import Figure
 
