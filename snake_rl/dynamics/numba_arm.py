@@ -70,5 +70,5 @@ def stepper(kinematics: str) -> Callable:
     """
     if kinematics not in numpy_arm.BODIES:
         raise ValueError(f"kinematics must be one of {sorted(numpy_arm.BODIES)}, got {kinematics!r}")
-    qdd = compile_with(numpy_arm.bind(kinematics), f"{kinematics}_qdd_numba")
+    qdd = compile_with(numpy_arm.bind(kinematics), f"{kinematics}_qdd_numba", solve4=numpy_arm.solve4)
     return compile_with(numpy_arm._step, f"{kinematics}_step_numba", qdd=qdd)

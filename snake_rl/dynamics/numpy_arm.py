@@ -84,6 +84,22 @@ def arm_model(
     )
 
 
+def solve4(H11, H12, H13, H14, H22, H23, H24, H33, H34, H44, y1, y2, y3, y4):
+    """x = H^-1 y for a symmetric positive definite 4x4 H (upper triangle given), by LDL^T."""
+    L21, L31, L41 = H12 / H11, H13 / H11, H14 / H11
+    D2 = H22 - L21 * H12
+    L32, L42 = (H23 - L31 * H12) / D2, (H24 - L41 * H12) / D2
+    D3 = H33 - L31 * H13 - L32 * L32 * D2
+    L43 = (H34 - L41 * H13 - L42 * L32 * D2) / D3
+    D4 = H44 - L41 * H14 - L42 * L42 * D2 - L43 * L43 * D3
+    z2 = y2 - L21 * y1
+    z3 = y3 - L31 * y1 - L32 * z2
+    x4 = (y4 - L41 * y1 - L42 * z2 - L43 * z3) / D4
+    x3 = z3 / D3 - L43 * x4
+    x2 = z2 / D2 - L32 * x3 - L42 * x4
+    return y1 / H11 - L21 * x2 - L31 * x3 - L41 * x4, x2, x3, x4
+
+
 def rigid_body(P, b1, a2, b2, v1, v2, v3, v4, t1, t2, t3, t4):
     """qdd of the rigid 2-link chain (R_i = R_{i-1} Ry(alpha_i) Rz(beta_i)); frame R_1.
 
@@ -132,18 +148,7 @@ def rigid_body(P, b1, a2, b2, v1, v2, v3, v4, t1, t2, t3, t4):
     H23 = -m2rz * ry
     H24 = m2 * (cx * lcb - ry * B1)
     H33 = m2 * (rx * rx + rz * rz) + arm3
-    L21, L31, L41 = H12 / H11, H13 / H11, H14 / H11
-    D2 = H22 - L21 * H12
-    L32, L42 = (H23 - L31 * H12) / D2, (H24 - L41 * H12) / D2
-    D3 = H33 - L31 * H13 - L32 * L32 * D2
-    L43 = (-L41 * H13 - L42 * L32 * D2) / D3
-    D4 = h44 - L41 * H14 - L42 * L42 * D2 - L43 * L43 * D3
-    z2 = y2 - L21 * y1
-    z3 = y3 - L31 * y1 - L32 * z2
-    x4 = (y4 - L41 * y1 - L42 * z2 - L43 * z3) / D4
-    x3 = z3 / D3 - L43 * x4
-    x2 = z2 / D2 - L32 * x3 - L42 * x4
-    return y1 / H11 - L21 * x2 - L31 * x3 - L41 * x4, x2, x3, x4
+    return solve4(H11, H12, H13, H14, H22, H23, H24, H33, 0.0, h44, y1, y2, y3, y4)
 
 
 def paper_body(P, b1, a2, b2, v1, v2, v3, v4, t1, t2, t3, t4):
@@ -194,18 +199,8 @@ def paper_body(P, b1, a2, b2, v1, v2, v3, v4, t1, t2, t3, t4):
     H24 = m2 * (Jbx * Jdx + Jby * Jdy + Jbz * Jdz)
     H33 = m2 * (Jcx * Jcx + Jcz * Jcz) + arm3
     H34 = m2 * (Jcx * Jdx + Jcz * Jdz)
-    L21, L31, L41 = H12 / H11, H13 / H11, H14 / H11
-    D2 = H22 - L21 * H12
-    L32, L42 = (H23 - L31 * H12) / D2, (H24 - L41 * H12) / D2
-    D3 = H33 - L31 * H13 - L32 * L32 * D2
-    L43 = (H34 - L41 * H13 - L42 * L32 * D2) / D3
-    D4 = h44 - L41 * H14 - L42 * L42 * D2 - L43 * L43 * D3  # |lc2 f2|^2 = lc2^2
-    z2 = y2 - L21 * y1
-    z3 = y3 - L31 * y1 - L32 * z2
-    x4 = (y4 - L41 * y1 - L42 * z2 - L43 * z3) / D4
-    x3 = z3 / D3 - L43 * x4
-    x2 = z2 / D2 - L32 * x3 - L42 * x4
-    return y1 / H11 - L21 * x2 - L31 * x3 - L41 * x4, x2, x3, x4
+    # H44 = m2 |lc2 f2|^2 + arm4 = h44, as |lc2 f2|^2 = lc2^2
+    return solve4(H11, H12, H13, H14, H22, H23, H24, H33, H34, h44, y1, y2, y3, y4)
 
 
 #: the qdd bodies by kinematics; each reads ``sin`` / ``cos`` from its globals
