@@ -124,6 +124,8 @@ class BPNNPID(Controller):
         w1, w2: initial weights, (H, 4) / (3, H) shared by all envs or (B, H, 4) / (B, 3, H) per env;
             default seeded uniform in [-init_scale, init_scale] (``seed``).
         lr, momentum: override the config's, as floats or (B,) tensors (one per env, e.g. FWA candidates).
+        gain_scale: optional positive multipliers of the (Kp, Ki, Kd) bounds, (3,) or (B, 3) per env
+            (the FWA's gain-box search): the box is [s K_min, s K_max] per gain.
         seed: seed of the default initial weights.
     """
 
@@ -140,6 +142,7 @@ class BPNNPID(Controller):
         w2: Optional[torch.Tensor] = None,
         lr: Union[None, float, torch.Tensor] = None,
         momentum: Union[None, float, torch.Tensor] = None,
+        gain_scale: Optional[torch.Tensor] = None,
         seed: int = 0,
         dtype: torch.dtype = torch.float64,
         device="cpu",
@@ -173,6 +176,11 @@ class BPNNPID(Controller):
             raise ValueError("lr must be >= 0 and momentum in [0, 1)")
         self.k_min = torch.tensor([cfg.kp_min, cfg.ki_min, cfg.kd_min], **kw)
         self.k_max = torch.tensor([cfg.kp_max, cfg.ki_max, cfg.kd_max], **kw)
+        self.gain_scale = None if gain_scale is None else torch.as_tensor(gain_scale, **kw)
+        if self.gain_scale is not None:
+            gs = self.gain_scale
+            if gs.shape[-1:] != (N_GAINS,) or gs.dim() > 2 or not bool((torch.isfinite(gs) & (gs > 0)).all()):
+                raise ValueError(f"gain_scale must be finite and > 0, of shape (3,) or (B, 3), got {tuple(gs.shape)}")
 
     # ------------------------------------------------------------------ state
     @staticmethod
@@ -195,6 +203,10 @@ class BPNNPID(Controller):
         self.dw2 = torch.zeros_like(self.w2)
         self._lr = self._per_env(self.lr, B, "lr", 0).reshape(B, 1, 1, 1)
         self._mom = self._per_env(self.momentum, B, "momentum", 0).reshape(B, 1, 1, 1)
+        self._k_min, self._k_max = self.k_min, self.k_max
+        if self.gain_scale is not None:
+            gs = self._per_env(self.gain_scale, B, "gain_scale", 1).unsqueeze(1)  # (B, 1, 3)
+            self._k_min, self._k_max = gs * self.k_min, gs * self.k_max
         z = self._zeros(B, J)
         self.e1, self.e2, self.v, self.v1, self.y1 = z.clone(), z.clone(), z.clone(), z.clone(), None
         self._prev = None  # forward pass of the previous step
@@ -232,7 +244,7 @@ class BPNNPID(Controller):
         x = self._inputs(e, r, y)  # (B, J, 4)
         o2 = torch.tanh((self.w1 @ x.unsqueeze(-1)).squeeze(-1))  # (B, J, H)
         net3 = (self.w2 @ o2.unsqueeze(-1)).squeeze(-1)  # (B, J, 3)
-        gains = self.k_min + (self.k_max - self.k_min) * 0.5 * (1 + torch.tanh(net3))
+        gains = self._k_min + (self._k_max - self._k_min) * 0.5 * (1 + torch.tanh(net3))
         kp, ki, kd = gains.unbind(-1)
         de, d2e = e - self.e1, e - 2 * self.e1 + self.e2
         v_new = self.v + kp * de + ki * self.dt * e + kd * d2e / self.dt
