@@ -20,7 +20,7 @@ import torch
 def run(rows: int, seconds: float, controller: str, links: int) -> tuple[float, float]:
     from snake_rl.controllers import closed_loop
     from snake_rl.data.build import default_config, make_arm, make_controller
-    from snake_rl.data.trajectory_set import TrajectorySetConfig, make_trajectory_set
+    from snake_rl.trajectories.sets import TrajectorySetConfig, make_trajectory_set
 
     cfg = default_config(["out=unused", f"arm.n_links={links}", f"arm.link_length={1.0 / links}"])
     dyn = make_arm(cfg)

@@ -9,7 +9,7 @@ method (each shipped tuning in ``--tunings``, each ``--tuned`` file, and with ``
 joint-space PID the data-driven database uses) it runs
 
 * the paper circle on the realistic robot of every seed in ``--seeds`` (the issue's 5-20 mm band);
-* the default database's eight varied trajectories (``snake_rl.data.trajectory_set`` with its
+* the default database's eight varied trajectories (``snake_rl.trajectories.sets`` with its
   default config, draw seed 0, ``--duration`` s: the rows of ``python -m snake_rl.data.build
   n_trajectories=8``; its ninth row is the circle, the seed ``--db-seed`` circle row above) on the
   robot of ``--db-seed``.
@@ -32,9 +32,9 @@ import torch
 
 from snake_rl.controllers import PID, ControllerStack, TunedBPNN, closed_loop, default_fwa_bpnn_pid
 from snake_rl.controllers.plant import Plant, PlantConfig
-from snake_rl.data.trajectory_set import make_trajectory_set
 from snake_rl.dynamics import SnakeDynamics, SnakeParams
 from snake_rl.trajectories import paper_circle
+from snake_rl.trajectories.sets import make_trajectory_set
 
 MAX_TIP_ERROR = 0.1  # m: the database build's failures.max_tip_error
 

@@ -26,9 +26,9 @@ from snake_rl.data import build as build_mod
 from snake_rl.data import build_config, load_database, make_replay_buffer
 from snake_rl.data import storage as storage_mod
 from snake_rl.data.database_report import write_report
-from snake_rl.data.trajectory_set import make_trajectory_set
 from snake_rl.dynamics import SnakeDynamics, SnakeParams
 from snake_rl.trajectories import paper_circle
+from snake_rl.trajectories.sets import make_trajectory_set
 
 CONF = Path(__file__).resolve().parents[1] / "conf"
 SMALL = ["arm.n_links=3", "arm.link_length=0.35", "control_dt=0.02", "progress=false", "controller=pid"]

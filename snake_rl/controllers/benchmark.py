@@ -37,6 +37,7 @@ from snake_rl.controllers.tuning import TunedBPNN, default_fwa_bpnn_pid, tune_bp
 from snake_rl.dynamics import SnakeDynamics, SnakeParams
 from snake_rl.kinematics import solve_ik
 from snake_rl.trajectories import Circle, make_trajectory
+from snake_rl.trajectories.sets import TrajectorySetConfig, make_trajectory_set
 
 #: The data-driven part's arm (the paper gives no numbers; project defaults).
 ARM10 = dict(n_links=10, link_length=0.1, link_mass=0.1)
@@ -105,8 +106,6 @@ def tuning_trajectories(args, reach: float) -> list:
     the database generator's first N varied paths (no circle) drawn with ``--trajectory-seed``."""
     if not args.trajectory_set:
         return [make_trajectory(args.trajectory)]
-    from snake_rl.data.trajectory_set import TrajectorySetConfig, make_trajectory_set
-
     cfg = TrajectorySetConfig(include_circle=False)
     trajs, _, _ = make_trajectory_set(args.trajectory_set, reach, args.duration, args.trajectory_seed, cfg)
     return trajs

@@ -8,7 +8,7 @@ The build
 1. makes the nominal arm (``arm.*``: by default the paper's 10 links of 0.1 m and 0.1 kg), the
    robot (:func:`make_plant`: ``plant`` drawn with ``plant_seed``; the controller never sees its
    true parameters, only its readings) and the
-   trajectory set (:func:`~snake_rl.data.trajectory_set.make_trajectory_set`: the paper's circle
+   trajectory set (:func:`~snake_rl.trajectories.sets.make_trajectory_set`: the paper's circle
    plus ``n_trajectories`` varied ones, seeded by ``seed``);
 2. makes the controller (``controller``: ``fwa_bpnn_pid`` | ``pid`` | ``computed_torque``, with
    ``controller_params`` as keyword arguments) from :mod:`snake_rl.controllers` on the nominal arm;
@@ -48,11 +48,11 @@ from snake_rl.controllers.tuning import fwa_bpnn_pid
 from snake_rl.data import build_config, schema
 from snake_rl.data.build_config import CONTROLLERS, BuildConfigError
 from snake_rl.data.storage import write_database
-from snake_rl.data.trajectory_set import TrajectorySetConfig, make_trajectory_set
 from snake_rl.dtypes import float_dtype
 from snake_rl.dynamics import SnakeDynamics, SnakeParams
 from snake_rl.dynamics.model import step_isolating_failures
 from snake_rl.errors import UserError, debug_requested, report_and_exit
+from snake_rl.trajectories.sets import TrajectorySetConfig, make_trajectory_set
 
 #: Keys of :func:`closed_loop`'s result stored in the database's ``samples``.
 RECORDED = tuple(schema.SAMPLE_VECTORS) + schema.SAMPLE_SCALARS

@@ -20,10 +20,10 @@ from omegaconf.errors import OmegaConfBaseException
 
 from snake_rl.controllers.plant import PlantConfig
 from snake_rl.data import schema
-from snake_rl.data.trajectory_set import TrajectorySetConfig
 from snake_rl.dtypes import FLOAT_DTYPES
 from snake_rl.dynamics import INTEGRATORS, KINEMATICS, SnakeParams
 from snake_rl.errors import ConfigError
+from snake_rl.trajectories.sets import TrajectorySetConfig
 
 CONTROLLERS = ("fwa_bpnn_pid", "pid", "computed_torque")
 DTYPES = tuple(FLOAT_DTYPES)
@@ -72,7 +72,7 @@ _T = TrajectorySetConfig()
 
 @dataclass
 class TrajectoriesConfig:
-    """:class:`~snake_rl.data.trajectory_set.TrajectorySetConfig` (ranges as ``[low, high]`` lists)."""
+    """:class:`~snake_rl.trajectories.sets.TrajectorySetConfig` (ranges as ``[low, high]`` lists)."""
 
     include_circle: bool = _T.include_circle
     mix: Dict[str, float] = field(default_factory=lambda: dict(_T.mix))

@@ -31,11 +31,11 @@ import torch
 
 from snake_rl.checks import choice, float_range, need, pos_int
 from snake_rl.data.build import make_arm
-from snake_rl.data.trajectory_set import TrajectorySetConfig, make_trajectory_set
 from snake_rl.envs.closed_loop_tracking import ONLINE_ACTIONS, ONLINE_REWARDS, ONLINE_STARTS, ClosedLoopTrackingEnv
 from snake_rl.evaluation.closed_loop import compare_methods, integral_setpoint, online_setpoint
 from snake_rl.evaluation.rollouts import greedy_rollout
 from snake_rl.tasks.dataset_closed_loop import QUERY_DT, controller_factory, robot_factory
+from snake_rl.trajectories.sets import TrajectorySetConfig, make_trajectory_set
 
 TRAJECTORY_SOURCES = ("generated", "database")
 #: Methods of the online run's closed-loop evaluation; the default set leaves ``calibrated+online`` out.

@@ -20,7 +20,6 @@ from snake_rl.checks import choice, float_range, need, pos_int
 from snake_rl.data import transitions_view
 from snake_rl.data.build import make_arm
 from snake_rl.data.cache import cached_database
-from snake_rl.data.trajectory_set import TrajectorySetConfig, make_trajectory_set
 from snake_rl.dtypes import FLOAT_DTYPES, float_dtype
 from snake_rl.envs.dataset_tracking import (
     CORRECTOR_ACTIONS,
@@ -48,6 +47,7 @@ from snake_rl.tasks.dataset_closed_loop import (
     run_methods,
 )
 from snake_rl.trajectories import CatmullRom
+from snake_rl.trajectories.sets import TrajectorySetConfig, make_trajectory_set
 
 #: Directory (below the run directory) of the Figure-12 plots of the evaluations.
 FIGURE_DIR = "figures"
