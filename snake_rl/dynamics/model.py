@@ -30,7 +30,7 @@ from typing import Callable, NamedTuple, Optional
 
 import torch
 
-from snake_rl.dynamics import numpy_arm
+from snake_rl.dynamics import numba_arm, numpy_arm
 from snake_rl.dynamics.fast import RigidFastPath
 from snake_rl.dynamics.params import INTEGRATORS, SnakeParams
 
@@ -146,6 +146,7 @@ class SnakeDynamics:
             self.integrator,
             lengths=per_row(self.lengths),
             masses=per_row(self.masses),
+            row_step=numba_arm.stepper(self.params.kinematics) if numba_arm.active() else None,
         )
         out = lambda x: torch.from_numpy(x).reshape(*batch, self.n_dof).to(self.device, q.dtype)  # noqa: E731
         return out(q1), out(qd1)

@@ -26,7 +26,7 @@ _OFF = [False]  # set by disabled(): the Python kernels for batch_step (benchmar
 
 
 def active() -> bool:
-    """Whether :func:`snake_rl.dynamics.numpy_arm.batch_step` runs its rows compiled now."""
+    """Whether ``SnakeDynamics(algorithm="closed_form")`` runs its rows compiled now."""
     return AVAILABLE and not _OFF[0]
 
 
@@ -58,7 +58,7 @@ def compile_with(fn: Callable, name: str, **globals_: Callable) -> Callable:
         numba = _numba()
         jit = numba.njit(cache=True)
         bound = {k: v if isinstance(v, numba.core.dispatcher.Dispatcher) else jit(v) for k, v in globals_.items()}
-        _COMPILED[name] = jit(numpy_arm._rebind(fn, name, **bound))
+        _COMPILED[name] = jit(numpy_arm.rebind(fn, name, **bound))
     return _COMPILED[name]
 
 

@@ -208,7 +208,7 @@ BODIES = {"rigid": rigid_body, "paper": paper_body}
 sin, cos = math.sin, math.cos  # the bodies' defaults: one state in Python floats
 
 
-def _rebind(fn: Callable, name: str, **names) -> Callable:
+def rebind(fn: Callable, name: str, **names) -> Callable:
     """A copy of ``fn`` (same code) whose globals ``names`` are replaced, named ``name``."""
     out = types.FunctionType(fn.__code__, {**fn.__globals__, **names}, name)
     out.__qualname__ = name  # Numba's on-disk cache is keyed by it: one entry per binding
@@ -228,14 +228,14 @@ def bind(kinematics: str, sin: Callable = math.sin, cos: Callable = math.cos) ->
     """
     if kinematics not in BODIES:
         raise ValueError(f"kinematics must be one of {sorted(BODIES)}, got {kinematics!r}")
-    return _rebind(BODIES[kinematics], f"{kinematics}_qdd{_suffix(sin)}", sin=sin, cos=cos)
+    return rebind(BODIES[kinematics], f"{kinematics}_qdd{_suffix(sin)}", sin=sin, cos=cos)
 
 
 @functools.cache
 def stepper(kinematics: str, sin: Callable = math.sin, cos: Callable = math.cos) -> Callable:
     """``step(q, qd, tau, P, h, substeps, integrator)`` (see :func:`_step`) with ``bind``'s qdd."""
     qdd = bind(kinematics, sin, cos)
-    return _rebind(_step, f"{kinematics}_step{_suffix(sin)}", qdd=qdd)
+    return rebind(_step, f"{kinematics}_step{_suffix(sin)}", qdd=qdd)
 
 
 def qdd_rigid(P: ArmModel, sin: Callable = math.sin, cos: Callable = math.cos) -> Callable:
@@ -328,12 +328,14 @@ def batch_step(
     integrator: str,
     lengths: Optional[np.ndarray] = None,
     masses: Optional[np.ndarray] = None,
+    row_step: Optional[Callable] = None,
 ):
     """:func:`stepper`'s step for float64 ``(B, 4)`` states; ``lengths`` / ``masses`` ``(B, 2)`` per-row models or ``None``.
 
     Returns ``(q, qd)`` as ``(B, 4)`` arrays; row by row up to :data:`ROW_LOOP_MAX_BATCH` rows,
-    each row through the Numba-compiled step when Numba is installed (the same function
-    compiled: bit-identical results, ``tests/test_dynamics_fast_closed_form.py``).
+    each row through ``row_step`` (default: the Python-float ``stepper``; ``SnakeDynamics`` passes
+    the Numba-compiled one when Numba is installed, the same function compiled: bit-identical
+    results, ``tests/test_dynamics_fast_closed_form.py``).
     """
     B = q.shape[0]
     if B > ROW_LOOP_MAX_BATCH:
@@ -343,9 +345,7 @@ def batch_step(
             step = stepper(params.kinematics, np.sin, np.cos)
             q1, qd1 = step(tuple(q.T), tuple(qd.T), tuple(tau.T), P, h, substeps, integrator)
         return np.stack(q1, -1), np.stack(qd1, -1)
-    from snake_rl.dynamics import numba_arm  # here: numba_arm imports this module
-
-    step = (numba_arm.stepper if numba_arm.active() else stepper)(params.kinematics)
+    step = row_step or stepper(params.kinematics)
     shared = arm_model(params) if lengths is None and masses is None else None
     rows_q, rows_qd = [], []
     for i, (qi, qdi, ti) in enumerate(zip(q.tolist(), qd.tolist(), tau.tolist())):

@@ -103,7 +103,7 @@ def transition(step, jit: bool):
         return numba_arm.compile_with(
             _transition, name, step=step, _clip=_clip, _wrap=_wrap, _floor=_floor, _finite=_finite
         )
-    return numpy_arm._rebind(_transition, name, step=step)
+    return numpy_arm.rebind(_transition, name, step=step)
 
 
 class NumpyArmTask:
