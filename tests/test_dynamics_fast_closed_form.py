@@ -77,7 +77,35 @@ def test_compiled_row_step_is_bit_identical(kinematics):
     params = SnakeParams(armature=[0.1, 0.05, 0.02, 0.1], damping=0.3, kinematics=kinematics)
     P = numpy_arm.arm_model(params)
     q, qd, tau = (x.tolist() for x in _state(64, seed=3))
-    for integrator in ("rk4", "semi_implicit_euler"):
+    for rk4 in (True, False):
         for row in zip(q, qd, tau):
-            args = (*map(tuple, row), P, 0.0125, 4, integrator)
+            args = (*map(tuple, row), P, 0.0125, 4, rk4)
             assert numba_arm.stepper(kinematics)(*args) == numpy_arm.stepper(kinematics)(*args)
+
+
+def _callee_one(x):
+    return x + 1.0
+
+
+def _callee_two(x):
+    return x + 2.0
+
+
+def h(x):  # the global that _caller calls; compile_with binds it
+    raise TypeError("a template")
+
+
+def _caller(x):
+    return h(x) * 2.0
+
+
+@pytest.mark.skipif(not numba_arm.AVAILABLE, reason="numba is not installed")
+def test_the_disk_cache_key_follows_the_callees_code():
+    """Numba checks only the caller's source file for its disk cache: the key carries the callees' code digest."""
+    one = numba_arm.compile_with(_caller, "cache_key_test_one", h=_callee_one)
+    two = numba_arm.compile_with(_caller, "cache_key_test_two", h=_callee_two)
+    again = numba_arm.compile_with(_caller, "cache_key_test_three", h=_callee_one)
+    assert (one(1.0), two(1.0)) == (4.0, 6.0)
+    digest = lambda f: f.py_func.__qualname__.rsplit("_", 1)[1]  # noqa: E731
+    assert digest(one) != digest(two)  # another callee: another cache entry
+    assert digest(one) == digest(again)  # the same code: the same entry

@@ -13,6 +13,7 @@ run instead. Numba is imported on the first compile, not with this module.
 from __future__ import annotations
 
 import contextlib
+import hashlib
 import importlib.util
 from typing import Callable
 
@@ -22,6 +23,7 @@ from snake_rl.dynamics import numpy_arm
 AVAILABLE = importlib.util.find_spec("numba") is not None
 
 _COMPILED: dict[str, Callable] = {}
+_DIGESTS: dict[int, str] = {}  # id(compiled function) -> digest of its code and of everything it calls
 _OFF = [False]  # set by disabled(): the Python kernels for batch_step (benchmarks, checks)
 
 
@@ -48,22 +50,43 @@ def _numba():
     return numba
 
 
+def _code_digest(fn: Callable) -> hashlib._Hash:
+    code = fn.__code__
+    h = hashlib.sha1(code.co_code)
+    h.update(repr((code.co_consts, code.co_names, code.co_varnames)).encode())
+    return h
+
+
 def compile_with(fn: Callable, name: str, **globals_: Callable) -> Callable:
     """``fn`` compiled (cached on disk) with its globals ``globals_`` replaced by compiled functions.
 
     Plain functions among ``globals_`` are compiled too. Compiled once per ``name`` in a process:
-    ``name`` must identify ``fn`` and its bindings (it also keys Numba's on-disk cache).
+    ``name`` must identify ``fn`` and its bindings. Numba's on-disk cache is keyed by the name
+    plus a digest of the code of ``fn`` and of every function it calls: Numba itself only checks
+    the caller's source file, so an edit of a callee in another file (``numpy_arm``'s kernels
+    under ``gym_numpy``'s transition) would otherwise load the old machine code.
     """
     if name not in _COMPILED:
         numba = _numba()
         jit = numba.njit(cache=True)
-        bound = {k: v if isinstance(v, numba.core.dispatcher.Dispatcher) else jit(v) for k, v in globals_.items()}
-        _COMPILED[name] = jit(numpy_arm.rebind(fn, name, **bound))
+        bound, digest = {}, _code_digest(fn)
+        for k in sorted(globals_):
+            v = globals_[k]
+            if not isinstance(v, numba.core.dispatcher.Dispatcher):
+                sub = _code_digest(v).hexdigest()
+                v = jit(numpy_arm.rebind(v, f"{v.__name__}_{sub[:12]}"))
+                _DIGESTS[id(v)] = sub
+            digest.update(f"{k}={_DIGESTS.get(id(v)) or _code_digest(v.py_func).hexdigest()}".encode())
+            bound[k] = v
+        hexd = digest.hexdigest()
+        compiled = jit(numpy_arm.rebind(fn, f"{name}_{hexd[:12]}", **bound))
+        _DIGESTS[id(compiled)] = hexd
+        _COMPILED[name] = compiled
     return _COMPILED[name]
 
 
 def stepper(kinematics: str) -> Callable:
-    """Compiled ``step(q, qd, tau, P, h, substeps, integrator) -> (q, qd)`` for ``kinematics``.
+    """Compiled ``step(q, qd, tau, P, h, substeps, rk4) -> (q, qd)`` for ``kinematics``.
 
     ``q``, ``qd``, ``tau``: tuples of 4 floats; ``P``: an :class:`~snake_rl.dynamics.numpy_arm.ArmModel`
     of floats. Raises ``RuntimeError`` when Numba is not installed.

@@ -233,7 +233,7 @@ def bind(kinematics: str, sin: Callable = math.sin, cos: Callable = math.cos) ->
 
 @functools.cache
 def stepper(kinematics: str, sin: Callable = math.sin, cos: Callable = math.cos) -> Callable:
-    """``step(q, qd, tau, P, h, substeps, integrator)`` (see :func:`_step`) with ``bind``'s qdd."""
+    """``step(q, qd, tau, P, h, substeps, rk4)`` (see :func:`_step`) with ``bind``'s qdd."""
     qdd = bind(kinematics, sin, cos)
     return rebind(_step, f"{kinematics}_step{_suffix(sin)}", qdd=qdd)
 
@@ -256,20 +256,21 @@ def qdd(P, *state):
     raise TypeError("numpy_arm._step is a template: use stepper(kinematics)")
 
 
-def _step(q, qd, tau, P, h: float, substeps: int, integrator: str):
+def _step(q, qd, tau, P, h: float, substeps: int, rk4: bool):
     """(q, qd) after ``substeps`` integrator steps of ``h`` s under the constant torque ``tau``.
 
     ``q``, ``qd``, ``tau``: 4-sequences of floats (or of arrays of one batch shape); ``P``: the
     :class:`ArmModel`. ``qdd`` is a global that :func:`stepper` binds to a body. The RK4 stages
-    are those of :meth:`SnakeDynamics.step`; ``integrator`` is ``"rk4"`` or ``"semi_implicit_euler"``.
-    Numba compiles this same function (:mod:`snake_rl.dynamics.numba_arm`).
+    are those of :meth:`SnakeDynamics.step`; ``rk4``: RK4 when true, else semi-implicit Euler (a bool,
+    not the integrator's name: Numba's dispatcher types a bool on its fast path and a string on its
+    slow one). Numba compiles this same function (:mod:`snake_rl.dynamics.numba_arm`).
     """
     q1, q2, q3, q4 = q
     v1, v2, v3, v4 = qd
     t1, t2, t3, t4 = tau
     hh, h6 = 0.5 * h, h / 6.0
     for _ in range(substeps):
-        if integrator == "rk4":
+        if rk4:
             a1, a2, a3, a4 = qdd(P, q2, q3, q4, v1, v2, v3, v4, t1, t2, t3, t4)
             u1, u2, u3, u4 = v1 + hh * a1, v2 + hh * a2, v3 + hh * a3, v4 + hh * a4
             b1, b2, b3, b4 = qdd(P, q2 + hh * v2, q3 + hh * v3, q4 + hh * v4, u1, u2, u3, u4, t1, t2, t3, t4)
@@ -337,13 +338,13 @@ def batch_step(
     the Numba-compiled one when Numba is installed, the same function compiled: bit-identical
     results, ``tests/test_dynamics_fast_closed_form.py``).
     """
-    B = q.shape[0]
+    B, rk4 = q.shape[0], integrator == "rk4"
     if B > ROW_LOOP_MAX_BATCH:
         cols = lambda x: None if x is None else tuple(x.T)  # noqa: E731
         P = arm_model(params, lengths=cols(lengths), masses=cols(masses))
         with np.errstate(all="ignore"):  # a blown-up row turns non-finite, as in torch
             step = stepper(params.kinematics, np.sin, np.cos)
-            q1, qd1 = step(tuple(q.T), tuple(qd.T), tuple(tau.T), P, h, substeps, integrator)
+            q1, qd1 = step(tuple(q.T), tuple(qd.T), tuple(tau.T), P, h, substeps, rk4)
         return np.stack(q1, -1), np.stack(qd1, -1)
     step = row_step or stepper(params.kinematics)
     shared = arm_model(params) if lengths is None and masses is None else None
@@ -355,7 +356,7 @@ def batch_step(
             masses=None if masses is None else masses[i].tolist(),
         )
         try:
-            qi, qdi = step(tuple(qi), tuple(qdi), tuple(ti), P, h, substeps, integrator)
+            qi, qdi = step(tuple(qi), tuple(qdi), tuple(ti), P, h, substeps, rk4)
         except FLOAT_ERRORS:  # a blown-up row turns non-finite, as in torch
             qi = qdi = (math.nan,) * (2 * N_LINKS)
         rows_q.append(qi)
@@ -405,7 +406,7 @@ class NumpyArm:
             self.model,
             float(dt) / self.substeps,
             self.substeps,
-            self.integrator,
+            self.integrator == "rk4",
         )
         return np.stack(np.broadcast_arrays(*q1), -1), np.stack(np.broadcast_arrays(*qd1), -1)
 

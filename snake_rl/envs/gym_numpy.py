@@ -53,12 +53,12 @@ def _finite(q, qd) -> bool:
     return ok
 
 
-def step(q, qd, tau, P, h, substeps, integrator):
+def step(q, qd, tau, P, h, substeps, rk4):
     """The global that :func:`_transition` calls; :func:`transition` binds it (this one refuses)."""
     raise TypeError("gym_numpy._transition is a template: use transition(step, jit)")
 
 
-def _transition(q, qd, action, tau_max, dist, q_target, P, h, substeps, integrator, frozen, wrap, w, qd_max):
+def _transition(q, qd, action, tau_max, dist, q_target, P, h, substeps, rk4, frozen, wrap, w, qd_max):
     """One env step of the 2-link arm, written out for 4 coordinates (tuples of floats).
 
     Returns ``(q, qd, tau, r_q, r_qd, r_tau, diverged)``: the next state (the old one when the
@@ -76,7 +76,7 @@ def _transition(q, qd, action, tau_max, dist, q_target, P, h, substeps, integrat
     nq, nqd, diverged = q, qd, True
     if not frozen:
         total = (tau[0] + dist[0], tau[1] + dist[1], tau[2] + dist[2], tau[3] + dist[3])
-        q1, qd1 = step(q, qd, total, P, h, substeps, integrator)
+        q1, qd1 = step(q, qd, total, P, h, substeps, rk4)
         if _finite(q1, qd1):
             nq, nqd = q1, qd1
             diverged = max(max(abs(qd1[0]), abs(qd1[1])), max(abs(qd1[2]), abs(qd1[3]))) > qd_max
@@ -126,7 +126,7 @@ class NumpyArmTask:
         self.jit = numba_arm.AVAILABLE if jit is None else jit
         step = (numba_arm.stepper if self.jit else numpy_arm.stepper)(cfg.kinematics)
         self._transition = transition(step, self.jit)
-        self._integrator = cfg.integrator
+        self._rk4 = cfg.integrator == "rk4"  # a bool: see numpy_arm._step
         self._consts = (cfg.wrap_angles, (cfg.w_q, cfg.w_qd, cfg.w_tau), cfg.qd_max)
         self._h = cfg.dt / cfg.substeps
         self._tau_max = tuple(float(t) for t in cfg.tau_max)
@@ -141,6 +141,9 @@ class NumpyArmTask:
 
     def _set_model(self) -> None:
         self.model = numpy_arm.arm_model(self.params, self.length_scale, self.mass_scale)
+        # what the transition gets: the kernels unpack P by position, and Numba's dispatcher unboxes a
+        # plain tuple faster than the NamedTuple
+        self._model_args = (tuple(self.model), self._h, self.config.substeps, self._rk4)
 
     def _zero_info(self) -> None:
         self.info = {"reward_q": 0.0, "reward_qd": 0.0, "reward_tau": 0.0, "diverged": False}
@@ -208,9 +211,9 @@ class NumpyArmTask:
         # a diverged arm that was not reset stays where it was, as in SnakeArmCore
         frozen = self.info["diverged"]
         try:
-            out = self._transition(*args, self.model, self._h, cfg.substeps, self._integrator, frozen, *self._consts)
+            out = self._transition(*args, *self._model_args, frozen, *self._consts)
         except numpy_arm.FLOAT_ERRORS:  # blown up inside the integrator: as a non-finite state
-            out = self._transition(*args, self.model, self._h, cfg.substeps, self._integrator, True, *self._consts)
+            out = self._transition(*args, *self._model_args, True, *self._consts)
         q, qd, _, r_q, r_qd, r_tau, diverged = out
         reward = r_q + r_qd + r_tau
         if cfg.divergence_penalty and diverged:
