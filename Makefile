@@ -22,7 +22,7 @@ train: $(STAMP)
 	$(BIN)/python -m snake_rl.train preset=main_job
 
 test: $(STAMP)
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q -n auto
 
 lint: $(STAMP)
 	$(BIN)/ruff check .

@@ -1,7 +1,14 @@
 """Shared fixtures."""
 
+import os
+
 import pytest
 import torch
+
+if os.environ.get("PYTEST_XDIST_WORKER"):
+    # `make test` runs one pytest-xdist worker per core: one intra-op thread each, so the workers do
+    # not fight over the cores.
+    torch.set_num_threads(1)
 
 
 @pytest.fixture
