@@ -42,7 +42,7 @@ from snake_rl.envs.render import ArmRenderer, RenderConfig
 from snake_rl.errors import UserError
 from snake_rl.evaluation.closed_loop import actor_setpoint_fn
 from snake_rl.tasks import eval_seed
-from snake_rl.tasks.dataset_closed_loop import controller_factory
+from snake_rl.tasks.dataset_closed_loop import controller_factory, robot_factory
 from snake_rl.tasks.dataset_tracking import database, database_trajectories, rows
 from snake_rl.training.logging import group_name, init_wandb
 
@@ -192,6 +192,7 @@ def data_driven_frames(
     dyn = make_arm(build)
     (traj,), (source,) = database_trajectories(db, [row], dyn)
     controller = controller_factory(build)(dyn)
+    robot = robot_factory(build)(1)  # the database's robot (the ideal one for an ideal-plant database)
     duration = float(duration or build["duration"])
     try:
         td = closed_loop(
@@ -202,11 +203,12 @@ def data_driven_frames(
             control_dt=build["control_dt"],
             sample_dt=build["sample_dt"],
             setpoint_fn=actor_setpoint_fn(run.actor, run.env.action_low, run.env.action_high),
+            plant=robot,
         )[0]
     except ValueError as exc:  # --duration not a multiple of the sample time, a path out of reach
         raise UserError(f"--duration {duration:g}: {exc}") from None
-    with torch.no_grad():
-        joints = dyn.forward_kinematics(td["q"].to(dyn.dtype))
+    with torch.no_grad():  # the robot's true links (its own lengths, at the link angles), not the readings
+        joints = robot.dyn.forward_kinematics(td["q_link"].to(robot.dyn.dtype))
     desired = traj.positions(torch.linspace(0.0, duration, PATH_POINTS, dtype=torch.float64))
     err = (td["x_tip"] - td["x_des"]).norm(dim=-1)
     name = db.trajectory_names[row]

@@ -503,5 +503,6 @@ def test_random_rollout_of_the_defaults_does_not_diverge():
     torch.manual_seed(0)
     td = SnakeEnv(n_links=2, batch_size=[64], seed=0).rollout(200)
     assert td.shape == torch.Size([64, 200]) and not td["next", "diverged"].any()
-    light = SnakeEnv(n_links=2, batch_size=[64], seed=0, joints="light").rollout(200, break_when_any_done=False)
+    # 50 steps are enough to show it, at a quarter of the cost of 200
+    light = SnakeEnv(n_links=2, batch_size=[64], seed=0, joints="light").rollout(50, break_when_any_done=False)
     assert light["next", "diverged"].float().mean() > 0.05

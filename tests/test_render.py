@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+import torch
 from PIL import Image
 
 from snake_rl.config import compose
@@ -177,3 +178,25 @@ def test_cli_logs_the_video_to_wandb_for_a_wandb_run(tmp_path, monkeypatch):
     runs = glob.glob(str(run / "wandb" / "offline-run-*"))
     assert len(runs) == 2  # the training run and the render run
     assert glob.glob(str(run / "wandb" / "offline-run-*" / "files" / "media" / "videos" / "render" / "*.gif"))
+
+
+def test_tracking_video_simulates_the_databases_robot(data_driven_run, tmp_path, monkeypatch):
+    """The video runs the database's robot (robot_factory: its plant and plant_seed), not the nominal arm."""
+    import snake_rl.render as render
+    from snake_rl.data.loading import load_database
+    from snake_rl.tasks.dataset_closed_loop import robot_factory
+
+    seen = {}
+    real = render.closed_loop
+
+    def spy(*args, **kw):
+        seen["plant"] = kw.get("plant")
+        return real(*args, **kw)
+
+    monkeypatch.setattr(render, "closed_loop", spy)
+    render.main([str(data_driven_run), "--out", str(tmp_path / "track.gif"), "--duration", "1"])
+    run_db = data_driven_run.parent / "db"
+    expected = robot_factory(load_database(run_db).meta["config"])(1)
+    assert seen["plant"] is not None
+    assert seen["plant"].config == expected.config
+    torch.testing.assert_close(seen["plant"].dyn.lengths, expected.dyn.lengths)
