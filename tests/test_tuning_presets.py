@@ -68,7 +68,7 @@ def test_tuning_names_and_combinations_are_checked():
         (("n_evals", 0), "n_evals must be an integer >= 1"),
         (("w1", [[0.0] * 4] * 3), r"w1 must be 5x4 for hidden=5, got \(3, 4\)"),
         (("w2", [[float("nan")] * 5] * 3), "w2 must be finite"),
-        (("config.kp_min", 500.0), "config: need 0 <= kp_min <= kp_max"),
+        (("config.kp_min", 1e4), "config: need 0 <= kp_min <= kp_max"),
         (("config.lr", -1.0), "config: lr must be >= 0"),
         (("config.gain", 1.0), r"config has unknown fields \['gain'\]"),
         (("speed", 1.0), r"unknown fields \['speed'\]"),
