@@ -12,6 +12,8 @@ table per robot (pooled over the trajectories) with every method's mean tip erro
 over the calibrated PID's, and writes the per-trajectory tables and the JSON beside ``--out``.
 ``--ilc N``: also iterative learning control (:mod:`snake_rl.controllers.ilc`) with N trials after the
 first on each evaluated path itself, the repeated-trajectory upper bound that does not generalise.
+``--calibrate-each``: also ``calibrated[<run>]`` for every run whose train rows differ from the first
+run's (least squares on that run's rows only; the data-size script's classical curve).
 """
 
 from __future__ import annotations
@@ -56,6 +58,9 @@ def main(argv=None) -> None:
     p.add_argument("--ilc", type=int, default=0, help="ILC trials after the first on each trajectory (0: no ILC)")
     p.add_argument("--ilc-gain", type=float, default=0.8)
     p.add_argument("--threads", type=int, default=1)
+    p.add_argument(
+        "--calibrate-each", action="store_true", help="also calibrated[<run>] from each run's own train rows"
+    )
     args = p.parse_args(argv)
     torch.set_num_threads(args.threads)
     runs = [load_run(r) for r in args.runs]
@@ -80,6 +85,14 @@ def main(argv=None) -> None:
     methods = {"pid": None, "calibrated": cal}
 
     make_ctrl = controller_factory(build)
+    if args.calibrate_each:
+        seen = {tuple(train)}
+        for path, r in zip(args.runs, runs):
+            rows_r = tuple(rows(r.cfg.env, db.n_trajectories)[0])
+            if rows_r not in seen:
+                seen.add(rows_r)
+                sr = db.samples[torch.tensor(rows_r)]
+                methods[f"calibrated[{path.name}]"] = calibrated_setpoint(calibrate(dyn, sr.get("q"), sr.get("x_meas")))
 
     for path, r in zip(args.runs, runs):
         spec = corrector_spec(r.cfg.env)

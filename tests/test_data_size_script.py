@@ -28,6 +28,8 @@ def two_row_db(tmp_path_factory):
         (["--sizes", "1", "4"], "--sizes must lie in [1, 2]"),
         (["--sizes", "0", "1"], "--sizes must lie in [1, 2]"),
         (["--sizes", "1", "--jobs", "0"], "--jobs must be an integer >= 1, got 0"),
+        (["--sizes", "1", "--train-seeds", "0", "0"], "--train-seeds must be distinct integers >= 0"),
+        (["--sizes", "1", "--train-seeds", "-1"], "--train-seeds must be distinct integers >= 0"),
     ],
 )
 def test_bad_sizes_or_jobs_fail_before_training(two_row_db, tmp_path, argv, message):
