@@ -1,11 +1,12 @@
 """Error budget of the realistic plant: FWA-BPNN-PID's tip error on the paper circle, effect by effect.
 
-    python scripts/plant_error_budget.py [--duration 100] [--seeds 0 1 2 3 4] [--budget-seed 0]
+    python scripts/plant_error_budget.py [--duration 100] [--seeds 0 1 2 3 4] [--budget-seed 0] [--tuning ideal]
 
 One batched closed loop (one robot per row, :class:`snake_rl.controllers.plant.Plant`): the
 realistic plant for every seed in ``--seeds`` (mean and spread over robots), then for the robot
 ``--budget-seed`` the ideal plant, every effect switched off alone ("all but X") and every effect
-alone ("only X"). The controller is the shipped FWA-BPNN-PID on the nominal 10-link arm; errors
+alone ("only X"). The controller is the shipped FWA-BPNN-PID (``--tuning``: one of the shipped
+tunings, default ``ideal``) on the nominal 10-link arm; errors
 are of the true tip against the desired path, sampled every ``--sample-dt`` seconds (the
 database's 1 s), and of the tracker's ``x_meas``. Prints a Markdown table (docs/plant.md).
 """
@@ -19,6 +20,7 @@ import torch
 
 from snake_rl.controllers import closed_loop, default_fwa_bpnn_pid
 from snake_rl.controllers.plant import EFFECTS, Plant, PlantConfig, only, without
+from snake_rl.controllers.tuning import DEFAULT_TUNING, TUNINGS
 from snake_rl.dynamics import SnakeDynamics, SnakeParams
 from snake_rl.trajectories import paper_circle
 
@@ -31,6 +33,7 @@ def main(argv=None) -> None:
     p.add_argument("--sample-dt", type=float, default=1.0)
     p.add_argument("--control-dt", type=float, default=0.01)
     p.add_argument("--threads", type=int, default=1)
+    p.add_argument("--tuning", choices=sorted(TUNINGS), default=DEFAULT_TUNING, help="the shipped FWA-BPNN-PID tuning")
     args = p.parse_args(argv)
     torch.set_num_threads(args.threads)
     nominal = SnakeParams(n_links=10, link_length=0.1, link_mass=0.1)
@@ -41,7 +44,7 @@ def main(argv=None) -> None:
     rows += [(f"all but {e}", without(real, e), args.budget_seed) for e in EFFECTS]
     rows += [(f"only {e}", only(real, e), args.budget_seed) for e in EFFECTS]
     plant = Plant([r[1] for r in rows], nominal, [r[2] for r in rows])
-    controller, _ = default_fwa_bpnn_pid(dyn, dt=args.control_dt)
+    controller, _ = default_fwa_bpnn_pid(dyn, dt=args.control_dt, tuning=args.tuning)
     t0 = time.perf_counter()
     td = closed_loop(
         dyn,
