@@ -71,9 +71,14 @@ def main(argv=None) -> None:
     build = db.meta["config"]
     dyn = make_arm(build)
     train, _ = rows(runs[0].cfg.env, db.n_trajectories)
-    s = db.samples[torch.tensor(train)]
+
+    def calibrated_on(train_rows):
+        """Least squares on the (q, x_meas) samples of the database rows ``train_rows``."""
+        sr = db.samples[torch.tensor(list(train_rows))]
+        return calibrate(dyn, sr.get("q"), sr.get("x_meas"))
+
     t0 = time.process_time()
-    model = calibrate(dyn, s.get("q"), s.get("x_meas"))
+    model = calibrated_on(train)
     cal_s = time.process_time() - t0
     entries = load_trajectory_file(args.trajectories)
     names = [n for n, _, _ in entries for _ in range(args.seeds)]
@@ -91,8 +96,7 @@ def main(argv=None) -> None:
             rows_r = tuple(rows(r.cfg.env, db.n_trajectories)[0])
             if rows_r not in seen:
                 seen.add(rows_r)
-                sr = db.samples[torch.tensor(rows_r)]
-                methods[f"calibrated[{path.name}]"] = calibrated_setpoint(calibrate(dyn, sr.get("q"), sr.get("x_meas")))
+                methods[f"calibrated[{path.name}]"] = calibrated_setpoint(calibrated_on(rows_r))
 
     for path, r in zip(args.runs, runs):
         spec = corrector_spec(r.cfg.env)

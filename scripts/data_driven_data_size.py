@@ -12,8 +12,9 @@ corrector runs in ONE batched closed loop on the shipped held-out trajectories o
 beside the PID, the calibrated PID (calibrated on the largest size's rows) and, for every size, the PID
 calibrated on that size's rows alone (the classical method's own data-size curve), via
 ``scripts/data_driven_closed_loop.py --calibrate-each``. Writes ``OUT_DIR/data_size.md`` (table, mean
-± std over the training seeds), ``data_size.png`` (figure) and ``data_size.json`` (with the CPU seconds
-of every training and of the closed loop).
+± sample std (n - 1) over the training seeds; the project's other tables use the population std),
+``data_size.png`` (figure) and ``data_size.json`` (with the CPU seconds of every training and of the
+closed loop).
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import statistics
 import subprocess
 import sys
 import time
@@ -114,10 +116,9 @@ def main(argv=None) -> None:
     pid, cal = m["pid"]["mean_error"], m["calibrated"]["mean_error"]
 
     def stats(key: str, n: int) -> tuple[float, float]:
+        """(mean, sample std) of ``key``'s mean error over the training seeds of size ``n``."""
         vals = [m[f"{key}[{name(n, sd)}]"]["mean_error"] for sd in seeds]
-        mean = sum(vals) / len(vals)
-        std = (sum((v - mean) ** 2 for v in vals) / (len(vals) - 1)) ** 0.5 if len(vals) > 1 else 0.0
-        return mean, std
+        return statistics.mean(vals), statistics.stdev(vals) if len(vals) > 1 else 0.0
 
     table = [
         f"| trajectories in the database | corrector mean ± std (mm, {len(seeds)} seeds) | / PID "

@@ -32,8 +32,9 @@ from snake_rl.controllers.bpnn_pid import BPNNPID, BPNNConfig
 from snake_rl.controllers.computed_torque import ComputedTorque, wrong_model
 from snake_rl.controllers.fwa import fwa_minimize, rastrigin, sphere
 from snake_rl.controllers.pid import PID
+from snake_rl.controllers.plant import Plant, PlantConfig
 from snake_rl.controllers.simulate import closed_loop, tracking_errors
-from snake_rl.controllers.tuning import TunedBPNN, default_fwa_bpnn_pid, tune_bpnn_pid
+from snake_rl.controllers.tuning import TUNINGS, TunedBPNN, default_fwa_bpnn_pid, shipped_tuning, tune_bpnn_pid
 from snake_rl.dynamics import SnakeDynamics, SnakeParams
 from snake_rl.kinematics import solve_ik
 from snake_rl.trajectories import Circle, make_trajectory
@@ -112,13 +113,8 @@ def tuning_trajectories(args, reach: float) -> list:
 
 
 def _tune(args) -> int:
-    from snake_rl.controllers.plant import Plant, PlantConfig
-    from snake_rl.controllers.tuning import TUNINGS, shipped_tuning
-
     if args.write_default and (args.plant != "ideal" or args.write_preset):
         raise SystemExit("--write-default rewrites the ideal tuning: use it with --plant ideal and no --write-preset")
-    if args.write_preset and args.write_preset not in TUNINGS:  # before the tuning's minutes, not after
-        raise SystemExit(f"--write-preset must be one of {sorted(TUNINGS)}, got {args.write_preset!r}")
     torch.set_num_threads(args.threads)
     nominal = SnakeParams(**ARM10)
     dyn = SnakeDynamics(nominal)
@@ -168,8 +164,6 @@ def _tune(args) -> int:
 
 def write_preset(tuned: TunedBPNN, name: str, target: Path = None, note: str = "") -> Path:
     """Rewrite the module of the shipped tuning ``name`` (default its file in this package) with ``tuned``."""
-    from snake_rl.controllers.tuning import TUNINGS
-
     if name not in TUNINGS:
         raise SystemExit(f"the tuning name must be one of {sorted(TUNINGS)}, got {name!r}")
     target = target or Path(__file__).with_name(TUNINGS[name].rsplit(".", 1)[1] + ".py")
@@ -261,8 +255,6 @@ def _stability(args) -> int:
         print(f"BPNN-PID gain box {box}: worst spectral radius over g in [0.5, 2]: {worst:.6f}")
     boxes = [("default", c)]
     if args.tuning:
-        from snake_rl.controllers.tuning import shipped_tuning
-
         boxes.append((f"tuning={args.tuning}", BPNNConfig(**shipped_tuning(args.tuning).config)))
     for label, cfg in boxes:
         box = ((cfg.kp_min, cfg.kp_max), (cfg.ki_min, cfg.ki_max), (cfg.kd_min, cfg.kd_max))
@@ -328,21 +320,28 @@ def main(argv=None) -> int:
     t.add_argument("--seed", type=int, default=0)
     t.add_argument("--plant", choices=("ideal", "realistic"), default="ideal", help="the robot tuned on")
     t.add_argument("--plant-seed", type=int, default=0, help="seed of the realistic robot")
-    t.add_argument("--start", default="none", help="a shipped tuning used as one more initial firework, or none")
+    t.add_argument(
+        "--start",
+        choices=[*sorted(TUNINGS), "none"],
+        default="none",
+        help="a shipped tuning used as one more initial firework, or none",
+    )
     t.add_argument("--gain-range", type=float, default=None, help="also search log10 multipliers of the gain box")
     t.add_argument("--threads", type=int, default=1)
     t.add_argument("--out", default=None)
     t.add_argument("--write-default", action="store_true", help=f"rewrite {DEFAULT_MODULE.name}")
-    t.add_argument("--write-preset", default=None, help="rewrite the module of this shipped tuning")
+    t.add_argument(  # a choice: a wrong name is refused before the tuning's minutes, not after
+        "--write-preset", choices=sorted(TUNINGS), default=None, help="rewrite the module of this shipped tuning"
+    )
     w = sub.add_parser("preset", help="ship a saved tuning (a `tune --out` file) as a named preset")
     w.add_argument("file", help="a TunedBPNN JSON file written by `tune --out`")
-    w.add_argument("--name", required=True, help="the shipped tuning it replaces (snake_rl.controllers.tuning.TUNINGS)")
+    w.add_argument("--name", required=True, choices=sorted(TUNINGS), help="the shipped tuning it replaces")
     f = sub.add_parser("fwa", help="FWA variants on benchmark functions")
     f.add_argument("--max-evals", type=int, default=20_000)
     f.add_argument("--seeds", type=int, default=5)
     s = sub.add_parser("stability", help="mass-matrix spread and discrete stability of the PID designs")
     s.add_argument("--control-dt", type=float, default=0.01)
-    s.add_argument("--tuning", default=None, help="also the gain box of this shipped tuning")
+    s.add_argument("--tuning", choices=sorted(TUNINGS), default=None, help="also the gain box of this shipped tuning")
     args = p.parse_args(argv)
     cmds = {"evaluate": _evaluate, "tune": _tune, "preset": _preset, "fwa": _fwa, "stability": _stability}
     return cmds[args.cmd](args)

@@ -23,7 +23,6 @@ from snake_rl.dynamics import numpy_arm
 AVAILABLE = importlib.util.find_spec("numba") is not None
 
 _COMPILED: dict[str, Callable] = {}
-_DIGESTS: dict[int, str] = {}  # id(compiled function) -> digest of its code and of everything it calls
 _OFF = [False]  # set by disabled(): the Python kernels for batch_step (benchmarks, checks)
 
 
@@ -75,12 +74,12 @@ def compile_with(fn: Callable, name: str, **globals_: Callable) -> Callable:
             if not isinstance(v, numba.core.dispatcher.Dispatcher):
                 sub = _code_digest(v).hexdigest()
                 v = jit(numpy_arm.rebind(v, f"{v.__name__}_{sub[:12]}"))
-                _DIGESTS[id(v)] = sub
-            digest.update(f"{k}={_DIGESTS.get(id(v)) or _code_digest(v.py_func).hexdigest()}".encode())
+                v.code_digest = sub
+            digest.update(f"{k}={getattr(v, 'code_digest', None) or _code_digest(v.py_func).hexdigest()}".encode())
             bound[k] = v
         hexd = digest.hexdigest()
         compiled = jit(numpy_arm.rebind(fn, f"{name}_{hexd[:12]}", **bound))
-        _DIGESTS[id(compiled)] = hexd
+        compiled.code_digest = hexd  # of its code and of everything it calls: a caller's digest includes it
         _COMPILED[name] = compiled
     return _COMPILED[name]
 
