@@ -30,6 +30,7 @@ from snake_rl.agents.agent import FAST_UPDATES
 from snake_rl.agents.optim import LR_SCHEDULES
 from snake_rl.agents.value_transforms import VALUE_TRANSFORMS
 from snake_rl.checks import choice, float_range, layers, need, pos_int
+from snake_rl.data.augment import AUGMENTS
 from snake_rl.errors import ConfigError
 from snake_rl.tasks import TASKS, EnvConfig, get_task
 
@@ -117,11 +118,14 @@ class NetworkConfig:
 class BufferConfig:
     """Replay buffer: ``capacity`` transitions in a ``lazy_tensor`` (RAM) or ``lazy_memmap`` storage.
     ``sample_chunk``: minibatches drawn per buffer sample call (uniform with replacement, so the
-    same distribution as one call per update; :meth:`snake_rl.agents.Agent.update_from`)."""
+    same distribution as one call per update; :meth:`snake_rl.agents.Agent.update_from`).
+    ``augment``: ``none``, or ``reflection``: each sampled transition is mirrored with probability
+    1/2 by the task's reflection symmetry (:mod:`snake_rl.data.augment`; the snake arm: its yaws)."""
 
     capacity: int = 1_000_000
     storage: str = "lazy_tensor"
     sample_chunk: int = 256
+    augment: str = "none"
 
 
 @dataclass
@@ -331,6 +335,9 @@ def validate(cfg: DictConfig) -> DictConfig:
 
     pos_int(cfg.buffer, "buffer", "capacity")
     choice(cfg.buffer, "buffer", "storage", STORAGES)
+    choice(cfg.buffer, "buffer", "augment", AUGMENTS)
+    if cfg.buffer.augment == "reflection":
+        get_task(cfg.env.kind).reflection(cfg.env)  # raises ConfigError naming the field when there is none
     pos_int(cfg.buffer, "buffer", "sample_chunk")
     choice(cfg.logger, "logger", "backend", LOGGERS)
 

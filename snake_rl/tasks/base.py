@@ -17,6 +17,7 @@ from omegaconf import MISSING
 from tensordict import TensorDictBase
 from torchrl.envs import EnvBase
 
+from snake_rl.data.augment import Reflection
 from snake_rl.errors import ConfigError
 
 #: The evaluation env's seed is ``cfg.seed + EVAL_SEED_OFFSET``: a stream apart from the training env's.
@@ -69,6 +70,13 @@ class Task:
     def sample_time(self, env_cfg) -> Optional[float]:
         """The env's sample time in seconds (the OU noise's dt), or None."""
         return None
+
+    def reflection(self, env_cfg) -> Reflection:
+        """The reflection that maps the env of ``env_cfg`` onto itself (``buffer.augment=reflection``,
+        :mod:`snake_rl.data.augment`); raise :class:`ConfigError` naming the field when there is none."""
+        raise ConfigError(
+            f"config field buffer.augment must be none for env.kind={self.name}: this task declares no reflection symmetry"
+        )
 
     # ------------------------------------------------------------------ evaluation
     def evaluate(

@@ -32,6 +32,7 @@ from snake_rl.controllers.regulators import (
     PDGravity,
     PIDGravity,
 )
+from snake_rl.data.augment import Reflection
 from snake_rl.dtypes import FLOAT_DTYPES, float_dtype
 from snake_rl.envs import SnakeArmConfig, SnakeEnv
 from snake_rl.errors import ConfigError
@@ -127,6 +128,27 @@ class SnakeArmTask(Task):
 
     def sample_time(self, env_cfg) -> float:
         return float(env_cfg.dt)
+
+    def reflection(self, env_cfg) -> Reflection:
+        """The mirror of the arm in its vertical plane: every yaw angle, yaw rate and yaw torque
+        changes sign, the pitches stay (gravity is vertical, the yaw axes are vertical at the base:
+        ``docs/training.md``, "Symmetry augmentation"). It maps the env onto itself when the
+        target's yaws are 0 and fixed, the disturbance is none or zero-mean (``gaussian``,
+        ``steps``: symmetric draws) and the observation is ``[q, qd]`` (no ``extra_obs``)."""
+        field = "config field buffer.augment=reflection needs"
+        opts = SnakeArmConfig(**env_options(env_cfg))
+        n = 2 * opts.n_links
+        target = torch.as_tensor(opts.q_target, dtype=torch.float64).expand(n)
+        if opts.disturbance == "constant":
+            raise ConfigError(
+                f"{field} env.disturbance among none, gaussian, steps (a constant torque is not mirrored)"
+            )
+        if opts.q_target_range is not None or bool((target[0::2] != 0).any()):
+            raise ConfigError(f"{field} env.q_target_range=null and every yaw entry of env.q_target 0")
+        if opts.extra_obs:
+            raise ConfigError(f"{field} env.extra_obs=[] (the observation [q, qd]), got {list(opts.extra_obs)}")
+        yaw = [(-1.0 if k % 2 == 0 else 1.0) for k in range(n)]
+        return Reflection(obs_sign=yaw + yaw, action_sign=yaw)
 
     def evaluate(self, actor, cfg, device, seed, episode=None, run_dir=None) -> dict[str, float]:
         # is_init marks each episode's first step (a stateful baseline, PID, restarts there)

@@ -14,6 +14,8 @@ from omegaconf import DictConfig
 from torchrl.data import LazyMemmapStorage, LazyTensorStorage, TensorDictReplayBuffer
 
 from snake_rl.agents.fast_update import STEPS_KEY  # a transition's n-step horizon (TorchRL's MultiStep key)
+from snake_rl.data.augment import RandomReflection
+from snake_rl.tasks import get_task
 
 #: The keys of a stored transition.
 TRANSITION_KEYS = (
@@ -39,13 +41,17 @@ def seed_everything(seed: int) -> None:
 
 
 def make_buffer(cfg: DictConfig, device: torch.device, capacity: Optional[int] = None) -> TensorDictReplayBuffer:
+    """The run's replay buffer (``cfg.buffer``): samples on ``device``, mirrored by the task's
+    reflection when ``buffer.augment=reflection`` (:class:`~snake_rl.data.augment.RandomReflection`)."""
     cap = int(capacity or cfg.buffer.capacity)
     if cfg.buffer.storage == "lazy_memmap":
-        storage = LazyMemmapStorage(cap)
-        rb = TensorDictReplayBuffer(storage=storage, batch_size=cfg.agent.batch_size)
+        rb = TensorDictReplayBuffer(storage=LazyMemmapStorage(cap), batch_size=cfg.agent.batch_size)
         rb.append_transform(lambda td: td.to(device))
-        return rb
-    return TensorDictReplayBuffer(storage=LazyTensorStorage(cap, device=device), batch_size=cfg.agent.batch_size)
+    else:
+        rb = TensorDictReplayBuffer(storage=LazyTensorStorage(cap, device=device), batch_size=cfg.agent.batch_size)
+    if cfg.buffer.get("augment", "none") == "reflection":
+        rb.append_transform(RandomReflection(get_task(cfg.env.kind).reflection(cfg.env)))
+    return rb
 
 
 class LoopState:
