@@ -27,6 +27,7 @@ from hydra.core.global_hydra import GlobalHydra
 from omegaconf import MISSING, DictConfig, OmegaConf
 
 from snake_rl.agents.agent import FAST_UPDATES
+from snake_rl.agents.fast_td3 import ACTOR_Q
 from snake_rl.agents.optim import LR_SCHEDULES
 from snake_rl.agents.value_transforms import VALUE_TRANSFORMS
 from snake_rl.checks import choice, float_range, layers, need, pos_int
@@ -84,6 +85,9 @@ class AgentConfig:
     policy_noise: float = 0.2
     noise_clip: float = 0.5
     num_qvalue_nets: int = 2
+    # td3 (fast update): the actor maximises the first critic (TD3Loss's) or the mean of all
+    # num_qvalue_nets critics (REDQ's policy update)
+    actor_q: str = "first"
     bc_alpha: float = 2.5
     # n-step returns (TorchRL's MultiStep on each collected episode; 1: TD(0), the paper's)
     n_steps: int = 1
@@ -298,6 +302,15 @@ def validate(cfg: DictConfig) -> DictConfig:
     for key in ("batch_size", "policy_delay", "ou_annealing_steps", "gauss_annealing_steps", "n_steps"):
         pos_int(a, "agent", key)
     pos_int(a, "agent", "num_qvalue_nets")
+    choice(a, "agent", "actor_q", ACTOR_Q)
+    if a.actor_q != "first":
+        need(
+            a.fast_update and a.name == "td3",
+            "agent.actor_q",
+            "first unless agent.name=td3 with agent.fast_update=true (the mean of the critics is implemented "
+            "in the fast TD3 update only)",
+            a.actor_q,
+        )
     if a.grad_clip is not None:
         float_range(a, "agent", "grad_clip", 0.0, math.inf, lo_open=True, hi_open=True)
     for key in (

@@ -239,6 +239,37 @@ def test_fast_td3_hand_written_critic_gradients_match_autograd(loss_function):
         assert torch.allclose(got, want, rtol=1e-5, atol=1e-7)
 
 
+@pytest.mark.parametrize("k", [2, 4])
+def test_fast_td3_mean_actor_objective_is_the_critics_mean_and_its_gradients_match_autograd(k):
+    """``agent.actor_q=mean``: the actor loss is -mean over the batch and the K critics of Q_k(s, mu(s)),
+    each Q_k computed by the TorchRL critic module with that critic's parameters; the hand-written
+    actor gradients equal autograd's, and differ from those of the first critic alone."""
+    torch.manual_seed(6)
+    cfg = validate(
+        compose(["agent=td3", "agent.actor_q=mean", f"agent.num_qvalue_nets={k}", "network.actor_extra_hidden=[16]"])
+    )
+    agent = Agent(cfg, 8, TORQUE, dt=0.05)
+    f = agent.impl
+    obs = torch.randn(32, 8, generator=torch.Generator().manual_seed(2))
+    with torch.no_grad():
+        td = agent.actor(TensorDict({"observation": obs}, [32]))
+        qs = []
+        for p in agent.loss.qvalue_network_params.unbind(0):
+            with p.to_module(agent.critic):
+                qs.append(agent.critic(td.clone())["state_action_value"])
+    expected = -torch.stack(qs).mean()
+    loss, grads = f.manual_actor_grads(obs)
+    loss_auto, grads_auto = f.autograd_actor_grads(obs)
+    assert loss.item() == pytest.approx(expected.item(), rel=1e-5)
+    assert loss_auto.item() == pytest.approx(expected.item(), rel=1e-5)
+    assert len(grads) == len(grads_auto) == len(f.actor_params)
+    for p, got, want in zip(f.actor_params, grads, grads_auto):
+        assert got.shape == p.shape and torch.allclose(got, want, rtol=1e-5, atol=1e-7)
+    f.actor_q = "first"
+    _, first = f.manual_actor_grads(obs)
+    assert not torch.allclose(first[-2], grads[-2], rtol=1e-3, atol=1e-6)
+
+
 def test_td3bc_keeps_the_torchrl_loss():
     assert isinstance(Agent(validate(compose(["agent=td3bc"])), 8, TORQUE, dt=0.05).impl, LossUpdate)
 

@@ -16,3 +16,5 @@ gauss_sigma_init: 0.5
 gauss_sigma_end: 0.5
 policy_noise: 0.2
 noise_clip: 0.5
+# first: the actor maximises critic 0 (TD3Loss); mean: the mean of the num_qvalue_nets critics (fast update only)
+actor_q: first

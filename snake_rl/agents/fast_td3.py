@@ -8,7 +8,10 @@ It computes what :meth:`torchrl.objectives.TD3Loss.value_loss` / ``actor_loss`` 
   (drawn first, as TorchRL draws it), ``a' = clamp(mu'(s') + noise, action bounds)``,
   ``y = r + discount * min_k Q'_k(s', a')`` (``discount``: ``FastDDPGUpdate.discount``) under ``no_grad``, loss
   ``sum_k mean_b l(Q_k(s, a), y)`` over the K stacked critics (``num_qvalue_nets``);
-- actor step (every ``policy_delay``-th update): ``-mean Q_0(s, mu(s))`` with the critics fixed;
+- actor step (every ``policy_delay``-th update): ``-mean Q_0(s, mu(s))`` with the critics fixed
+  (TD3Loss's first critic; ``agent.actor_q=mean``: ``-mean_b mean_k Q_k(s, mu(s))``, the mean of the K
+  critics, as REDQ's policy update, Chen et al. 2021: the actor then follows the ensemble's estimate,
+  whose error is smaller than one critic's where the critics' errors differ);
 - soft update of the target actor and critics (one ``torch._foreach_lerp_``).
 
 The K critics are the loss module's stacked tensors (leading dimension K, its public
@@ -23,6 +26,9 @@ from __future__ import annotations
 import torch
 
 from snake_rl.agents.fast_update import FastDDPGUpdate, _Layout, _Nets, _relu_grad
+
+#: ``agent.actor_q``: the actor maximises the first critic (TD3, TorchRL's ``TD3Loss``) or the mean of all K.
+ACTOR_Q = ("first", "mean")
 
 
 def _blinear(x: torch.Tensor, w: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
@@ -59,6 +65,9 @@ class FastTD3Update(FastDDPGUpdate):
 
     def __init__(self, agent, backward: str = "manual") -> None:  # noqa: D107 (FastDDPGUpdate's, plus TD3's noise)
         self.policy_noise, self.noise_clip = float(agent.cfg.policy_noise), float(agent.cfg.noise_clip)
+        self.actor_q = str(getattr(agent.cfg, "actor_q", "first"))
+        if self.actor_q not in ACTOR_Q:
+            raise ValueError(f"agent.actor_q must be one of {ACTOR_Q}, got {self.actor_q!r}")
         super().__init__(agent, backward)
 
     def _bind_nets(self) -> None:
@@ -71,6 +80,32 @@ class FastTD3Update(FastDDPGUpdate):
         self.target_critics = _StackedCritics(tq, self.layout)
         self._online_critic = self.critics.tensors()
         self._target_critic = self.target_critics.tensors()
+
+    # ---------------------------------------------------------------- actor objective
+    def actor_loss(self, obs) -> torch.Tensor:
+        """-mean Q_0(s, mu(s)), or with ``actor_q=mean`` -mean over the batch and the K critics (autograd form)."""
+        if self.actor_q == "first":
+            return super().actor_loss(obs)
+        c = self.critics
+        fixed = [(w.detach(), b.detach()) for w, b in c.obs]
+        x = obs
+        for w, b in fixed[:-1]:
+            x = torch.relu(_blinear(x, w, b))
+        action = self.online.act(obs)
+        wa, ba = (t.detach() for t in c.action)
+        h = torch.relu(_blinear(x, *fixed[-1]) + _blinear(action, wa, ba))
+        return -_blinear(h, *(t.detach() for t in c.head)).mean()
+
+    @torch.no_grad()
+    def _actor_objective_grad(self, obs, action) -> tuple[torch.Tensor, torch.Tensor]:
+        if self.actor_q == "first":
+            return super()._actor_objective_grad(obs, action)
+        c = self.critics
+        _, h, q = c.forward(obs, action)  # q: (K, B, 1)
+        k, n = q.shape[0], q.shape[1]
+        dq = torch.full_like(q, -1.0 / (k * n))
+        gz = _relu_grad(torch.bmm(dq, c.head[0]), h)  # (K, B, width)
+        return q.mean(0), torch.bmm(gz, c.action[0]).sum(0)
 
     # ---------------------------------------------------------------- critic
     def _noise(self, action: torch.Tensor) -> torch.Tensor:

@@ -323,11 +323,8 @@ class FastDDPGUpdate:
         t = F.linear(xs[-1], *net.actor[-1]).tanh()
         half = (net.high - net.low) / 2
         action = net.low + (net.high - net.low) * (t + 1) / 2
-        _, h, q = self._critic_forward(obs, action)
-        n = q.shape[0]
-        dq = torch.full_like(q, -1.0 / n)
-        gz, _, _ = self._critic_backward_to_h(dq, h)
-        g = (gz @ net.critic_action[0]).mul_(half).mul_(1 - t * t)  # d/du of low + (high-low)(tanh u + 1)/2
+        q, g = self._actor_objective_grad(obs, action)
+        g = g.mul_(half).mul_(1 - t * t)  # d/du of low + (high-low)(tanh u + 1)/2
         grads = [None] * (2 * len(net.actor))
         for i in range(len(net.actor) - 1, -1, -1):
             w, b = net.actor[i]
@@ -335,3 +332,12 @@ class FastDDPGUpdate:
             if i > 0:
                 g = _relu_grad(g @ w, xs[i])
         return -q.mean(), grads
+
+    @torch.no_grad()
+    def _actor_objective_grad(self, obs, action) -> tuple[torch.Tensor, torch.Tensor]:
+        """The critic values the actor maximises at ``(obs, action)`` and the gradient of the actor
+        loss -mean Q(s, a) with respect to ``action`` (the critic fixed); DDPG: its one critic."""
+        _, h, q = self._critic_forward(obs, action)
+        dq = torch.full_like(q, -1.0 / q.shape[0])
+        gz, _, _ = self._critic_backward_to_h(dq, h)
+        return q, gz @ self.online.critic_action[0]
