@@ -12,7 +12,10 @@ end state is the closed loop's rest point, not a transient) from the comparison 
   torque that holds the arm still there), and |mu(0) - G(0)| at the target;
 * the critic there (reward units; the first critic of TD3's two): Q(s*, mu(s*)) - Q(0, mu(0)) against the true cost of holding
   the offset, -w_q |q*|^2 / (1 - gamma) (the target's value is 0); and |dQ/da| at s* (near 0: the
-  actor sits at the critic's maximum, so the critic, not the actor step, keeps the offset).
+  actor sits at the critic's maximum, so the critic, not the actor step, keeps the offset);
+* per coordinate: the mean end state q*, the actor's torque at the target mu(0) against G(0), and
+  the torque that maximises each critic at the target (``--argmax-steps`` Adam steps on the
+  action from mu(0)): where the critics disagree, one critic's error sets the actor's.
 """
 
 from __future__ import annotations
@@ -54,6 +57,7 @@ def main() -> None:
     p.add_argument("--starts", type=int, default=256)
     p.add_argument("--start-seed", type=int, default=7)
     p.add_argument("--steps", type=int, default=400)
+    p.add_argument("--argmax-steps", type=int, default=800)
     a = p.parse_args()
     torch.set_num_threads(1)
     agent, cfg = load_agent(a.run_dir)
@@ -94,6 +98,36 @@ def main() -> None:
         f"critic: Q(s*, mu) - Q(0, mu) = {dq_critic.mean():.2f} (true cost of holding the offset "
         f"{dq_true.mean():.2f}), |dQ/da| at s* {grad.mean():.3f} (reward units per N m)"
     )
+    fmt = lambda v: "(" + ", ".join(f"{x:+.3f}" for x in v.tolist()) + ")"  # noqa: E731
+    print(f"per coordinate: mean q* {fmt(q_end.mean(0))} rad (spread {fmt(q_end.std(0))})")
+    print(f"  mu(0) {fmt(mu_0[0])} N m, G(0) {fmt(dyn.gravity(torch.zeros_like(q_end[:1]))[0])} N m")
+    for k, a_max in enumerate(critic_argmaxes(agent, zero[:1], mu_0[:1], a.argmax_steps)):
+        print(f"  argmax_a Q_{k}(0, a) {fmt(a_max)} N m")
+
+
+def critic_argmaxes(agent: Agent, obs: torch.Tensor, start: torch.Tensor, steps: int) -> list[torch.Tensor]:
+    """The action that maximises each critic at ``obs`` (one row): Adam ascent from ``start``, clamped to the bounds."""
+    loss = agent.loss
+    params = loss.qvalue_network_params.unbind(0) if hasattr(loss, "qvalue_network_params") else [None]
+    low, high = agent.action_spec.space.low, agent.action_spec.space.high
+    out = []
+    for p in params:
+        act = start.detach().clone().requires_grad_(True)
+        opt = torch.optim.Adam([act], lr=0.01)
+        for _ in range(steps):
+            td = TensorDict({"observation": obs, "action": act}, batch_size=obs.shape[:1])
+            if p is None:
+                q = agent.critic(td)["state_action_value"]
+            else:
+                with p.to_module(agent.critic):
+                    q = agent.critic(td)["state_action_value"]
+            opt.zero_grad()
+            (-q.sum()).backward()
+            opt.step()
+            with torch.no_grad():
+                act.copy_(torch.maximum(torch.minimum(act, high), low))
+        out.append(act.detach()[0])
+    return out
 
 
 if __name__ == "__main__":

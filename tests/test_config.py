@@ -131,6 +131,7 @@ def test_paper_experiments_settings():
     # issue 10's learner on the paper's task, networks and learning rates
     assert (cfg.agent.name, cfg.agent.actor_lr, cfg.agent.critic_lr, cfg.agent.tau) == ("td3", 1e-3, 5e-4, 0.01)
     assert (cfg.agent.value_transform, cfg.agent.reward_scale, cfg.agent.policy_delay) == ("sqrt", 1.0, 2)
+    assert (cfg.agent.num_qvalue_nets, cfg.agent.actor_q) == (4, "mean")  # the actor follows the critics' mean
     assert (cfg.agent.batch_size, cfg.train.updates_per_batch, cfg.env.dynamics_algorithm) == (128, 400, "closed_form")
     paper = validate(compose(["+experiment=model_based_paper"]))  # the paper's DDPG learner
     assert (paper.agent.name, paper.agent.actor_lr, paper.agent.critic_lr, paper.agent.tau) == (
@@ -224,13 +225,13 @@ def test_snake_arm_schema_is_the_env_options():
 
 def test_main_job_preset_composes():
     cfg = validate(compose(["preset=main_job"]))
-    # the model_based experiment's learner, with a shorter budget (fewer episodes, one update per transition)
+    # the model_based experiment's learner, with a shorter budget (fewer episodes, one update per 2 transitions)
     mb = validate(compose(["+experiment=model_based"]))
     assert cfg.agent == mb.agent and cfg.network == mb.network and cfg.env == mb.env
     assert (cfg.train.episodes, cfg.train.num_envs, cfg.train.updates_per_batch, cfg.run_name) == (
         192,
         8,
-        1600,
+        800,
         "main_job",
     )
     plain = validate(compose([]))  # without the preset: the groups' defaults (DDPG, the paper's rates)

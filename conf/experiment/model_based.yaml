@@ -9,6 +9,9 @@
 #   second update) instead of DDPG;
 # - the critic learns h(Q), h the invertible square-root value transform (agent.value_transform),
 #   with the rewards unscaled (agent.reward_scale 1): the near-target values keep their resolution;
+# - four critics (agent.num_qvalue_nets 4; the targets take their minimum, as TD3Loss does) and
+#   the actor maximises their mean (agent.actor_q=mean, REDQ's policy update): one critic's error
+#   at the target biases the actor's holding torque; the mean of four removes most of the offset;
 # - batch 128, one update per 4 transitions (400 per iteration of 8 envs x 200 steps), and the
 #   closed-form float64 2-link step (equal to the default step to 1e-11): a quarter of the CPU time.
 # Run: python -m snake_rl.train +experiment=model_based
@@ -24,6 +27,8 @@ agent:
   policy_delay: 2
   value_transform: sqrt
   reward_scale: 1.0
+  num_qvalue_nets: 4
+  actor_q: mean
   batch_size: 128
 train:
   updates_per_batch: 400
