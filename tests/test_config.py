@@ -225,13 +225,13 @@ def test_snake_arm_schema_is_the_env_options():
 
 def test_main_job_preset_composes():
     cfg = validate(compose(["preset=main_job"]))
-    # the model_based experiment's learner, with a shorter budget (fewer episodes, one update per 2 transitions)
+    # the model_based experiment's learner, with a shorter budget (fewer episodes, 600 updates per iteration)
     mb = validate(compose(["+experiment=model_based"]))
     assert cfg.agent == mb.agent and cfg.network == mb.network and cfg.env == mb.env
     assert (cfg.train.episodes, cfg.train.num_envs, cfg.train.updates_per_batch, cfg.run_name) == (
         192,
         8,
-        800,
+        600,
         "main_job",
     )
     plain = validate(compose([]))  # without the preset: the groups' defaults (DDPG, the paper's rates)
