@@ -31,6 +31,10 @@ ratio of the two columns (best of ``--rounds`` interleaved rounds), then the pai
 (manual / autograd backward; this tree / ``--ref``) as the median, min and max over
 ``--pair-rounds`` rounds of one ratio each, timed a, b, b, a. Timings are wall-clock on a shared
 machine: compare ratios from one run, not absolute numbers across runs.
+
+Time to PD level (wall and CPU time until the greedy reward first reaches PD + gravity's), for
+ours and for Stable-Baselines3's DDPG on ``snake_rl/SnakeArm-v0``: ``scripts/bench_time_to_pd.py``
+(``docs/benchmarks.md``, "Time to PD level").
 """
 
 from __future__ import annotations
