@@ -1,20 +1,13 @@
 """scripts/data_driven_data_size.py: its arguments are checked against the database before any training."""
 
-import importlib.util
-from pathlib import Path
-
 import pytest
 
+from tests.scripts import load_script
 from tests.tiny import tiny_pid_database
-
-SCRIPT = Path(__file__).resolve().parents[1] / "scripts" / "data_driven_data_size.py"
 
 
 def _script():
-    spec = importlib.util.spec_from_file_location("data_driven_data_size", SCRIPT)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    return load_script("data_driven_data_size")
 
 
 @pytest.fixture(scope="module")

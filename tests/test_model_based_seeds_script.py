@@ -2,7 +2,6 @@
 on a run folder written here with known evaluations, so each rule is checked against numbers
 chosen by hand."""
 
-import importlib.util
 import json
 from pathlib import Path
 
@@ -12,16 +11,12 @@ from omegaconf import OmegaConf
 
 from snake_rl.config import compose
 from snake_rl.tasks import eval_seed, get_task
+from tests.scripts import load_script
 from tests.tiny import TINY_ARM
-
-SCRIPT = Path(__file__).resolve().parents[1] / "scripts" / "model_based_seeds.py"
 
 
 def _script():
-    spec = importlib.util.spec_from_file_location("model_based_seeds", SCRIPT)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    return load_script("model_based_seeds")
 
 
 def _csv(path: Path, header: list[str], rows: list[list]) -> None:
