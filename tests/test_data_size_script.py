@@ -6,10 +6,6 @@ from tests.scripts import load_script
 from tests.tiny import tiny_pid_database
 
 
-def _script():
-    return load_script("data_driven_data_size")
-
-
 @pytest.fixture(scope="module")
 def two_row_db(tmp_path_factory):
     return tiny_pid_database(tmp_path_factory.mktemp("db") / "db", n_trajectories=1)  # the circle + 1 row
@@ -28,6 +24,6 @@ def two_row_db(tmp_path_factory):
 def test_bad_sizes_or_jobs_fail_before_training(two_row_db, tmp_path, argv, message):
     out = tmp_path / "out"
     with pytest.raises(SystemExit) as exc:
-        _script().main([str(two_row_db), str(out), *argv])
+        load_script("data_driven_data_size").main([str(two_row_db), str(out), *argv])
     assert message in str(exc.value)
     assert not out.exists()  # nothing trained, nothing written

@@ -15,10 +15,6 @@ from tests.scripts import load_script
 from tests.tiny import TINY_ARM
 
 
-def _script():
-    return load_script("model_based_seeds")
-
-
 def _csv(path: Path, header: list[str], rows: list[list]) -> None:
     path.write_text("\n".join([",".join(header)] + [",".join(str(v) for v in r) for r in rows]) + "\n")
 
@@ -48,7 +44,7 @@ def run(tmp_path_factory):
 
 def test_pd_level_is_the_first_evaluation_after_the_start_at_pd_reward(run):
     d, pd = run
-    level = _script().pd_level(d)
+    level = load_script("model_based_seeds").pd_level(d)
     assert level["episode"] == 400 and level["pd_reward"] == pytest.approx(pd)
     assert (level["wall_s"], level["cpu_s"], level["frames"]) == (1000.0, 800.0, 80000.0)
     assert (level["last_episode"], level["run_wall_s"], level["run_cpu_s"]) == (1800, 4500.0, 3600.0)
@@ -56,7 +52,7 @@ def test_pd_level_is_the_first_evaluation_after_the_start_at_pd_reward(run):
 
 def test_run_row_swing_over_the_last_episodes_and_the_closed_loop_columns(run):
     d, _ = run
-    mod = _script()
+    mod = load_script("model_based_seeds")
     row = mod.run_row(d, 300)  # evaluations at 1500, 1600, 1800: (max - min) / |mean| = 8 / 84
     assert row["swing"] == pytest.approx(8.0 / 84.0)
     assert (row["reward"], row["final_q"], row["settled"], row["pd"], row["pid"]) == (-76.5, 0.019, 1.0, -86.0, -85.2)
