@@ -147,6 +147,18 @@ def paired_rounds(a, b, rounds: int) -> tuple[list[float], list[float]]:
     return ta, tb
 
 
+def per_product(products: list[Product], operands: list[list[torch.Tensor]], repeats: int = 50) -> dict:
+    """{(op, shapes): [count, seconds of one call (median of ``repeats``), flops of one call]} for
+    each distinct product of ``products`` (same op and shapes), each replayed alone."""
+    out: dict = {}
+    for q, ops in zip(products, operands):
+        key = (q.op, tuple(shape for shape, _ in q.operands))
+        if key not in out:
+            out[key] = [0, _median_time(lambda q=q, ops=ops: q.run(ops), repeats), q.flops]
+        out[key][0] += 1
+    return out
+
+
 def _compiled_rounds(impl, updates, rounds: int) -> tuple[float, list[float], list[float]]:
     """(compile seconds, eager times, compiled times) of ``updates()`` with the fast update's
     hand-written critic and actor gradients as they are and through ``torch.compile`` (inductor),
@@ -183,6 +195,7 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument(
         "--compile", action="store_true", help="also time the update with torch.compile'd critic and actor gradients"
     )
+    p.add_argument("--per-product", action="store_true", help="also print each distinct product's time and rate")
     p.add_argument("overrides", nargs="*", help="Hydra overrides of +experiment=model_based")
     a = p.parse_args(argv)
     if a.threads < 1 or a.iterations < 1 or a.rounds < 1:
@@ -244,6 +257,7 @@ def _measure(cfg, a: argparse.Namespace) -> None:
         replay()
         t_upd, t_mm = paired_rounds(updates, replay, a.rounds)
         compiled = _compiled_rounds(agent.impl, updates, a.rounds) if a.compile else None
+        by_product = per_product(products, operands) if a.per_product else None
         tr.collector.shutdown()
     n = REPEATS * delay
     per_update_s, matmul_s = statistics.median(t_upd) / n, statistics.median(t_mm) / n
@@ -297,6 +311,12 @@ def _measure(cfg, a: argparse.Namespace) -> None:
             f"{statistics.median(comp) / n * 1e3:.2f} ms against {statistics.median(eager) / n * 1e3:.2f} ms eager | "
             f"compiled / eager {statistics.median(ratio):.2f} ({ratio[0]:.2f}-{ratio[-1]:.2f}) |"
         )
+    if by_product is not None:
+        print("\n| product (operand shapes) | per update | time of one | rate |")
+        print("|---|---|---|---|")
+        for (op, shapes), (count, sec, fl) in sorted(by_product.items(), key=lambda kv: -kv[1][0] * kv[1][1]):
+            dims = " x ".join(str(sh) for sh in shapes)
+            print(f"| {op} {dims} | {count / delay:g} | {sec * 1e6:.0f} us | {fl / sec / 1e9:.1f} GFLOP/s |")
 
 
 if __name__ == "__main__":

@@ -52,10 +52,14 @@ def test_projection_adds_iterations_and_evaluations():
 
 
 def test_script_on_the_tiny_arm(capsys):
-    floor.main(["--iterations", "1", "--rounds", "2", *TINY_ARM, "train.episodes=4"])
+    floor.main(["--iterations", "1", "--rounds", "2", "--per-product", *TINY_ARM, "train.episodes=4"])
     out = capsys.readouterr().out
     assert "2 iterations of 2 episodes, 3 updates each" in out
     for row in ("| collection, one iteration |", "| **projected run** |", "| products' share", "| floor of the run's"):
         assert row in out
     mflop = float(out.split("| floating-point work (FlopCounterMode) | ")[1].split(" MFLOP")[0])
     assert mflop > 0
+    per_update = float(out.split("| matrix products | ")[1].split(" per update")[0])
+    table = out.split("| product (operand shapes) | per update | time of one | rate |")[1]
+    counts = [float(r.split(" | ")[1]) for r in table.strip().splitlines()[1:] if r.startswith("| ")]
+    assert sum(counts) == pytest.approx(per_update)
