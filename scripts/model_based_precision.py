@@ -51,14 +51,14 @@ def critic_q(agent: Agent, obs: torch.Tensor, action: torch.Tensor) -> torch.Ten
     return agent.q(TensorDict({"observation": obs, "action": action}, batch_size=obs.shape[:1]))
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("run_dir", type=Path)
     p.add_argument("--starts", type=int, default=256)
     p.add_argument("--start-seed", type=int, default=7)
     p.add_argument("--steps", type=int, default=400)
     p.add_argument("--argmax-steps", type=int, default=800)
-    a = p.parse_args()
+    a = p.parse_args(argv)
     torch.set_num_threads(1)
     agent, cfg = load_agent(a.run_dir)
     task = get_task(cfg.env.kind)
