@@ -20,7 +20,6 @@ import sys
 from dataclasses import dataclass
 from typing import Optional
 
-import matplotlib.pyplot as plt
 import numpy as np
 import torch
 from matplotlib.backends.backend_agg import FigureCanvasAgg
@@ -203,6 +202,8 @@ class HumanViewer:
                 "render_mode='human' needs a display (DISPLAY / WAYLAND_DISPLAY is unset); "
                 "use render_mode='rgb_array' and save the frames instead"
             )
+        import matplotlib.pyplot as plt  # the window's backend; frames for arrays need no pyplot (Figure + Agg)
+
         self._plt = plt
         self.fig, self.ax = plt.subplots(num=title)
         self.ax.set_axis_off()

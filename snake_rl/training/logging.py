@@ -19,7 +19,6 @@ from pathlib import Path
 from typing import Iterable, Mapping, Optional, Sequence
 
 import numpy as np
-import wandb
 from hydra.core.hydra_config import HydraConfig
 from hydra.types import RunMode
 from omegaconf import DictConfig
@@ -106,6 +105,14 @@ def read_csv(path: str) -> list[dict]:
 
 
 # ----------------------------------------------------------------------------- naming and wandb set-up
+def _wandb():
+    """The ``wandb`` module, imported at first use: a csv or tensorboard run (the default logger is
+    csv) does not pay for its import (``python -X importtime -c "import snake_rl.train"``)."""
+    import wandb
+
+    return wandb
+
+
 def hydra_job() -> Optional[dict]:
     """``{"multirun", "sweep_dir", "choices"}`` of the running Hydra job, or None outside one."""
     try:
@@ -164,7 +171,7 @@ def wandb_mode(offline: bool) -> str:
 
 def wandb_settings():
     """Settings of every wandb run here: no console capture (tqdm and the summary stay readable)."""
-    return wandb.Settings(console="off", silent=True)
+    return _wandb().Settings(console="off", silent=True)
 
 
 def init_wandb(
@@ -180,7 +187,7 @@ def init_wandb(
 ):
     """A plain wandb run with :func:`wandb_mode` / :func:`wandb_settings` (report and render runs)."""
     os.makedirs(save_dir, exist_ok=True)
-    return wandb.init(
+    return _wandb().init(
         project=project,
         group=group,
         job_type=job_type,
@@ -303,7 +310,7 @@ class RunLogger:
         payload = _finite_numbers(metrics, "eval/")
         figures = figures if self.images else {}
         if self.backend == "wandb":
-            payload.update({f"figures/{k}": wandb.Image(p) for k, p in figures.items()})
+            payload.update({f"figures/{k}": _wandb().Image(p) for k, p in figures.items()})
             self._log(payload, episode)
             return
         self._log(payload, episode)
@@ -317,7 +324,7 @@ class RunLogger:
         """``artifact``: the final checkpoint and summary.json as one wandb artifact (type model)."""
         if not self.artifact or self.wandb_run is None or self.mode == "disabled":
             return
-        art = wandb.Artifact(f"outputs-{self.wandb_id}", type="model", metadata=metadata or {})
+        art = _wandb().Artifact(f"outputs-{self.wandb_id}", type="model", metadata=metadata or {})
         for p in paths:
             if os.path.exists(p):
                 art.add_file(p, name=os.path.relpath(p, self.run_dir))
