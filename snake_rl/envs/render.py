@@ -22,8 +22,6 @@ from typing import Optional
 
 import numpy as np
 import torch
-from matplotlib.backends.backend_agg import FigureCanvasAgg
-from matplotlib.figure import Figure
 
 #: Plot axes (x, depth, up) as indices of the world's (x, y, z): world y is up.
 PLOT_AXES = (0, 2, 1)
@@ -70,6 +68,9 @@ class ArmRenderer:
     """
 
     def __init__(self, reach: float, config: RenderConfig = RenderConfig(), title: str = "") -> None:
+        # matplotlib at first use: an env that never renders (every training run) does not import it
+        from matplotlib.backends.backend_agg import FigureCanvasAgg
+        from matplotlib.figure import Figure
 
         if not reach > 0:
             raise ValueError(f"reach must be > 0 metres, got {reach!r}")

@@ -12,7 +12,6 @@ from pathlib import Path
 from typing import Callable, Optional, Sequence, Union
 
 import torch
-from matplotlib.figure import Figure
 from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 from torchrl.envs.utils import ExplorationType, set_exploration_type
@@ -119,6 +118,8 @@ def plot_dataset_eval(result: DatasetEval, path: Union[str, Path], row: int = 0,
 
     ``row`` indexes ``result.rows``. Returns the PNG path.
     """
+    from matplotlib.figure import Figure  # at first use: the evaluator's tables need no matplotlib
+
     if not 0 <= row < len(result.rows):
         raise ValueError(f"row must be in [0, {len(result.rows) - 1}], got {row}")
     path = Path(path)
