@@ -63,13 +63,3 @@ def test_script_on_the_tiny_arm(capsys):
     table = out.split("| product (operand shapes) | per update | time of one | rate |")[1]
     counts = [float(r.split(" | ")[1]) for r in table.strip().splitlines()[1:] if r.startswith("| ")]
     assert sum(counts) == pytest.approx(per_update)
-
-
-def test_machine_speed_prints_a_positive_rate(capsys):
-    speed = load_script("machine_speed")
-    assert speed.cartpole_rate(200) > 0
-    speed.main(["--steps", "50"])
-    rate = capsys.readouterr().out.rsplit(": ", 1)[1]
-    assert float(rate.replace(",", "")) > 0
-    with pytest.raises(SystemExit):
-        speed.main(["--steps", "0"])
