@@ -209,18 +209,26 @@ def best_rates(runners: dict, n: int, rounds: int) -> dict:
     return best
 
 
+def abba_seconds(run_a, run_b) -> tuple[float, float]:
+    """One paired round: ``run_a()`` and ``run_b()`` called in the order a, b, b, a (the mirrored
+    order cancels a load that drifts within the round); returns (a's seconds, b's seconds), each
+    the sum of its two calls."""
+    secs = []
+    for run in (run_a, run_b, run_b, run_a):
+        t = time.perf_counter()
+        run()
+        secs.append(time.perf_counter() - t)
+    return secs[0] + secs[3], secs[1] + secs[2]
+
+
 def paired_ratios(pairs: dict, n: int, rounds: int) -> dict:
     """Per pair (run_a, run_b): the ratio of a's to b's updates/s in each of ``rounds`` rounds, each
-    timed a, b, b, a (n updates each; the mirrored order cancels a load that drifts within the round)."""
+    an :func:`abba_seconds` round of n updates per call."""
     out = {k: [] for k in pairs}
     for _ in range(rounds):
         for k, (run_a, run_b) in pairs.items():
-            secs = []
-            for run in (run_a, run_b, run_b, run_a):
-                t = time.perf_counter()
-                run(n)
-                secs.append(time.perf_counter() - t)
-            out[k].append((secs[1] + secs[2]) / (secs[0] + secs[3]))
+            a_s, b_s = abba_seconds(lambda: run_a(n), lambda: run_b(n))
+            out[k].append(b_s / a_s)
     return out
 
 

@@ -4,7 +4,10 @@
 
 One process, one core, random actions from the env's action space, reset at every episode end.
 The docs quote it beside timings taken on the shared machine, whose speed drifts within a day
-(``docs/benchmarks.md``): compare timings only where this rate was about the same.
+(``docs/benchmarks.md``): compare timings only where this rate was about the same. It is not
+``scripts/bench_env.py --gym``'s CartPole-v1 row (``bench_env.gym_fn``: pre-drawn actions, and
+``np.any`` on the done flags so that it also steps vector envs), which reads lower on the same
+machine: compare a rate only with rates of the same probe.
 """
 
 from __future__ import annotations

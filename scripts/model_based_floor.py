@@ -13,8 +13,8 @@ few collected iterations, and measures on ``--threads`` torch threads:
   over ``agent.policy_delay`` consecutive updates (one of them with the actor step), and the time
   of the same matrix products alone: every ``mm`` / ``addmm`` / ``bmm`` / ``baddbmm`` the updates
   call is recorded (shapes and strides, :func:`record_matmuls`) and replayed on fresh tensors,
-  timed in rounds alternating with whole updates (:func:`paired_rounds`), so that the products'
-  share of an update is a ratio of two times taken side by side;
+  timed in rounds alternating with whole updates (a, b, b, a: :func:`paired_rounds`), so that the
+  products' share of an update is a ratio of two times taken side by side;
 - the machine's single-precision matrix-product rate at the update's largest product and at
   1024 x 1024 x 1024.
 
@@ -23,8 +23,9 @@ evaluations x one evaluation) beside two floors of the updates: the run's update
 products' share, i.e. what the same updates would cost if everything but their matrix products
 were free; and their floating-point work at the sgemm rate of the largest product, as if every
 product, thin ones included, ran at that rate. ``--compile`` also times the update with its
-gradient functions through ``torch.compile`` (a cold compile: a fresh inductor cache). Measure on an idle machine (nothing else running): the numbers are times, and a shared
-machine's speed drifts between runs (the shares drift less than the times).
+gradient functions through ``torch.compile`` (a cold compile: a fresh inductor cache). Measure on
+an idle machine (nothing else running): the numbers are times, and a shared machine's speed
+drifts between runs (the shares drift less than the times).
 """
 
 from __future__ import annotations
@@ -33,14 +34,19 @@ import argparse
 import math
 import os
 import statistics
+import sys
 import tempfile
 import time
 import warnings
 from dataclasses import dataclass
+from pathlib import Path
 
 import torch
 from torch.utils._python_dispatch import TorchDispatchMode
 from torch.utils.flop_counter import FlopCounterMode
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from bench_train import abba_seconds  # noqa: E402  (the paired a, b, b, a round of the training benchmark)
 
 MATMULS = ("mm", "addmm", "bmm", "baddbmm")
 #: Updates (times policy_delay) per timed round of whole updates and of their replayed products.
@@ -113,12 +119,7 @@ def sgemm_rate(m: int, k: int, n: int, repeats: int = 50) -> float:
     a, b = torch.randn(m, k), torch.randn(k, n)
     for _ in range(3):
         a @ b
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        a @ b
-        times.append(time.perf_counter() - t0)
-    return 2 * m * k * n / statistics.median(times) / 1e9
+    return 2 * m * k * n / _median_time(lambda: a @ b, repeats) / 1e9
 
 
 def projection(iterations: int, collect_s: float, updates_s: float, evaluations: int, eval_s: float) -> float:
@@ -136,15 +137,10 @@ def _median_time(fn, n: int) -> float:
 
 
 def paired_rounds(a, b, rounds: int) -> tuple[list[float], list[float]]:
-    """Seconds of ``a()`` and of ``b()``, alternated (a, b, b, a, ...) for ``rounds`` rounds: a
-    shared machine's drift falls on both alike, and the per-round ratios b / a are comparable."""
-    ta, tb = [], []
-    for r in range(rounds):
-        for f, out in ((a, ta), (b, tb)) if r % 2 == 0 else ((b, tb), (a, ta)):
-            t0 = time.perf_counter()
-            f()
-            out.append(time.perf_counter() - t0)
-    return ta, tb
+    """Seconds of ``a()`` and of ``b()`` per round, ``rounds`` rounds of :func:`abba_seconds`
+    (a, b, b, a: each entry the sum of two calls)."""
+    ta, tb = zip(*(abba_seconds(a, b) for _ in range(rounds)))
+    return list(ta), list(tb)
 
 
 def per_product(products: list[Product], operands: list[list[torch.Tensor]], repeats: int = 50) -> dict:
@@ -164,7 +160,6 @@ def _compiled_rounds(impl, updates, rounds: int) -> tuple[float, list[float], li
     hand-written critic and actor gradients as they are and through ``torch.compile`` (inductor),
     alternated; the instance's own methods are restored after."""
     names = ("manual_critic_grads", "manual_actor_grads")
-    os.environ["TORCHINDUCTOR_CACHE_DIR"] = tempfile.mkdtemp(prefix="inductor_")  # a cold compile, timed
     fast = [torch.compile(getattr(impl, n)) for n in names]
 
     def run(fns) -> None:
@@ -176,12 +171,21 @@ def _compiled_rounds(impl, updates, rounds: int) -> tuple[float, list[float], li
             for n in names:
                 impl.__dict__.pop(n, None)
 
-    t0 = time.perf_counter()
-    run(fast)  # the compilation
-    compile_s = time.perf_counter() - t0
-    eager, comp = paired_rounds(
-        lambda: run([getattr(type(impl), n).__get__(impl) for n in names]), lambda: run(fast), rounds
-    )
+    before = os.environ.get("TORCHINDUCTOR_CACHE_DIR")
+    with tempfile.TemporaryDirectory(prefix="inductor_") as cache:
+        os.environ["TORCHINDUCTOR_CACHE_DIR"] = cache  # a cold compile, timed
+        try:
+            t0 = time.perf_counter()
+            run(fast)  # the compilation
+            compile_s = time.perf_counter() - t0
+            eager, comp = paired_rounds(
+                lambda: run([getattr(type(impl), n).__get__(impl) for n in names]), lambda: run(fast), rounds
+            )
+        finally:
+            if before is None:
+                os.environ.pop("TORCHINDUCTOR_CACHE_DIR")
+            else:
+                os.environ["TORCHINDUCTOR_CACHE_DIR"] = before
     return compile_s, eager, comp
 
 
@@ -259,7 +263,7 @@ def _measure(cfg, a: argparse.Namespace) -> None:
         compiled = _compiled_rounds(agent.impl, updates, a.rounds) if a.compile else None
         by_product = per_product(products, operands) if a.per_product else None
         tr.collector.shutdown()
-    n = REPEATS * delay
+    n = 2 * REPEATS * delay  # updates per round and side: abba_seconds calls each side twice
     per_update_s, matmul_s = statistics.median(t_upd) / n, statistics.median(t_mm) / n
     share = sorted(m / u for u, m in zip(t_upd, t_mm))
     largest = max(products, key=lambda q: q.flops)
@@ -281,7 +285,7 @@ def _measure(cfg, a: argparse.Namespace) -> None:
     print(f"| {t.updates_per_batch} updates | {upd:.3f} s ({ms_each:.2f} ms each) | {iters * upd:.0f} |")
     print(f"| one evaluation | {eval_s:.2f} s | {n_evals * eval_s:.0f} |")
     print(f"| **projected run** | | **{total:.0f} ({total / 60:.1f} min)** |\n")
-    print(f"| one update ({a.rounds} alternating rounds of {n} updates and of their products) | value |")
+    print(f"| one update ({a.rounds} rounds of a, b, b, a: {n} updates and their products each) | value |")
     print("|---|---|")
     print(f"| floating-point work (FlopCounterMode) | {flops / 1e6:.1f} MFLOP |")
     print(f"| matrix products | {len(products) / delay:.1f} per update, {mm_flops / 1e6:.1f} MFLOP |")

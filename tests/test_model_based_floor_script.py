@@ -2,6 +2,8 @@
 counter and against 2 m n k written out, the replay of recorded strides, the alternating rounds, the run projection, and
 the whole script on the tiny arm."""
 
+import time
+
 import pytest
 import torch
 
@@ -40,11 +42,14 @@ def test_replay_builds_operands_with_the_recorded_layout():
     assert bmm.run(ops).shape == (2, 4, 9)
 
 
-def test_paired_rounds_alternate_the_two_and_time_each_call():
+def test_paired_rounds_are_abba_rounds_of_the_training_benchmark():
     calls = []
     ta, tb = floor.paired_rounds(lambda: calls.append("a"), lambda: calls.append("b"), 3)
-    assert calls == ["a", "b", "b", "a", "a", "b"]
+    assert calls == ["a", "b", "b", "a"] * 3
     assert len(ta) == len(tb) == 3 and min(ta + tb) >= 0
+    slow = lambda: time.sleep(0.01)  # noqa: E731
+    a_s, b_s = floor.abba_seconds(slow, lambda: None)
+    assert a_s >= 0.02 > b_s  # each side's two calls summed
 
 
 def test_projection_adds_iterations_and_evaluations():
