@@ -1,6 +1,11 @@
 """Every command-line tool fails cleanly and loses nothing: a bad config, file or state gives one or two
 lines naming the field or file and exit status 2, no traceback, and every file that existed before is
-byte-identical after (docs/errors.md has the table)."""
+byte-identical after (docs/errors.md has the table).
+
+The Hydra tools (training, database build) run as a process for one case of each kind of refusal
+(``TRAIN_PROCESS_CASES``, ``COMPOSITION_PROCESS_CASES``, ``BUILD_PROCESS_CASES``, the killed build) and
+inside this process for the others (``tests/cli.py``: the same code path without the process's imports);
+the argparse tools' ``main(argv)`` is called directly."""
 
 import os
 import subprocess
@@ -11,7 +16,10 @@ import pytest
 import torch
 
 from snake_rl.config import compose
+from snake_rl.data.build import main as build_main
+from snake_rl.train import main as train_main
 from snake_rl.training import train
+from tests.cli import run_in_process, run_process
 from tests.dataset_db import write_synthetic_database
 
 REPO = Path(__file__).resolve().parents[1]
@@ -52,11 +60,12 @@ def check_refused(result, stderr: str, names: list[str], before: dict, roots, hy
     assert snapshot(*roots) == before, "a file that existed before was changed"
 
 
-def run_train(args, cwd) -> subprocess.CompletedProcess:
-    env = {k: v for k, v in os.environ.items() if k != "HYDRA_FULL_ERROR"}
-    return subprocess.run(
-        [sys.executable, "-m", "snake_rl.train", *args], cwd=cwd, env=env, capture_output=True, text=True, timeout=300
-    )
+def run_train(args, cwd, capfd=None):
+    """``python -m snake_rl.train args`` in ``cwd``: inside this process when ``capfd`` is given (the
+    same refusal path without the process's ~7 s of imports: tests/cli.py), else as a process."""
+    if capfd is None:
+        return run_process("snake_rl.train", args, cwd)
+    return run_in_process(train_main, "snake_rl.train", args, cwd, capfd)
 
 
 @pytest.fixture(scope="module")
@@ -82,28 +91,36 @@ TRAIN_CASES = {
 DATA_TINY = TINY[1:]  # the data-driven env has no max_steps
 
 
-def test_train_refuses_a_missing_database(tmp_path):
+def test_train_refuses_a_missing_database(tmp_path, capfd):
     out = run_train(
         ["+experiment=data_driven", "env.database=/nonexistent/db", *DATA_TINY, f"hydra.run.dir={tmp_path / 'run'}"],
         tmp_path,
+        capfd,
     )
     check_refused(out.returncode, out.stderr, ["env.database", "/nonexistent/db", "does not exist"], {}, [])
 
 
+#: The cases run as a process, as a user runs them (the others run inside the test's process).
+TRAIN_PROCESS_CASES = ("range",)
+
+
 @pytest.mark.parametrize("case", sorted(TRAIN_CASES))
-def test_train_refuses_bad_configs(case, tmp_path):
+def test_train_refuses_bad_configs(case, tmp_path, capfd):
     overrides, names = TRAIN_CASES[case]
-    out = run_train([*TINY, *overrides, f"hydra.run.dir={tmp_path / 'run'}"], tmp_path)
+    in_process = None if case in TRAIN_PROCESS_CASES else capfd
+    out = run_train([*TINY, *overrides, f"hydra.run.dir={tmp_path / 'run'}"], tmp_path, in_process)
     check_refused(out.returncode, out.stderr, names, {}, [])
     assert not (tmp_path / "run" / "metrics.csv").exists()
 
 
-def test_train_refuses_a_file_as_database_and_an_episode_longer_than_the_data(tmp_path, db):
+def test_train_refuses_a_file_as_database_and_an_episode_longer_than_the_data(tmp_path, db, capfd):
     f = tmp_path / "file.txt"
     f.write_text("not a database")
     before = snapshot(f, db)
     out = run_train(
-        ["+experiment=data_driven", f"env.database={f}", *DATA_TINY, f"hydra.run.dir={tmp_path / 'r1'}"], tmp_path
+        ["+experiment=data_driven", f"env.database={f}", *DATA_TINY, f"hydra.run.dir={tmp_path / 'r1'}"],
+        tmp_path,
+        capfd,
     )
     check_refused(out.returncode, out.stderr, ["env.database", str(f), "is a file"], before, [f, db])
     out = run_train(
@@ -115,11 +132,12 @@ def test_train_refuses_a_file_as_database_and_an_episode_longer_than_the_data(tm
             f"hydra.run.dir={tmp_path / 'r2'}",
         ],
         tmp_path,
+        capfd,
     )
     check_refused(out.returncode, out.stderr, ["env.samples_per_episode", "[1, 20]"], before, [f, db])
 
 
-def test_train_refuses_a_broken_database(tmp_path, db):
+def test_train_refuses_a_broken_database(tmp_path, db, capfd):
     broken = tmp_path / "broken"
     broken.mkdir()
     for p in Path(db).rglob("*"):
@@ -130,32 +148,36 @@ def test_train_refuses_a_broken_database(tmp_path, db):
     array.write_bytes(array.read_bytes()[: len(array.read_bytes()) // 2])  # truncated
     before = snapshot(broken)
     out = run_train(
-        ["+experiment=data_driven", f"env.database={broken}", *DATA_TINY, f"hydra.run.dir={tmp_path / 'r'}"], tmp_path
+        ["+experiment=data_driven", f"env.database={broken}", *DATA_TINY, f"hydra.run.dir={tmp_path / 'r'}"],
+        tmp_path,
+        capfd,
     )
     check_refused(out.returncode, out.stderr, [str(broken)], before, [broken])
     (broken / "database.json").write_text("{ not json")
     before = snapshot(broken)
     out = run_train(
-        ["+experiment=data_driven", f"env.database={broken}", *DATA_TINY, f"hydra.run.dir={tmp_path / 'r'}"], tmp_path
+        ["+experiment=data_driven", f"env.database={broken}", *DATA_TINY, f"hydra.run.dir={tmp_path / 'r'}"],
+        tmp_path,
+        capfd,
     )
     check_refused(out.returncode, out.stderr, ["database.json"], before, [broken])
 
 
-def test_resume_without_checkpoint_refuses_and_keeps_the_run(tmp_path):
+def test_resume_without_checkpoint_refuses_and_keeps_the_run(tmp_path, capfd):
     run = tmp_path / "run"
     run.mkdir()
     (run / "metrics.csv").write_text("episode\n1\n")
     (run / "summary.json").write_text("{}")
     before = snapshot(run)
-    out = run_train([*TINY, f"hydra.run.dir={run}", "resume=true"], tmp_path)
+    out = run_train([*TINY, f"hydra.run.dir={run}", "resume=true"], tmp_path, capfd)
     check_refused(
         out.returncode, out.stderr, ["resume=true", "last.pt"], before, [run / "metrics.csv", run / "summary.json"]
     )
 
 
-def test_a_new_run_never_overwrites_an_old_one(tmp_path, arm_run):
+def test_a_new_run_never_overwrites_an_old_one(tmp_path, arm_run, capfd):
     before = snapshot(arm_run / "metrics.csv", arm_run / "checkpoints")
-    out = run_train(["+experiment=model_based", *TINY, f"hydra.run.dir={arm_run}"], tmp_path)
+    out = run_train(["+experiment=model_based", *TINY, f"hydra.run.dir={arm_run}"], tmp_path, capfd)
     check_refused(
         out.returncode,
         out.stderr,
@@ -166,7 +188,7 @@ def test_a_new_run_never_overwrites_an_old_one(tmp_path, arm_run):
 
 
 @pytest.mark.parametrize("damage", ["truncated", "random bytes"])
-def test_resume_from_a_damaged_checkpoint_refuses(tmp_path, arm_run, damage):
+def test_resume_from_a_damaged_checkpoint_refuses(tmp_path, arm_run, damage, capfd):
     run = tmp_path / "run"
     subprocess.run(["cp", "-r", str(arm_run), str(run)], check=True)
     last = run / "checkpoints" / "last.pt"
@@ -174,7 +196,7 @@ def test_resume_from_a_damaged_checkpoint_refuses(tmp_path, arm_run, damage):
     last.write_bytes(data[: len(data) // 3] if damage == "truncated" else os.urandom(4096))
     results = [run / "metrics.csv", run / "summary.json", run / "checkpoints"]  # (Hydra rewrites .hydra/ itself)
     before = snapshot(*results)
-    out = run_train(["+experiment=model_based", *TINY, f"hydra.run.dir={run}", "resume=true"], tmp_path)
+    out = run_train(["+experiment=model_based", *TINY, f"hydra.run.dir={run}", "resume=true"], tmp_path, capfd)
     check_refused(out.returncode, out.stderr, [str(last)], before, results)
 
 
@@ -269,16 +291,11 @@ BUILD_SMALL = [
 ]
 
 
-def run_build(args, cwd) -> subprocess.CompletedProcess:
-    env = {k: v for k, v in os.environ.items() if k != "HYDRA_FULL_ERROR"}
-    return subprocess.run(
-        [sys.executable, "-m", "snake_rl.data.build", *args],
-        cwd=cwd,
-        env=env,
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
+def run_build(args, cwd, capfd=None):
+    """``python -m snake_rl.data.build args`` in ``cwd``, in this process when ``capfd`` is given."""
+    if capfd is None:
+        return run_process("snake_rl.data.build", args, cwd)
+    return run_in_process(build_main, "snake_rl.data.build", args, cwd, capfd)
 
 
 BUILD_CASES = {
@@ -296,30 +313,42 @@ COMPOSITION_CASES = {
 }
 
 
+#: Run as a process (the others inside the test's process).
+COMPOSITION_PROCESS_CASES = ("unknown key",)
+
+
 @pytest.mark.parametrize("case", sorted(COMPOSITION_CASES))
-def test_composition_errors_are_one_line_and_exit_2(case, tmp_path):
+def test_composition_errors_are_one_line_and_exit_2(case, tmp_path, capfd):
     runner, overrides, names = COMPOSITION_CASES[case]
     base = [f"out={tmp_path / 'db'}", *BUILD_SMALL] if runner is run_build else TINY
-    out = runner([*base, *overrides, f"hydra.run.dir={tmp_path / 'h'}"], tmp_path)
+    in_process = None if case in COMPOSITION_PROCESS_CASES else capfd
+    out = runner([*base, *overrides, f"hydra.run.dir={tmp_path / 'h'}"], tmp_path, in_process)
     check_refused(out.returncode, out.stderr, names, {}, [])
 
 
-def test_sweeps_and_hydra_flags_are_left_to_hydra(tmp_path):
-    out = run_train(["-m", *TINY, "env.nonsense=1", "seed=0,1", f"hydra.sweep.dir={tmp_path / 's'}"], tmp_path)
+def test_sweeps_and_hydra_flags_are_left_to_hydra(tmp_path, capfd):
+    out = run_train(["-m", *TINY, "env.nonsense=1", "seed=0,1", f"hydra.sweep.dir={tmp_path / 's'}"], tmp_path, capfd)
     check_refused(out.returncode, out.stderr, ["env.nonsense"], {}, [], hydra=True)
 
 
+#: Run as a process (the others inside the test's process).
+BUILD_PROCESS_CASES = ("n_trajectories",)
+
+
 @pytest.mark.parametrize("case", sorted(BUILD_CASES))
-def test_build_refuses_bad_configs(case, tmp_path):
+def test_build_refuses_bad_configs(case, tmp_path, capfd):
     overrides, names = BUILD_CASES[case]
-    out = run_build([f"out={tmp_path / 'db'}", *BUILD_SMALL, *overrides, f"hydra.run.dir={tmp_path / 'h'}"], tmp_path)
+    in_process = None if case in BUILD_PROCESS_CASES else capfd
+    out = run_build(
+        [f"out={tmp_path / 'db'}", *BUILD_SMALL, *overrides, f"hydra.run.dir={tmp_path / 'h'}"], tmp_path, in_process
+    )
     check_refused(out.returncode, out.stderr, names, {}, [])
     assert not (tmp_path / "db").exists()
 
 
-def test_build_refuses_an_existing_out(tmp_path, db):
+def test_build_refuses_an_existing_out(tmp_path, db, capfd):
     before = snapshot(db)
-    out = run_build([f"out={db}", *BUILD_SMALL, "n_trajectories=0", f"hydra.run.dir={tmp_path / 'h'}"], tmp_path)
+    out = run_build([f"out={db}", *BUILD_SMALL, "n_trajectories=0", f"hydra.run.dir={tmp_path / 'h'}"], tmp_path, capfd)
     check_refused(out.returncode, out.stderr, [str(db), "overwrite=true"], before, [db])
 
 

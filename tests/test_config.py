@@ -3,13 +3,12 @@ with the field's name, before any work; every experiment and group option compos
 
 import glob
 import os
-import subprocess
-import sys
 
 import pytest
 from hydra.errors import ConfigCompositionException
 
 from snake_rl.config import CONF_DIR, ConfigError, compose, validate
+from tests.cli import run_in_process
 
 REPO = os.path.dirname(CONF_DIR)
 
@@ -92,15 +91,11 @@ def test_device_must_exist_on_this_machine(monkeypatch):
     validate(compose(["device=cuda:0", "train.episodes=40"]))  # one GPU: cuda:0 is there
 
 
-def test_cli_rejects_before_any_work(tmp_path):
+def test_cli_rejects_before_any_work(tmp_path, capfd):
+    from snake_rl.train import main
+
     run_dir = tmp_path / "run"
-    proc = subprocess.run(
-        [sys.executable, "-m", "snake_rl.train", "agent.gamma=2", f"hydra.run.dir={run_dir}"],
-        cwd=REPO,
-        capture_output=True,
-        text=True,
-        timeout=120,
-    )
+    proc = run_in_process(main, "snake_rl.train", ["agent.gamma=2", f"hydra.run.dir={run_dir}"], REPO, capfd)
     assert proc.returncode != 0
     assert "agent.gamma" in proc.stderr
     assert not (run_dir / "metrics.csv").exists() and not (run_dir / "checkpoints").exists()
