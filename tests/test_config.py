@@ -223,11 +223,13 @@ def test_main_job_preset_composes():
     # the model_based experiment's learner, with a shorter budget (fewer episodes, 600 updates per iteration)
     mb = validate(compose(["+experiment=model_based"]))
     assert cfg.agent == mb.agent and cfg.network == mb.network and cfg.env == mb.env
-    assert (cfg.train.episodes, cfg.train.num_envs, cfg.train.updates_per_batch, cfg.run_name) == (
+    assert (cfg.train.episodes, cfg.train.num_envs, cfg.train.updates_per_batch, cfg.run_name, cfg.num_threads) == (
         192,
         8,
         600,
         "main_job",
+        2,
     )
+    assert mb.num_threads == 1  # the experiment (swept, run side by side) keeps one thread
     plain = validate(compose([]))  # without the preset: the groups' defaults (DDPG, the paper's rates)
     assert (plain.agent.name, plain.agent.actor_lr, plain.agent.reward_scale) == ("ddpg", 1e-3, 1.0)
