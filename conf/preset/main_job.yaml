@@ -3,9 +3,7 @@
 # model-based task with the learner of +experiment=model_based, shortened to 192 episodes, with
 # 600 gradient updates per iteration of 8 envs x 200 steps (one per 2.7 transitions, against the
 # experiment's 400) so that it learns within two minutes on 2 cores (measured on three seeds:
-# docs/training.md, "The main job"); torch runs its products on two threads (num_threads 2, both
-# cores of the README's machine: faster than one, the same result; measured there). A single run:
-# a sweep of it on one core per job wants num_threads=1.
+# docs/training.md, "The main job").
 defaults:
   - /experiment/model_based
   - _self_
@@ -17,4 +15,3 @@ train:
   eval_at: [0, 192]
   eval_envs: 16
   checkpoint_every: 100
-num_threads: 2
