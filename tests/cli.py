@@ -29,16 +29,12 @@ class Result:
     stderr: str
 
 
-def _env_without_full_error() -> dict:
-    return {k: v for k, v in os.environ.items() if k != "HYDRA_FULL_ERROR"}
-
-
 def run_process(module: str, args: Sequence[str], cwd) -> subprocess.CompletedProcess:
     """``python -m module args`` in ``cwd`` (``HYDRA_FULL_ERROR`` unset: the user's default)."""
     return subprocess.run(
         [sys.executable, "-m", module, *args],
         cwd=cwd,
-        env=_env_without_full_error(),
+        env={k: v for k, v in os.environ.items() if k != "HYDRA_FULL_ERROR"},
         capture_output=True,
         text=True,
         timeout=300,
@@ -89,3 +85,11 @@ def run_in_process(main: Callable[[], None], prog: str, args: Sequence[str], cwd
         root.setLevel(saved_level)
     out, err = capfd.readouterr()
     return Result(status, out, err)
+
+
+def run_tool(module: str, main: Callable[[], None], args: Sequence[str], cwd, capfd=None):
+    """``python -m module args`` in ``cwd``: ``main()`` inside this process (:func:`run_in_process`)
+    when ``capfd`` is given, else as a process (:func:`run_process`)."""
+    if capfd is None:
+        return run_process(module, args, cwd)
+    return run_in_process(main, module, args, cwd, capfd)

@@ -7,6 +7,7 @@ The Hydra tools (training, database build) run as a process for one case of each
 inside this process for the others (``tests/cli.py``: the same code path without the process's imports);
 the argparse tools' ``main(argv)`` is called directly."""
 
+import functools
 import os
 import subprocess
 import sys
@@ -19,7 +20,7 @@ from snake_rl.config import compose
 from snake_rl.data.build import main as build_main
 from snake_rl.train import main as train_main
 from snake_rl.training import train
-from tests.cli import run_in_process, run_process
+from tests.cli import run_tool
 from tests.dataset_db import write_synthetic_database
 
 REPO = Path(__file__).resolve().parents[1]
@@ -60,12 +61,8 @@ def check_refused(result, stderr: str, names: list[str], before: dict, roots, hy
     assert snapshot(*roots) == before, "a file that existed before was changed"
 
 
-def run_train(args, cwd, capfd=None):
-    """``python -m snake_rl.train args`` in ``cwd``: inside this process when ``capfd`` is given (the
-    same refusal path without the process's ~7 s of imports: tests/cli.py), else as a process."""
-    if capfd is None:
-        return run_process("snake_rl.train", args, cwd)
-    return run_in_process(train_main, "snake_rl.train", args, cwd, capfd)
+#: ``run_train(args, cwd, capfd=None)``: the training CLI, in this process when ``capfd`` is given.
+run_train = functools.partial(run_tool, "snake_rl.train", train_main)
 
 
 @pytest.fixture(scope="module")
@@ -291,11 +288,8 @@ BUILD_SMALL = [
 ]
 
 
-def run_build(args, cwd, capfd=None):
-    """``python -m snake_rl.data.build args`` in ``cwd``, in this process when ``capfd`` is given."""
-    if capfd is None:
-        return run_process("snake_rl.data.build", args, cwd)
-    return run_in_process(build_main, "snake_rl.data.build", args, cwd, capfd)
+#: The database build's CLI, likewise.
+run_build = functools.partial(run_tool, "snake_rl.data.build", build_main)
 
 
 BUILD_CASES = {

@@ -230,8 +230,8 @@ def test_main_job_preset_composes():
         "main_job",
         1,
     )
-    # one thread, like the experiment: two runs of two threads each beside each other on two cores
-    # take about 7x as long as two of one thread (docs/training.md, "The main job")
+    # one thread, like the experiment: two-thread runs side by side oversubscribe two cores
+    # (measured: docs/training.md, "The main job")
     assert mb.num_threads == 1
     plain = validate(compose([]))  # without the preset: the groups' defaults (DDPG, the paper's rates)
     assert (plain.agent.name, plain.agent.actor_lr, plain.agent.reward_scale) == ("ddpg", 1e-3, 1.0)
