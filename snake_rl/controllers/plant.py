@@ -26,9 +26,8 @@ torque reverses, and keeps its side while the torque is exactly zero). The dynam
 evaluated at ``theta`` (the deflection, a few mrad, changes the gravity torques only to second
 order), the tip at ``q_link``; the encoders never see ``b`` or ``delta``.
 
-Defaults of :class:`PlantConfig` are the realistic robot (``../shared/design/realistic-plant-sources.md``,
-``docs/plant.md``); :meth:`PlantConfig.ideal` switches every effect off, which reproduces the
-closed loop on the nominal model bit for bit.
+Defaults of :class:`PlantConfig` are the realistic robot (``docs/plant.md``, "Sources");
+:meth:`PlantConfig.ideal` switches every effect off, which reproduces the closed loop on the nominal model bit for bit.
 """
 
 from __future__ import annotations
@@ -53,7 +52,7 @@ VELOCITY_SOURCES = ("true", "finite_difference")
 class PlantConfig:
     """Every effect of the realistic plant; defaults are the sourced ones (``docs/plant.md``).
 
-    Attributes (units; default and source, numbers as in ``shared/design/realistic-plant-sources.md``):
+    Attributes (units; default and source, numbers as in ``docs/plant.md``, "Sources"):
         name: a label stored with the database (``ideal``, ``realistic``, ...).
         encoder_offset: rad, half-width of the i.i.d. uniform zero offset of every axis' encoder;
             0.5 deg, a magnetic sensor's specified error after zeroing [1, 2].
