@@ -1,7 +1,7 @@
 """Independent references for the dynamics tests (not part of the package).
 
 - :func:`pin_model` builds the rigid snake in Pinocchio from the conventions in
-  ``shared/design/snake-model.md`` (per link a revolute-Y joint, a massless body, a
+  ``docs/snake-model.md`` (per link a revolute-Y joint, a massless body, a
   revolute-Z joint carrying the point mass at (Lc, 0, 0), the next joint at (a, 0, 0)).
 - :class:`PaperLagrangian` is a slow autograd Euler-Lagrange reference for the paper's
   kinematics, with the centre-of-mass positions written straight from Eqs. (10)-(11).

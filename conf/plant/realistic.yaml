@@ -1,5 +1,5 @@
 # A realistic robot of this size (10 links, 1 m, 10 N m servos, motion-capture tip tracker): the
-# defaults of snake_rl.controllers.plant.PlantConfig, each from ../shared/design/realistic-plant-sources.md
+# defaults of snake_rl.controllers.plant.PlantConfig, each from docs/plant.md ("Sources")
 # (docs/plant.md gives the source of every value). Drawn once per plant_seed.
 name: realistic
 encoder_offset: 0.008726646259971648   # rad, U(+-0.5 deg) per axis: magnetic encoder error after zeroing

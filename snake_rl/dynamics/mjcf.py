@@ -1,6 +1,6 @@
 """MuJoCo (MJCF) model of the rigid snake chain, the peer for benchmarks and a cross-check.
 
-The model follows ``shared/design/snake-model.md``: one body per link, placed at the tip of
+The model follows ``docs/snake-model.md``: one body per link, placed at the tip of
 the previous link, with two hinges (yaw about the body's y axis, then pitch about its z axis;
 MuJoCo composes a body's joints in order, so R_i = R_{i-1} Ry(alpha_i) Rz(beta_i)), a point
 mass at (Lc_i, 0, 0) with a negligible inertia, MuJoCo's native joint armature and damping, one

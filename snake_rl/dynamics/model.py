@@ -1,4 +1,4 @@
-"""Batched Lagrangian dynamics of the point-mass snake chain (``shared/design/snake-model.md``).
+"""Batched Lagrangian dynamics of the point-mass snake chain (``docs/snake-model.md``).
 
     H(q) qdd + C(q, qd) qd + G(q) = tau - D qd
 

@@ -1,6 +1,6 @@
 """Closed-form dynamics of the 2-link snake arm in plain Python floats / NumPy (float64).
 
-The same model as :class:`~snake_rl.dynamics.SnakeDynamics` (``shared/design/snake-model.md``),
+The same model as :class:`~snake_rl.dynamics.SnakeDynamics` (``docs/snake-model.md``),
 written loop-free for two links so that one state costs a few hundred float operations instead of
 hundreds of small tensor ops: H(q), C(q, qd) qd + G(q) from the centre-of-mass Jacobians, then a
 4x4 LDL^T solve. Every vector is expressed in a frame turned with the first joint (``rigid``: R_1,

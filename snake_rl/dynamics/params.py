@@ -1,7 +1,7 @@
 """Physical parameters of an N-link snake manipulator, validated on construction.
 
 Conventions (frames, coordinate order, kinematic models) are those of
-``shared/design/snake-model.md``: q = [alpha_1, beta_1, ..., alpha_N, beta_N].
+``docs/snake-model.md``: q = [alpha_1, beta_1, ..., alpha_N, beta_N].
 """
 
 from __future__ import annotations

@@ -1,6 +1,6 @@
 """Time-parameterised task-space (tip) trajectories for the snake manipulator.
 
-World frame (``shared/design/snake-model.md``): y points up, x and z are horizontal, the base
+World frame (``docs/snake-model.md``): y points up, x and z are horizontal, the base
 of the arm is the origin. Every trajectory maps a tensor of times ``t`` of any shape to
 
     positions(t)      (*t.shape, 3)   tip position in metres
