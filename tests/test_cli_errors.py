@@ -346,6 +346,46 @@ def test_build_refuses_an_existing_out(tmp_path, db, capfd):
     check_refused(out.returncode, out.stderr, [str(db), "overwrite=true"], before, [db])
 
 
+def _not_a_database(tmp_path, kind: str) -> Path:
+    """A non-empty directory without ``database.json``, or a plain file."""
+    if kind == "file":
+        out = tmp_path / "notes.txt"
+        out.write_text("not a database")
+        return out
+    out = tmp_path / "results"
+    out.mkdir()
+    (out / "keep.txt").write_text("someone's results")
+    return out
+
+
+@pytest.mark.parametrize("kind", ["directory", "file"])
+def test_build_refuses_to_overwrite_what_is_not_a_database(kind, tmp_path, capfd):
+    out_dir = _not_a_database(tmp_path, kind)
+    before = snapshot(out_dir)
+    out = run_build(
+        [f"out={out_dir}", "overwrite=true", *BUILD_SMALL, "n_trajectories=0", f"hydra.run.dir={tmp_path / 'h'}"],
+        tmp_path,
+        capfd,
+    )
+    check_refused(out.returncode, out.stderr, [str(out_dir), "not a"], before, [out_dir])
+
+
+def test_build_refused_at_write_time_is_one_line_too(tmp_path, capfd, monkeypatch):
+    """``out`` turns into a non-database while the build simulates (here: as the early check passes):
+    the writer's own refusal, a ``FileExistsError``, is reported the same way."""
+    import snake_rl.data.build as build_mod
+
+    appeared = tmp_path / "results"
+    monkeypatch.setattr(build_mod, "check_out", lambda out, overwrite: _not_a_database(tmp_path, "directory"))
+    out = run_build(
+        [f"out={appeared}", "overwrite=true", *BUILD_SMALL, "n_trajectories=0", f"hydra.run.dir={tmp_path / 'h'}"],
+        tmp_path,
+        capfd,
+    )
+    expected = {str(appeared / "keep.txt"): b"someone's results"}
+    check_refused(out.returncode, out.stderr, [str(appeared), "not a database"], expected, [appeared])
+
+
 @pytest.mark.slow
 def test_a_killed_build_leaves_no_database_and_a_rerun_completes_it(tmp_path):
     from snake_rl.data import load_database

@@ -47,7 +47,7 @@ from snake_rl.controllers.plant import Plant
 from snake_rl.controllers.tuning import fwa_bpnn_pid
 from snake_rl.data import build_config, schema
 from snake_rl.data.build_config import CONTROLLERS, BuildConfigError
-from snake_rl.data.storage import write_database
+from snake_rl.data.storage import is_database_dir, write_database
 from snake_rl.dtypes import float_dtype
 from snake_rl.dynamics import SnakeDynamics, SnakeParams
 from snake_rl.dynamics.model import step_isolating_failures
@@ -337,14 +337,32 @@ def _simulate(c: dict) -> tuple[TensorDict, list[str], list[dict], dict]:
     return samples, [names[i] for i in keep], [tparams[i] for i in keep], info
 
 
+def check_out(out: Path, overwrite: bool) -> None:
+    """Refuse an ``out`` the build may not write: one that exists without ``overwrite``, and, even with
+    ``overwrite``, a file or a non-empty directory that is not a database (``write_database`` only ever
+    replaces a database). Raises :class:`DatabaseExistsError` naming ``out``."""
+    if not out.exists():
+        return
+    if not overwrite:
+        raise DatabaseExistsError(
+            f"out: {out} already exists and is left as it is; pass overwrite=true to replace it, or choose another out"
+        )
+    if not out.is_dir():
+        raise DatabaseExistsError(
+            f"out: {out} exists and is not a directory; overwrite=true only replaces a database, choose another out"
+        )
+    if not is_database_dir(out) and any(out.iterdir()):
+        raise DatabaseExistsError(
+            f"out: {out} is a non-empty directory without database.json (not a database) and is left as it is; "
+            "overwrite=true only replaces a database, choose another out"
+        )
+
+
 def build_database(cfg) -> Path:
     """Simulate and write the database of ``cfg`` (see the module docstring); returns its path."""
     c = validate_config(cfg)
     out = Path(c["out"])
-    if out.exists() and not c.get("overwrite", False):  # fail before minutes of simulation
-        raise DatabaseExistsError(
-            f"out: {out} already exists and is left as it is; pass overwrite=true to replace it, or choose another out"
-        )
+    check_out(out, bool(c.get("overwrite", False)))  # fail before minutes of simulation
     samples, names, tparams, info = simulate(c)
     return write_database(
         samples,
@@ -365,8 +383,8 @@ def _run(cfg) -> None:
     t0 = time.perf_counter()
     try:
         path = build_database(cfg)
-    except UserError as err:  # a bad config or an existing out: the message, not a traceback
-        if debug_requested():
+    except (UserError, FileExistsError) as err:  # a bad config or an existing out: the message, not a traceback
+        if debug_requested():  # (FileExistsError: ``out`` appeared or changed while the build simulated)
             raise
         report_and_exit("snake_rl.data.build", err)
     print(f"wrote {path} in {time.perf_counter() - t0:.1f} s")
