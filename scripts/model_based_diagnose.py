@@ -65,7 +65,6 @@ def main() -> None:
         ev = ""
         if i % a.eval_every == 0 or i == a.iterations:
             m = get_task(cfg.env.kind).evaluate(tr.agent.actor, cfg, tr.device, eval_seed(cfg))
-            tr._apply_threads()
             ev = f"{m['eval_reward']:9.1f} {m['final_q']:6.3f}"
         print(
             f"{i:3d} {tr.agent.n_updates:6d} {r.sum(-1).mean():9.1f} {q0:9.1f} {qa0:9.1f} {mc:9.1f} {sat:5.2f} {qd:6.2f} "

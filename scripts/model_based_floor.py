@@ -236,7 +236,6 @@ def _measure(cfg, a: argparse.Namespace) -> None:
             tr.collector.update_policy_weights_()
         evaluate = lambda: tr.task.evaluate(tr.agent.actor, cfg, tr.device, eval_seed(cfg))  # noqa: E731
         eval_s = _median_time(evaluate, 2)
-        tr._apply_threads()  # closing the evaluator's envs may raise the thread count
         agent, delay = tr.agent, int(getattr(ag_cfg, "policy_delay", 1))
         n_batches = REPEATS * delay  # consecutive minibatches, as update_from cuts them
         with warnings.catch_warnings():  # the buffer's own batch_size differs on purpose here

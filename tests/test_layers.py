@@ -44,6 +44,10 @@ FORBIDDEN = [
     ("snake_rl.controllers", "snake_rl.envs"),
     ("snake_rl.controllers", "snake_rl.gym_env"),
     ("snake_rl.agents", "snake_rl.data"),
+    # the database knows no evaluation (its report's error statistics: snake_rl.trajectories.tracking_errors)
+    ("snake_rl.data", "snake_rl.evaluation"),
+    # the loop reaches evaluation only through the task (Task.evaluate, Task.greedy_episodes)
+    ("snake_rl.training", "snake_rl.evaluation"),
 ]
 
 

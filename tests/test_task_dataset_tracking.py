@@ -40,7 +40,7 @@ def test_cache_dir_names_the_build(monkeypatch, tmp_path):
     with pytest.raises(DatabaseError, match="not a database"):
         resolve_database(str(tmp_path), 8)
     with pytest.raises(DatabaseError, match="no cached database"):
-        resolve_database(None, 8, build=False)
+        resolve_database(None, 8)  # loading never builds (tests/test_data_cache.py)
 
 
 def test_config_range_checks():

@@ -144,14 +144,19 @@ def test_joblib_two_job_sweep(tmp_path):
     assert r0[0]["episode_reward"] != r1[0]["episode_reward"]  # different seeds, different runs
 
 
-def test_updates_run_with_num_threads_after_an_evaluation_changed_them(tmp_path, monkeypatch):
-    # closing a TorchRL SerialEnv (e.g. an evaluator's) raises torch's thread count by its workers;
-    # on the shared 2-core machine that made updates ~13x slower: the Trainer sets it back
+def test_threads_are_set_once_and_an_evaluation_that_changes_them_is_reported(tmp_path, monkeypatch):
+    # the loop sets torch's thread count once, in its set-up (snake_rl.training.threads), and never
+    # again: an evaluation that changes it (as closing a TorchRL SerialEnv would) is warned about, not undone
     from snake_rl.agents import Agent
 
     task = TASKS["snake_arm"]
-    seen = []
+    real_set = torch.set_num_threads
+    calls, seen = [], []
     update, evaluate = Agent.update_from, task.evaluate
+
+    def spy_set(n):
+        calls.append(n)
+        real_set(n)
 
     def spy_update(self, *args, **kwargs):
         seen.append(torch.get_num_threads())
@@ -159,14 +164,46 @@ def test_updates_run_with_num_threads_after_an_evaluation_changed_them(tmp_path,
 
     def evaluate_then_raise_threads(*args, **kwargs):
         out = evaluate(*args, **kwargs)
-        torch.set_num_threads(2)  # what SerialEnv.close() does with 1 thread and 1+ workers
+        real_set(2)  # not through the spy: the loop's own calls are counted
         return out
 
+    before = torch.get_num_threads()
+    real_set(3)  # so that the run's set-up has to set its num_threads=1
+    monkeypatch.setattr(torch, "set_num_threads", spy_set)
     monkeypatch.setattr(Agent, "update_from", spy_update)
     monkeypatch.setattr(task, "evaluate", evaluate_then_raise_threads)
     cfg = compose([*TINY, "num_threads=1", "train.episodes=4", "train.eval_at=[0,2]", "train.plots=false"])
+    try:
+        with pytest.warns(
+            RuntimeWarning, match="snake_arm's evaluation changed torch's intra-op thread count from 1 to 2"
+        ):
+            train(cfg, str(tmp_path))
+    finally:
+        real_set(before)
+    assert calls == [1]  # once, before the loop
+    assert seen and set(seen) == {2}  # not set back after the evaluations
+
+
+@pytest.mark.filterwarnings("error:.*thread count:RuntimeWarning")
+def test_evaluations_keep_the_thread_count(tmp_path):
+    # what lets the loop set the threads once: the tasks' evaluations (and the baseline) leave them as they are
+    cfg = compose([*TINY, "num_threads=1", "train.episodes=2", "train.eval_at=[0,1]", "train.plots=false"])
     train(cfg, str(tmp_path))
-    assert seen and set(seen) == {1}
+    assert torch.get_num_threads() == 1
+
+
+def test_only_the_threads_module_sets_threads_in_training_tasks_and_evaluation():
+    import ast
+    from pathlib import Path
+
+    pkg = Path(REPO) / "snake_rl"
+    found = []
+    for sub in ("training", "tasks", "evaluation"):
+        for path in sorted((pkg / sub).rglob("*.py")):
+            for node in ast.walk(ast.parse(path.read_text())):
+                if isinstance(node, ast.Attribute) and node.attr in ("set_num_threads", "set_num_interop_threads"):
+                    found.append(str(path.relative_to(pkg)))
+    assert found == [os.path.join("training", "threads.py")]
 
 
 def test_actor_out_init_bounds_the_output_layer_and_is_validated():

@@ -1,21 +1,36 @@
 """Databases found by path, or built once into a cache directory and reused.
 
-``$SNAKE_RL_CACHE`` (default ``~/.cache/snake_rl``) holds automatically built databases, one
-directory per build (``pid_db_n<N>`` plus a hash of the build overrides). The build runs as
-``python -m snake_rl.data.build out=DIR n_trajectories=N <overrides>`` under a file lock, so
-the runs of a sweep started together build it once.
+A *build config* here is what a training config says about a database it does not name:
+``n_trajectories`` and the build overrides (``env.build_n_trajectories``,
+``env.build_overrides``). :func:`database_dir` maps it to one directory of the cache root
+``$SNAKE_RL_CACHE`` (default ``~/.cache/snake_rl``)::
+
+    pid_db_n<n_trajectories>                      no overrides
+    pid_db_n<n_trajectories>_<hash>               hash = sha1(" ".join(sorted "key=value")).hexdigest()[:10]
+
+(``docs/data.md``, "The cache"). Loading never builds: :func:`resolve_database` finds a database
+or raises :class:`DatabaseError` naming the command that builds it. :func:`ensure_database` is
+the build step: the training entry point runs it in its own process before the training loop
+(:meth:`snake_rl.tasks.base.Task.prepare`), under a file lock (so the runs of a sweep started
+together build it once), through :func:`snake_rl.data.build.build_database` and so through the
+same atomic writer (:func:`snake_rl.data.storage.write_database`) as
+``python -m snake_rl.data.build``. Loaded databases are kept in a small LRU
+(:func:`load_cached`, :data:`LOADED_MAXSIZE` entries), nothing else process-wide.
 """
 
 from __future__ import annotations
 
 import fcntl
+import functools
 import hashlib
 import os
-import subprocess
 import sys
+import time
 from pathlib import Path
 from typing import Mapping, Optional
 
+from snake_rl.data.build import build_database, default_config
+from snake_rl.data.build_config import BuildConfigError
 from snake_rl.data.loading import load_database
 from snake_rl.data.storage import DatabaseError, TrajectoryDatabase, is_database_dir
 
@@ -23,6 +38,8 @@ from snake_rl.data.storage import DatabaseError, TrajectoryDatabase, is_database
 CACHE_ENV = "SNAKE_RL_CACHE"
 #: Cache directory used when ``$SNAKE_RL_CACHE`` is unset.
 DEFAULT_CACHE = "~/.cache/snake_rl"
+#: Databases :func:`load_cached` keeps loaded (least recently used first out).
+LOADED_MAXSIZE = 4
 
 
 def build_overrides(overrides: Optional[Mapping]) -> list[str]:
@@ -30,65 +47,118 @@ def build_overrides(overrides: Optional[Mapping]) -> list[str]:
     return [f"{k}={v}" for k, v in sorted(dict(overrides or {}).items())]
 
 
-def default_database_dir(n_trajectories: int, overrides: Optional[Mapping] = None) -> Path:
-    """The cache directory of the automatic build of ``n_trajectories`` with ``overrides``."""
-    root = Path(os.environ.get(CACHE_ENV) or DEFAULT_CACHE).expanduser()
-    name = f"pid_db_n{int(n_trajectories)}"
+def build_args(n_trajectories: int, overrides: Optional[Mapping] = None) -> list[str]:
+    """The build tool's arguments of a build config, without ``out``:
+    ``["n_trajectories=N", *build_overrides(overrides)]``."""
+    return [f"n_trajectories={int(n_trajectories)}", *build_overrides(overrides)]
+
+
+def config_hash(overrides: Optional[Mapping]) -> Optional[str]:
+    """The 10 hex digits that name a build's overrides in the cache (None without overrides)."""
     extra = build_overrides(overrides)
-    if extra:
-        name += "_" + hashlib.sha1(" ".join(extra).encode()).hexdigest()[:10]
-    return root / name
+    return hashlib.sha1(" ".join(extra).encode()).hexdigest()[:10] if extra else None
 
 
-def resolve_database(
-    path: Optional[str], n_trajectories: int, overrides: Optional[Mapping] = None, build: bool = True
-) -> TrajectoryDatabase:
-    """The database at ``path``; with ``path=None`` the cached build (:func:`default_database_dir`),
-    built first when missing and ``build``."""
+def cache_root() -> Path:
+    """``$SNAKE_RL_CACHE``, else :data:`DEFAULT_CACHE`, with ``~`` expanded."""
+    return Path(os.environ.get(CACHE_ENV) or DEFAULT_CACHE).expanduser()
+
+
+def database_dir(n_trajectories: int, overrides: Optional[Mapping] = None) -> Path:
+    """The cache directory of the build config ``(n_trajectories, overrides)`` (module docstring)."""
+    h = config_hash(overrides)
+    return cache_root() / (f"pid_db_n{int(n_trajectories)}" + (f"_{h}" if h else ""))
+
+
+#: The name this module had before the build config's mapping was documented.
+default_database_dir = database_dir
+
+
+def build_command(out, n_trajectories: int, overrides: Optional[Mapping] = None) -> str:
+    """The shell command of the build tool that writes the build config's database to ``out``."""
+    return " ".join(["python -m snake_rl.data.build", f"out={out}", *build_args(n_trajectories, overrides)])
+
+
+def _missing(p: Path) -> str:
+    return "does not exist" if not p.exists() else ("is a file" if p.is_file() else "holds no database.json")
+
+
+def database_path(path: Optional[str], n_trajectories: int, overrides: Optional[Mapping] = None) -> Path:
+    """The directory of a database: ``path`` (``env.database``), or the build config's cache
+    directory. Checks that it holds a database; raises :class:`DatabaseError` saying how to make one."""
     if path:
         p = Path(str(path)).expanduser()
         if not is_database_dir(p):
-            what = "does not exist" if not p.exists() else ("is a file" if p.is_file() else "holds no database.json")
             raise DatabaseError(
-                f"env.database: {p} {what}, so it is not a database directory (build one with "
+                f"env.database: {p} {_missing(p)}, so it is not a database directory (build one with "
                 f"python -m snake_rl.data.build out={p})",
                 check="path",
                 path=p,
             )
-        return load_database(p)
-    p = default_database_dir(n_trajectories, overrides)
+        return p
+    p = database_dir(n_trajectories, overrides)
     if not is_database_dir(p):
-        if not build:
-            raise DatabaseError(f"no cached database at {p}", check="path", path=p)
-        p.parent.mkdir(parents=True, exist_ok=True)
-        with open(p.parent / f".{p.name}.lock", "w") as lock:
-            fcntl.flock(lock, fcntl.LOCK_EX)
-            if not is_database_dir(p):
-                cmd = [
-                    sys.executable,
-                    "-m",
-                    "snake_rl.data.build",
-                    f"out={p}",
-                    f"n_trajectories={int(n_trajectories)}",
-                    *build_overrides(overrides),
-                ]
-                if subprocess.run(cmd).returncode != 0:
-                    raise DatabaseError(
-                        f"the automatic database build failed ({' '.join(cmd[1:])}); its message is above",
-                        check="build",
-                        path=p,
-                    )
-    return load_database(p)
+        raise DatabaseError(
+            f"no cached database at {p} (env.database is null): python -m snake_rl.train builds it before "
+            f"training; or build it with {build_command(p, n_trajectories, overrides)}, or set env.database=DIR",
+            check="path",
+            path=p,
+        )
+    return p
 
 
-_LOADED: dict[str, TrajectoryDatabase] = {}
+def resolve_database(
+    path: Optional[str], n_trajectories: int, overrides: Optional[Mapping] = None
+) -> TrajectoryDatabase:
+    """The database at ``path``; with ``path=None`` the cached build (:func:`database_dir`). Never
+    builds (:func:`ensure_database` does); a missing one raises :class:`DatabaseError`."""
+    return load_database(database_path(path, n_trajectories, overrides))
+
+
+@functools.lru_cache(maxsize=LOADED_MAXSIZE)
+def _load(path: str, stamp: tuple[int, int]) -> TrajectoryDatabase:
+    return load_database(path)
+
+
+def load_cached(path) -> TrajectoryDatabase:
+    """:func:`load_database` of ``path``, kept in an LRU of :data:`LOADED_MAXSIZE` databases keyed
+    by the absolute path and its ``database.json``'s inode and modification time (a database
+    rewritten at the same path is loaded afresh)."""
+    p = Path(path).absolute()
+    st = (p / "database.json").stat()
+    return _load(str(p), (st.st_ino, st.st_mtime_ns))
 
 
 def cached_database(
     path: Optional[str], n_trajectories: int, overrides: Optional[Mapping] = None
 ) -> TrajectoryDatabase:
-    """:func:`resolve_database`, loaded once per process and path (evaluations reuse it)."""
-    key = str(path or default_database_dir(n_trajectories, overrides))
-    if key not in _LOADED:
-        _LOADED[key] = resolve_database(path, n_trajectories, overrides)
-    return _LOADED[key]
+    """:func:`resolve_database` through :func:`load_cached` (the evaluations of a run reuse it)."""
+    return load_cached(database_path(path, n_trajectories, overrides))
+
+
+def ensure_database(n_trajectories: int, overrides: Optional[Mapping] = None, progress: bool = True) -> Path:
+    """The build step: the cache directory of ``(n_trajectories, overrides)``, built first in this
+    process when missing. Under the lock file ``.<name>.lock`` beside it, so of several processes
+    asking at once one builds and the others wait and reuse it; the build is
+    ``python -m snake_rl.data.build out=DIR n_trajectories=N <overrides>``'s (:func:`build_database`
+    on :func:`default_config`: the same config and the same atomic writer), with its progress bar
+    when ``progress``. A failed build raises (its :class:`~snake_rl.errors.UserError` as it is)."""
+    p = database_dir(n_trajectories, overrides)
+    if is_database_dir(p):
+        return p
+    p.parent.mkdir(parents=True, exist_ok=True)
+    with open(p.parent / f".{p.name}.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        if is_database_dir(p):  # another process built it while this one waited
+            return p
+        print(f"building the database {p} ({build_command(p, n_trajectories, overrides)})", file=sys.stderr, flush=True)
+        t0 = time.perf_counter()
+        try:
+            cfg = default_config(
+                [f"out={p}", f"progress={str(bool(progress)).lower()}", *build_args(n_trajectories, overrides)]
+            )
+            out = build_database(cfg)
+        except BuildConfigError as exc:  # a bad build override: name where it came from
+            raise BuildConfigError(f"env.build_overrides: the database build refuses its config: {exc}") from exc
+        print(f"wrote {out} in {time.perf_counter() - t0:.1f} s", file=sys.stderr, flush=True)
+    return p

@@ -13,7 +13,7 @@ and writes to ``OUT`` (default ``DIR/report``):
   Figure 9) and ``fig10_circle_xyz.png`` (x, y, z against time, the paper's Figure 10);
 * ``errors_by_trajectory.png``: the mean tip error of every trajectory, by kind.
 
-Statistics use :func:`snake_rl.evaluation.metrics.error_stats` over the samples of the chosen
+Statistics use :func:`snake_rl.trajectories.tracking_errors.error_stats` over the samples of the chosen
 trajectories (every sample, t = 0 included).
 """
 
@@ -32,7 +32,7 @@ from snake_rl import atomic
 from snake_rl.data.loading import load_database
 from snake_rl.data.storage import TrajectoryDatabase
 from snake_rl.errors import cli
-from snake_rl.evaluation.metrics import error_stats, tip_errors
+from snake_rl.trajectories.tracking_errors import error_stats, tip_errors
 
 #: The paper's Table 2, FWA-BPNN-PID column: average tip error (m) and its "MSE" (the variance, m^2).
 PAPER_TABLE2 = {"mean_error": 0.0119, "error_var": 2.543e-5}

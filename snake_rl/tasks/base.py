@@ -10,7 +10,7 @@ from __future__ import annotations
 import argparse
 import math
 from dataclasses import dataclass
-from typing import Any, ClassVar, Optional
+from typing import Any, ClassVar, Mapping, Optional
 
 import torch
 from omegaconf import MISSING
@@ -19,6 +19,7 @@ from torchrl.envs import EnvBase
 
 from snake_rl.data.augment import Reflection
 from snake_rl.errors import ConfigError
+from snake_rl.evaluation.rollouts import first_episode_rewards, greedy_rollout
 
 #: The evaluation env's seed is ``cfg.seed + EVAL_SEED_OFFSET``: a stream apart from the training env's.
 EVAL_SEED_OFFSET = 1_000_003
@@ -27,6 +28,17 @@ EVAL_SEED_OFFSET = 1_000_003
 def eval_seed(cfg) -> int:
     """The seed of a run's evaluation env (every evaluation of a run sees the same starts)."""
     return (int(cfg.seed) + EVAL_SEED_OFFSET) % 2**32
+
+
+class Evaluation(dict):
+    """What :meth:`Task.evaluate` returns: the metrics (this dict itself: one ``eval.csv`` row, so
+    every caller that reads metrics reads it as before) and ``figures``, ``{name: path}`` of the
+    figures the evaluation wrote. A figure's name is the same at every evaluation of a run (e.g.
+    ``fig12_row0``): the loggers show one image series per name (``figures/<name>``)."""
+
+    def __init__(self, metrics: Optional[Mapping] = None, figures: Optional[Mapping[str, Any]] = None) -> None:
+        super().__init__(metrics or {})
+        self.figures: dict[str, str] = {str(k): str(v) for k, v in (figures or {}).items()}
 
 
 @dataclass
@@ -78,13 +90,27 @@ class Task:
             f"config field buffer.augment must be none for env.kind={self.name}: this task declares no reflection symmetry"
         )
 
+    def prepare(self, cfg, progress: bool = True) -> None:
+        """Make what the run's env needs and the config names but does not find (e.g. a database to
+        build), in this process, before the loop (:class:`~snake_rl.training.Trainer` calls it once,
+        after its refusals). :meth:`make_env` and the evaluators never build anything. Nothing by default."""
+
     # ------------------------------------------------------------------ evaluation
     def evaluate(
         self, actor, cfg, device: torch.device, seed: int, episode: Optional[int] = None, run_dir: Optional[str] = None
-    ) -> dict[str, float]:
-        """Metrics of the greedy ``actor`` (one ``eval.csv`` row; keep the keys fixed for a task).
-        ``episode`` and ``run_dir`` name the figures an evaluation may write."""
+    ) -> Evaluation:
+        """Metrics of the greedy ``actor`` (one ``eval.csv`` row; keep the keys fixed for a task) and
+        the figures it wrote (:class:`Evaluation`). ``episode`` and ``run_dir`` name the figures an
+        evaluation may write; without ``run_dir`` it writes none."""
         raise NotImplementedError
+
+    def greedy_episodes(self, env: EnvBase, actor, steps: int) -> tuple[TensorDictBase, torch.Tensor, torch.Tensor]:
+        """``(td, reward, mask)``: ``steps`` greedy steps of ``actor`` on ``env`` (td ``[B, steps]``),
+        each row's first-episode reward ``[B]`` and its steps ``[B, steps]`` (the offline loop's
+        episode row; :func:`~snake_rl.evaluation.rollouts.greedy_rollout`)."""
+        td = greedy_rollout(env, actor, steps)
+        reward, mask = first_episode_rewards(td)
+        return td, reward, mask
 
     def score(self, metrics: dict) -> Optional[float]:
         """The evaluation's score, higher is better (None: the metric is missing or not finite)."""

@@ -1,7 +1,8 @@
 """The data-driven task (the paper's Section 4): a position corrector learned from the PID database.
 
-Env: :class:`~snake_rl.envs.DatasetTrackingEnv` replaying a trajectory database (found by path or
-built once into the cache, :mod:`snake_rl.data.cache`); observation = measured tip, action =
+Env: :class:`~snake_rl.envs.DatasetTrackingEnv` replaying a trajectory database (``env.database``,
+or the cache directory of the build config, which :meth:`DatasetTrackingTask.prepare` builds before
+the training loop, :mod:`snake_rl.data.cache`); observation = measured tip, action =
 corrected position, reward = -|action - x_des|. Evaluation: the paper's data-set error (Table 2,
 Figure 12) on the train and held-out rows, beside the PID's own error on the same samples; closed
 loop: the corrector as the controller's set-point on the database's arm, under model mismatch.
@@ -19,7 +20,7 @@ import torch
 from snake_rl.checks import choice, float_range, need, pos_int
 from snake_rl.data import transitions_view
 from snake_rl.data.build import make_arm
-from snake_rl.data.cache import cached_database
+from snake_rl.data.cache import cached_database, ensure_database
 from snake_rl.dtypes import FLOAT_DTYPES, float_dtype
 from snake_rl.envs.dataset_tracking import (
     CORRECTOR_ACTIONS,
@@ -36,7 +37,7 @@ from snake_rl.envs.dataset_tracking import (
 from snake_rl.errors import ConfigError
 from snake_rl.evaluation.dataset import evaluate_dataset, plot_dataset_eval
 from snake_rl.tasks import closed_loop_online as online_mode
-from snake_rl.tasks.base import EnvConfig, Task
+from snake_rl.tasks.base import EnvConfig, Evaluation, Task
 from snake_rl.tasks.closed_loop_online import OnlineConfig
 from snake_rl.tasks.dataset_closed_loop import (
     DEFAULT_TRAJECTORIES,
@@ -117,10 +118,11 @@ class DatasetTrackingEnvConfig(EnvConfig):
 
     Fields:
         database: path of a database directory (``python -m snake_rl.data.build``); ``None``: the
-            cache ``$SNAKE_RL_CACHE`` (default ``~/.cache/snake_rl``) ``/pid_db_n<build_n_trajectories>``,
-            built there automatically when missing.
-        build_n_trajectories: trajectories of the automatic build (a small default build).
-        build_overrides: extra ``key=value`` overrides of the automatic build command.
+            cache ``$SNAKE_RL_CACHE`` (default ``~/.cache/snake_rl``) ``/pid_db_n<build_n_trajectories>[_<hash>]``
+            (:func:`~snake_rl.data.cache.database_dir`), which the training entry point builds in its
+            own process before the loop when it is missing (:meth:`DatasetTrackingTask.prepare`).
+        build_n_trajectories: trajectories of that build (a small default build).
+        build_overrides: extra ``key=value`` overrides of that build (they are hashed into the cache name).
         samples_per_episode: the paper's 100 (ablation: 10).
         start: ``random`` or ``aligned`` episode starts.
         train_trajectories: database rows to train on (``None``: every row not held out).
@@ -157,7 +159,10 @@ def action_box(env_cfg, db) -> tuple[torch.Tensor, torch.Tensor]:
 
 
 def database(env_cfg):
-    """The database of an env config (loaded once per process; built into the cache when missing)."""
+    """The database of an env config: ``env.database``, or the cache directory of its build config
+    (:func:`~snake_rl.data.cache.database_dir`), loaded through the LRU of loaded databases. Never
+    builds: a missing cached database raises :class:`~snake_rl.data.DatabaseError` (the training
+    entry point builds it first, :meth:`DatasetTrackingTask.prepare`)."""
     return cached_database(env_cfg.database, int(env_cfg.build_n_trajectories), env_cfg.build_overrides)
 
 
@@ -223,6 +228,13 @@ class DatasetTrackingTask(Task):
         float_range(env_cfg.corrector, "env.corrector", "offset_bound", 0.0, float("inf"), lo_open=True, hi_open=True)
         float_range(env_cfg.corrector, "env.corrector", "velocity_scale", 0.0, float("inf"), lo_open=True, hi_open=True)
 
+    def prepare(self, cfg, progress: bool = True) -> None:
+        """With ``env.database`` null: build the cache directory of ``env.build_n_trajectories`` and
+        ``env.build_overrides`` when it is missing (:func:`~snake_rl.data.cache.ensure_database`:
+        in this process, under the cache's file lock, with the build's progress bar)."""
+        if not cfg.env.database:
+            ensure_database(int(cfg.env.build_n_trajectories), cfg.env.build_overrides, progress=progress)
+
     def make_env(
         self, env_cfg, batch_size: int, device="cpu", seed: Optional[int] = None, split: str = "train"
     ) -> DatasetTrackingEnv:
@@ -268,18 +280,18 @@ class DatasetTrackingTask(Task):
     def sample_time(self, env_cfg) -> Optional[float]:
         return float(corrector_config(env_cfg).online.sample_dt) if is_online(env_cfg) else None
 
-    def evaluate(self, actor, cfg, device, seed, episode=None, run_dir=None) -> dict[str, float]:
+    def evaluate(self, actor, cfg, device, seed, episode=None, run_dir=None) -> Evaluation:
         """The greedy actor's ``mean_error``, ``error_var`` (the paper's MSE), ``mse``, ``rmse``,
         ``max_error``, ``n_samples`` on the train rows, the PID's ``pid_*`` on the same samples, and
         the same with a ``heldout_`` prefix on the held-out rows (NaN when there are none).
         ``env.eval_rows_plot`` train rows get a Figure-12 plot ``RUN_DIR/figures/fig12_ep<episode>_row<r>.png``
-        when ``run_dir`` is given. Deterministic: ``seed`` is not used (every sample is evaluated).
+        when ``run_dir`` is given, returned as the figure ``fig12_row<r>`` (:class:`Evaluation`). Deterministic: ``seed`` is not used (every sample is evaluated).
         With ``corrector.mode=online``: :func:`~snake_rl.tasks.closed_loop_online.evaluate_online` on
         ``corrector.online.eval_envs`` greedy closed-loop episodes drawn with ``seed``."""
         db = database(cfg.env)
         if is_online(cfg.env):
             make, key = self._online_eval_env(cfg, db, device, seed)
-            return online_mode.evaluate_online(actor, make, self.episode_steps(cfg.env), key)
+            return Evaluation(online_mode.evaluate_online(actor, make, self.episode_steps(cfg.env), key))
         train, held = rows(cfg.env, db.n_trajectories)
         low, high = action_box(cfg.env, db)
         kw = dict(corrector=corrector_spec(cfg.env), sample_dt=float(db.sample_dt))
@@ -289,19 +301,20 @@ class DatasetTrackingTask(Task):
             out.update(evaluate_dataset(actor, db.samples, held, low, high, **kw).metrics(prefix="heldout_"))
         else:
             out.update({f"heldout_{k}": float("nan") for k in res.metrics()})
+        figures = {}
         if run_dir is not None and int(cfg.env.eval_rows_plot) > 0:
             fig_dir = Path(run_dir) / FIGURE_DIR
             tag = f"ep{episode}" if episode is not None else "final"
             names = db.trajectory_names
             for k in range(min(int(cfg.env.eval_rows_plot), len(train))):
                 r = train[k]
-                plot_dataset_eval(
+                figures[f"fig12_row{r}"] = plot_dataset_eval(
                     res,
                     fig_dir / f"fig12_{tag}_row{r}.png",
                     row=k,
                     title=f"{names[r] if r < len(names) else r}: {tag}, mean error {out['mean_error']:.4g} m",
                 )
-        return out
+        return Evaluation(out, figures)
 
     def baseline_metrics(self, cfg, device, seed) -> dict[str, float]:
         """The PID's own error on the same samples (the ``pid_*`` columns of :meth:`evaluate`)."""

@@ -38,7 +38,7 @@ from snake_rl.envs import SnakeArmConfig, SnakeEnv
 from snake_rl.errors import ConfigError
 from snake_rl.evaluation.regulation import PlantCondition, plant_conditions, plant_conditions_table, regulation_metrics
 from snake_rl.evaluation.rollouts import greedy_rollout
-from snake_rl.tasks.base import EVAL_SEED_OFFSET, EnvConfig, Task
+from snake_rl.tasks.base import EVAL_SEED_OFFSET, EnvConfig, Evaluation, Task
 
 _SIMPLE_TYPES = {"int": int, "float": float, "bool": bool, "str": str, "Optional[int]": Optional[int]}
 
@@ -150,12 +150,14 @@ class SnakeArmTask(Task):
         yaw = [(-1.0 if k % 2 == 0 else 1.0) for k in range(n)]
         return Reflection(obs_sign=yaw + yaw, action_sign=yaw)
 
-    def evaluate(self, actor, cfg, device, seed, episode=None, run_dir=None) -> dict[str, float]:
+    def evaluate(self, actor, cfg, device, seed, episode=None, run_dir=None) -> Evaluation:
+        """:func:`regulation_metrics` of ``train.eval_envs`` greedy episodes from starts drawn with
+        ``seed``; writes no figures."""
         # is_init marks each episode's first step (a stateful baseline, PID, restarts there)
         env = TransformedEnv(self.make_env(cfg.env, cfg.train.eval_envs, device, seed), InitTracker())
         td = greedy_rollout(env, actor, self.episode_steps(cfg.env))
         env.close()
-        return regulation_metrics(td, float(cfg.env.dt), float(cfg.train.settle_tol))
+        return Evaluation(regulation_metrics(td, float(cfg.env.dt), float(cfg.train.settle_tol)))
 
     def baseline_metrics(self, cfg, device, seed) -> dict[str, float]:
         return self.evaluate(pd_gravity_policy(cfg), cfg, device, seed)

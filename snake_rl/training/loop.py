@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import json
 import os
-import re
 import time
 from typing import Optional
 
@@ -34,16 +33,15 @@ from tqdm.auto import tqdm
 from snake_rl.agents import Agent
 from snake_rl.config import to_container, validate
 from snake_rl.errors import UserError
-from snake_rl.evaluation.rollouts import first_episode_rewards, greedy_rollout
 from snake_rl.tasks import eval_seed, get_task
 from snake_rl.training import checkpoint as ckpt
 from snake_rl.training.envs import generators, make_env
 from snake_rl.training.logging import METRICS_COLUMNS, CsvTable, RunLogger, baseline_score, format_summary
 from snake_rl.training.plots import plot_training
 from snake_rl.training.state import TRANSITION_KEYS, LoopState, jsonable, make_buffer, seed_everything, transition_keys
+from snake_rl.training.threads import check_threads, set_threads
 
 NAN = float("nan")
-LOGGER_DIRS = ("wandb", "tensorboard", "logs", "checkpoints")  # not searched for an evaluator's figures
 
 
 class Trainer:
@@ -58,6 +56,7 @@ class Trainer:
         self.t0 = time.time()
         self.c0 = time.process_time()
         self.ckpt_path = ckpt.checkpoint_path(run_dir)
+        self._threads_warned = False
         os.makedirs(run_dir, exist_ok=True)
 
     # ----------------------------------------------------------------- set-up
@@ -79,10 +78,11 @@ class Trainer:
                 f"the run directory {self.run_dir} is left as it is; to start afresh, drop resume=true "
                 "or choose another hydra.run.dir"
             )
-        self._threads_before = torch.get_num_threads()
-        self._apply_threads()
-        seed_everything(cfg.seed)
         self.task = get_task(cfg.env.kind)
+        # the data the env needs (a database build), in this process, before anything else runs
+        self.task.prepare(cfg, progress=bool(t.progress))
+        self.threads = set_threads(cfg.num_threads)  # once: nothing sets them again
+        seed_everything(cfg.seed)
         self.T = self.task.episode_steps(cfg.env)
         self.env = make_env(cfg, t.num_envs, self.device, cfg.seed)
         obs_dim = int(self.env.observation_spec["observation"].shape[-1])
@@ -126,13 +126,6 @@ class Trainer:
         self.state.wandb_id = self.logger.wandb_id
         return resumed
 
-    def _apply_threads(self) -> None:
-        """Set torch's intra-op threads to ``num_threads`` (again: closing a TorchRL batched env,
-        e.g. the evaluator's ``SerialEnv``, raises the count by its number of workers, and on a
-        shared 2-core machine 2 threads made each update ~13x slower than 1)."""
-        if self.cfg.num_threads > 0 and torch.get_num_threads() != self.cfg.num_threads:
-            torch.set_num_threads(self.cfg.num_threads)
-
     def _restore(self, state: dict) -> None:
         self.agent.load_state_dict(state["agent"])
         if state.get("buffer") is not None:
@@ -172,37 +165,36 @@ class Trainer:
             due = [st.episodes]
         if not due:
             return
-        tic = time.time()
-        metrics = self.task.evaluate(
+        evaluation = self.task.evaluate(
             self.agent.actor, self.cfg, self.device, eval_seed(self.cfg), episode=st.episodes, run_dir=self.run_dir
         )
-        self._apply_threads()
+        self._check_threads(f"{self.task.name}'s evaluation")
+        metrics = dict(evaluation)
         if self.eval_table is None:
             self.eval_table = CsvTable(self._eval_path, ["episode", "requested", *metrics])
             self.eval_table.open(append=self._eval_append)
         for e in due:
             self.eval_table.write({"episode": st.episodes, "requested": e, **metrics})
             st.evals_done.append(e)
-        self.logger.log_eval(metrics, st.episodes, self._eval_figures(tic) if self.logger.images else None)
+        self.logger.log_eval(metrics, st.episodes, self._eval_figures(evaluation) if self.logger.images else None)
         self.last_eval = metrics
         self._maybe_keep_best(metrics)
 
-    def _eval_figures(self, since: float) -> dict:
-        """``{name: png}`` to log at an evaluation: the training figures (redrawn now) and the PNGs
-        the evaluator wrote below the run directory since ``since`` (e.g. Figure 12)."""
+    def _eval_figures(self, evaluation) -> dict:
+        """``{name: png}`` to log at an evaluation (``train.plots``): the training figures, redrawn
+        now, and the figures the evaluation returned (``Evaluation.figures``, e.g. ``fig12_row0``)."""
         if not self.t.plots:
             return {}
         out = {
             os.path.splitext(os.path.basename(p))[0]: p for p in plot_training(self.run_dir, title=self.cfg.run_name)
         }
-        for root, dirs, files in os.walk(self.run_dir):
-            dirs[:] = [d for d in dirs if d not in LOGGER_DIRS]
-            for f in sorted(files):
-                p = os.path.join(root, f)
-                if f.endswith(".png") and p not in out.values() and os.path.getmtime(p) >= since - 1e-3:
-                    # one key per figure across evaluations: the episode tag dropped (fig12_ep12_row0 -> fig12_row0)
-                    out[re.sub(r"_(ep|eval)\d+", "", os.path.splitext(f)[0])] = p
+        out.update(getattr(evaluation, "figures", {}))
         return out
+
+    def _check_threads(self, what: str) -> None:
+        """Warn once per run when ``what`` changed torch's thread count (:func:`check_threads`)."""
+        if not self._threads_warned and not check_threads(self.threads, what):
+            self._threads_warned = True
 
     def _maybe_keep_best(self, metrics: dict) -> None:
         """``train.keep_best``: the agent to ``checkpoints/best.pt`` when this evaluation is the best."""
@@ -323,8 +315,7 @@ class Trainer:
     def _offline_iteration(self) -> tuple[float, object]:
         tic = time.time()
         self.agent.update_from(self.rb, self.t.updates_per_episode)
-        td = greedy_rollout(self.env, self.agent.actor, self.T)
-        reward, mask = first_episode_rewards(td)
+        td, reward, mask = self.task.greedy_episodes(self.env, self.agent.actor, self.T)
         q0 = self.agent.q_value(td[:, 0])
         frames = int(mask.sum())
         self.state.frames += frames
@@ -388,7 +379,6 @@ class Trainer:
             if self.collector is not None:
                 self.collector.shutdown()
             self.logger.finish()
-            torch.set_num_threads(self._threads_before)
         return summary
 
     def _summary(self, resumed: Optional[dict], killed: bool) -> dict:
@@ -415,7 +405,7 @@ class Trainer:
             summary["figures"] = plot_training(self.run_dir, title=self.cfg.run_name)
         if self.cfg.logger.summary:
             summary["baseline"] = baseline_score(self.task, self.cfg, self.device, eval_seed(self.cfg), self.last_eval)
-            self._apply_threads()
+            self._check_threads(f"{self.task.name}'s baseline evaluation")
         path = os.path.join(self.run_dir, "summary.json")
         with open(path + ".tmp", "w") as fh:
             json.dump(jsonable(summary), fh, indent=2)
