@@ -22,15 +22,18 @@ from snake_rl.composition import check_composes
 from snake_rl.config import CONF_MODULE, register_configs, validate
 from snake_rl.errors import UserError, debug_requested, report_and_exit
 from snake_rl.training import train
+from snake_rl.training.disk import disk_full_error
 
 
 @hydra.main(version_base="1.3", config_path="pkg://snake_rl.conf", config_name="config")
 def _run(cfg: DictConfig) -> float:
+    run_dir = HydraConfig.get().runtime.output_dir
     try:
         validate(cfg)  # ranges first, before any work
-        summary = train(cfg, HydraConfig.get().runtime.output_dir)
-    except UserError as err:  # a user's mistake (config, database, checkpoint): the message, not a traceback
-        if debug_requested():
+        summary = train(cfg, run_dir)
+    except Exception as exc:  # a user's mistake (config, database, checkpoint) or a full disk: one line
+        err = exc if isinstance(exc, UserError) else disk_full_error(exc, run_dir)
+        if err is None or debug_requested():
             raise
         report_and_exit("snake_rl.train", err)
     return summary["final_average_reward"]

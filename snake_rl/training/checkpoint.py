@@ -31,6 +31,7 @@ from tensordict import TensorDict
 
 from snake_rl.agents.networks import linear_widths
 from snake_rl.errors import UserError
+from snake_rl.training.disk import writing
 
 CHECKPOINT_DIR = "checkpoints"
 CHECKPOINT_NAME = "last.pt"
@@ -101,7 +102,7 @@ def save_atomic(obj, path: str) -> None:
     os.makedirs(os.path.dirname(path) or ".", exist_ok=True)
     tmp = f"{path}.tmp.{os.getpid()}"
     try:
-        with open(tmp, "wb") as fh:
+        with writing(path), open(tmp, "wb") as fh:  # a full disk names ``path`` (torch.save does not)
             torch.save(obj, fh)
             fh.flush()
             os.fsync(fh.fileno())

@@ -26,6 +26,7 @@ from PIL import Image
 from torchrl.record.loggers import CSVLogger, TensorboardLogger, WandbLogger
 
 from snake_rl.errors import ConfigError
+from snake_rl.training.disk import writing
 
 METRICS_COLUMNS = (
     "episode",  # 1-based count of completed episodes (over all batched envs)
@@ -61,15 +62,17 @@ class CsvTable:
 
     def open(self, append: bool) -> None:
         exists = append and os.path.exists(self.path) and os.path.getsize(self.path) > 0
-        self._fh = open(self.path, "a" if exists else "w", newline="")
-        self._writer = csv.writer(self._fh)
-        if not exists:
-            self._writer.writerow(self.columns)
-            self._fh.flush()
+        with writing(self.path):  # a full disk names this file
+            self._fh = open(self.path, "a" if exists else "w", newline="")
+            self._writer = csv.writer(self._fh)
+            if not exists:
+                self._writer.writerow(self.columns)
+                self._fh.flush()
 
     def write(self, row: dict) -> None:
-        self._writer.writerow([_fmt(row.get(c, float("nan"))) for c in self.columns])
-        self._fh.flush()
+        with writing(self.path):
+            self._writer.writerow([_fmt(row.get(c, float("nan"))) for c in self.columns])
+            self._fh.flush()
 
     def close(self) -> None:
         if self._fh is not None:
@@ -86,7 +89,8 @@ class CsvTable:
             return
         header, body = rows[0], rows[1:]
         i = header.index("episode")
-        keep = [r for r in body if r and int(float(r[i])) <= max_episode]
+        # a row without every column is a torn write (the disk filled up while it was written): dropped
+        keep = [r for r in body if len(r) == len(header) and int(float(r[i])) <= max_episode]
         tmp = self.path + ".tmp"
         with open(tmp, "w", newline="") as fh:
             w = csv.writer(fh)
