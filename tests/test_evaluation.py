@@ -59,3 +59,16 @@ def test_apply_actor_clips_to_box():
     assert torch.allclose(a, torch.tensor([[1.0, 0.0, 0.1]]))
     with pytest.raises(ValueError, match="shape"):
         apply_actor(lambda o: o[..., :2], torch.zeros(4, 3))
+
+
+def test_the_error_statistics_live_below_data_and_evaluation():
+    # one implementation, below both layers: the database report and the evaluators use the same functions
+    from snake_rl import evaluation
+    from snake_rl.data import database_report
+    from snake_rl.evaluation import metrics
+    from snake_rl.trajectories import tracking_errors
+
+    for name in ("error_stats", "tip_errors", "STAT_KEYS"):
+        assert getattr(metrics, name) is getattr(evaluation, name) is getattr(tracking_errors, name)
+    assert database_report.error_stats is tracking_errors.error_stats
+    assert database_report.tip_errors is tracking_errors.tip_errors
