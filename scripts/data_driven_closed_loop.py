@@ -1,4 +1,4 @@
-"""Issue 9's targets in one batched closed loop per robot: several correctors beside PID and calibrated PID.
+"""The data-driven comparison, one batched closed loop per robot: correctors beside PID and calibrated PID.
 
     python scripts/data_driven_closed_loop.py RUN_DIR [RUN_DIR ...] [--robots 0 1] [--trajectories FILE.yaml]
         [--seeds 1] [--out FILE.md]

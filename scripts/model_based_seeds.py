@@ -1,4 +1,4 @@
-"""Aggregate model-based runs over seeds: the issue-10 targets, mean +- std.
+"""Aggregate model-based runs over seeds: the model-based targets (reward, offset, settling, swing), mean +- std.
 
     python scripts/model_based_seeds.py RUN_DIR [RUN_DIR ...] [--last 300]
 

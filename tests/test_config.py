@@ -123,7 +123,7 @@ def test_paper_experiments_settings():
         5.0,
     )
     assert cfg.train.episodes == 1800 and cfg.env.disturbance == "none"
-    # issue 10's learner on the paper's task, networks and learning rates
+    # the TD3 learner on the paper's task, networks and learning rates
     assert (cfg.agent.name, cfg.agent.actor_lr, cfg.agent.critic_lr, cfg.agent.tau) == ("td3", 1e-3, 5e-4, 0.01)
     assert (cfg.agent.value_transform, cfg.agent.reward_scale, cfg.agent.policy_delay) == ("sqrt", 1.0, 2)
     assert (cfg.agent.num_qvalue_nets, cfg.agent.actor_q) == (4, "mean")  # the actor follows the critics' mean

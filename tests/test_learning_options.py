@@ -1,4 +1,4 @@
-"""The agent options of issue 10's precision ablation: n-step returns (``agent.n_steps``, TorchRL's
+"""The agent options of the model-based precision ablation: n-step returns (``agent.n_steps``, TorchRL's
 ``MultiStep`` on each collected episode) and the learning-rate schedule (``agent.lr_schedule``)."""
 
 import math

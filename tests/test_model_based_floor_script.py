@@ -1,4 +1,4 @@
-"""scripts/model_based_floor.py: the matrix-product recorder, its FLOP count against torch's own
+"""scripts/diagnostics/model_based_floor.py: the matrix-product recorder, its FLOP count against torch's own
 counter and against 2 m n k written out, the replay of recorded strides, the alternating rounds, the run projection, and
 the whole script on the tiny arm."""
 
@@ -10,7 +10,7 @@ import torch
 from tests.scripts import load_script
 from tests.tiny import TINY_ARM
 
-floor = load_script("model_based_floor")
+floor = load_script("diagnostics/model_based_floor")
 
 
 def _products():

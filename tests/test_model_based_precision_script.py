@@ -1,4 +1,4 @@
-"""scripts/model_based_precision.py: each critic's argmax found for that critic (critics made
+"""scripts/diagnostics/model_based_precision.py: each critic's argmax found for that critic (critics made
 linear in the action, so each maximum is a known vertex of the torque box), and the whole report
 on a tiny trained run."""
 
@@ -13,7 +13,7 @@ from tests.scripts import load_script
 from tests.tiny import TINY_MODEL_BASED
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
-precision = load_script("model_based_precision")
+precision = load_script("diagnostics/model_based_precision")
 #: The sign of dQ/da per critic (rows) and torque coordinate (columns): a different vertex each.
 SIGNS = torch.tensor([[1.0, 1.0, 1.0, 1.0], [-1.0, 1.0, -1.0, 1.0], [1.0, -1.0, -1.0, 1.0], [-1.0, -1.0, -1.0, -1.0]])
 

@@ -1,4 +1,4 @@
-"""scripts/model_based_seeds.py: the issue-10 aggregation (PD level, swing, the closed-loop columns)
+"""scripts/model_based_seeds.py: the model-based aggregation (PD level, swing, the closed-loop columns)
 on a run folder written here with known evaluations, so each rule is checked against numbers
 chosen by hand."""
 

@@ -12,8 +12,8 @@ kind: dataset_tracking
 database: null
 build_n_trajectories: 8
 # The default database: the realistic robot (conf/plant/realistic.yaml, plant_seed 0) under the
-# joint-space PID (FWA-BPNN-PID drifts off 8 of the 9 default paths on this robot: docs/results.md,
-# "Data-driven in closed loop"); rows whose tip error passes 0.2 m are dropped. {} = the ideal plant
+# joint-space PID (FWA-BPNN-PID drifts off 8 of the 9 default paths on this robot:
+# docs/history/2026-12-15-data-driven-realistic-plant.md); rows whose tip error passes 0.2 m are dropped. {} = the ideal plant
 # and FWA-BPNN-PID of the earlier tables.
 build_overrides: {plant: realistic, controller: pid, failures.max_tip_error: 0.2}
 samples_per_episode: 100

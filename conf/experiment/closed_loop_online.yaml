@@ -1,5 +1,5 @@
 # @package _global_
-# Residual RL in closed loop (issue 9, env.corrector.mode=online; the paper's "continuous learning"):
+# Residual RL in closed loop (env.corrector.mode=online; the paper's "continuous learning"):
 # TD3 learns a bounded set-point offset while the database's controller (the joint-space PID of the
 # default realistic database) drives the database's robot (conf/plant/realistic.yaml, plant_seed 0),
 # one batch row per trajectory (snake_rl.envs.closed_loop_tracking.ClosedLoopTrackingEnv).

@@ -17,7 +17,7 @@ env:
 agent:
   # No discounting: in a replayed data set the action never changes the next observation, so
   # the discounted future term of Q is action-independent noise for the actor's gradient.
-  # Measured (docs/results.md, Table 2): gamma 0 reached 0.0061 m at episode 3000, the MATLAB
+  # Measured (docs/history/2026-12-13-data-driven-ideal-plant.md, Table 2): gamma 0 reached 0.0061 m at episode 3000, the MATLAB
   # default gamma 0.99 diverged to 0.126 m. The paper's setting is one override away: agent.gamma=0.99
   gamma: 0.0
   # Exploration noise in metres (the action is a position): OU with sigma 5 cm at the

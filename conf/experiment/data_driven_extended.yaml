@@ -1,5 +1,5 @@
 # @package _global_
-# The data-driven corrector with what the tracking error also depends on (issue 9, section 2):
+# The data-driven corrector with what the tracking error also depends on:
 # input = measured tip + velocity_scale x desired velocity (friction and delays lag the arm by an
 # amount that grows with the speed), action = an offset from the input position bounded by
 # offset_bound (a residual: the network need not reproduce the identity map to sub-millimetre

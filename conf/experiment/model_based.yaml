@@ -3,8 +3,8 @@
 # (-pi, pi]), torque actions tanh x 5 N m, 200 steps of 0.05 s per episode, reward
 # -(7 |q|^2 + |qd|^2), target q = 0, 1800 episodes, the paper's networks and learning rates
 # (actor 1e-3, critic 5e-4, tau 0.01): the task of +experiment=model_based_paper, with the learner
-# that beats PD + gravity on it (issue 10; the ablation behind each change: docs/results.md,
-# "Model-based results"):
+# that beats the default PD + gravity on it (the ablation behind each change:
+# docs/history/2026-12-20-model-based-precision.md; current numbers: docs/results.md):
 # - TD3 (twin critics, target-policy smoothing 0.2 N m clipped at 0.5, actor and targets every
 #   second update) instead of DDPG;
 # - the critic learns h(Q), h the invertible square-root value transform (agent.value_transform),

@@ -1,5 +1,5 @@
 # @package _global_
-# The paper's Section 3 with the paper's learner (the settings of +experiment=model_based before issue 10):
+# The paper's Section 3 with the paper's learner (the settings of +experiment=model_based before the TD3 learner):
 # DDPG on the 2-link model-based snake arm (geared joints, angles wrapped
 # to (-pi, pi]), torque actions tanh x 5 N m, 200 steps of 0.05 s per episode, reward
 # -(7 |q|^2 + |qd|^2), target q = 0, 1800 episodes. The paper's networks, learning rates

@@ -144,6 +144,11 @@ class Agent:
         the last actor step)."""
         return self._update(self.impl.prepare(batch.to(self.device)))
 
+    def update_prepared(self, batch) -> dict[str, float]:
+        """One gradient update on a batch already in :attr:`impl`'s form (``impl.prepare(batch)``, or one
+        of ``impl.minibatches``): :meth:`update` without the conversion, for timing the update alone."""
+        return self._update(batch)
+
     def _update(self, batch) -> dict[str, float]:
         """The update sequence on a batch in :attr:`impl`'s form."""
         critic_loss = self.impl.critic_step(batch)

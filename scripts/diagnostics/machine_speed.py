@@ -1,6 +1,6 @@
 """How fast this machine's core is right now: Gymnasium CartPole-v1 random steps per second.
 
-    python scripts/machine_speed.py [--steps 100000]
+    python scripts/diagnostics/machine_speed.py [--steps 100000]
 
 One process, one core, random actions from the env's action space, reset at every episode end.
 The docs quote it beside timings taken on the shared machine, whose speed drifts within a day

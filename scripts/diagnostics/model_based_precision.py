@@ -1,6 +1,6 @@
 """Why a model-based DDPG actor ends off the target: its closed-loop end state and what its critic says there.
 
-    python scripts/model_based_precision.py RUN_DIR [--starts 256] [--start-seed 7] [--steps 400]
+    python scripts/diagnostics/model_based_precision.py RUN_DIR [--starts 256] [--start-seed 7] [--steps 400]
 
 Runs the run's greedy actor (``last`` checkpoint) for ``--steps`` steps (twice the episode, so the
 end state is the closed loop's rest point, not a transient) from the comparison starts, and prints:

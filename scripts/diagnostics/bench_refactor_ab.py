@@ -1,7 +1,7 @@
 """A/B timing of the env step (batch 8, the training physics) and the update path (300 DDPG updates from a
 filled buffer): run it with PYTHONPATH set to each of two checkouts, alternating, and compare the lines.
 
-    for tree in OLD NEW; do (cd $tree && PYTHONPATH=$tree python scripts/bench_refactor_ab.py); done
+    for tree in OLD NEW; do (cd $tree && PYTHONPATH=$tree python scripts/diagnostics/bench_refactor_ab.py); done
 """
 
 import time

@@ -1,6 +1,6 @@
 """Where a model-based training run's time goes, and the least its updates could cost on this machine.
 
-    python scripts/model_based_floor.py [--threads 1] [--iterations 4] [OVERRIDE ...]
+    python scripts/diagnostics/model_based_floor.py [--threads 1] [--iterations 4] [OVERRIDE ...]
 
 Builds ``+experiment=model_based`` (plus any Hydra ``OVERRIDE``, e.g. ``agent.num_qvalue_nets=2
 agent.actor_q=first``) as :func:`snake_rl.training.train` does, fills its replay buffer with a
@@ -45,8 +45,8 @@ import torch
 from torch.utils._python_dispatch import TorchDispatchMode
 from torch.utils.flop_counter import FlopCounterMode
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from bench_train import abba_seconds  # noqa: E402  (the paired a, b, b, a round of the training benchmark)
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from bench_train import abba_seconds  # noqa: E402  (scripts/bench_train.py: the paired a, b, b, a round)
 
 MATMULS = ("mm", "addmm", "bmm", "baddbmm")
 #: Updates (times policy_delay) per timed round of whole updates and of their replayed products.
@@ -245,9 +245,9 @@ def _measure(cfg, a: argparse.Namespace) -> None:
 
         def updates() -> None:  # REPEATS x policy_delay updates: every policy_delay-th with the actor step
             for b in parts:
-                agent._update(b)
+                agent.update_prepared(b)
 
-        one_cycle = lambda: [agent._update(b) for b in parts[:delay]]  # noqa: E731
+        one_cycle = lambda: [agent.update_prepared(b) for b in parts[:delay]]  # noqa: E731
         flops = count_flops(one_cycle) / delay
         products = record_matmuls(one_cycle)
         operands = [q.tensors() for q in products]

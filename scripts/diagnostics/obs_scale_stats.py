@@ -1,6 +1,6 @@
 """The observation statistics behind ``env.obs_q_scale`` / ``env.obs_qd_scale`` (a fixed ObservationNorm).
 
-    python scripts/obs_scale_stats.py [--experiment model_based] [--starts 256] [--seed 0]
+    python scripts/diagnostics/obs_scale_stats.py [--experiment model_based] [--starts 256] [--seed 0]
 
 Rolls PD + gravity (the classical baseline, no learning) for one episode from ``--starts`` random
 starts of the experiment's training distribution and prints the standard deviation of q and qd over

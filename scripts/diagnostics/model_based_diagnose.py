@@ -1,11 +1,11 @@
 """Diagnose a model-based DDPG run iteration by iteration (what docs/training.md's
 "Model-based: what makes it learnable" measured).
 
-    python scripts/model_based_diagnose.py --iterations 12 [hydra overrides ...]
-    python scripts/model_based_diagnose.py --iterations 12 agent.actor_lr=1e-4
+    python scripts/diagnostics/model_based_diagnose.py --iterations 12 [hydra overrides ...]
+    python scripts/diagnostics/model_based_diagnose.py --iterations 12 agent.actor_lr=1e-4
 
-Runs the Trainer's own iterations (``+experiment=model_based`` plus the overrides) and prints per
-iteration: the exploring episodes' mean reward, the critic's Q(s0, mu(s0)) (reward units) against
+Runs the Trainer's iterations (``+experiment=model_based`` plus the overrides; :func:`iteration` repeats
+the steps of the Trainer's own through its public parts) and prints per iteration: the exploring episodes' mean reward, the critic's Q(s0, mu(s0)) (reward units) against
 Q(s0, a0) of the action taken, the discounted Monte-Carlo return of the exploring episode from s0 (truncated at 200 steps), the
 fraction of saturated actor outputs (|a| > 0.95 tau_max) on the collected states, the mean |qd|
 of the observations, and every ``--eval-every`` iterations the greedy evaluation reward and final |q|.
@@ -30,6 +30,22 @@ def discounted_return(reward: torch.Tensor, gamma: float) -> torch.Tensor:
     return (reward * w).sum(-1)
 
 
+def iteration(tr: Trainer, it) -> object:
+    """One online iteration as the Trainer runs it (collect, store, anneal the exploration, update after
+    the warm-up, refresh the collector's policy), without its metrics rows; returns the collected batch."""
+    batch = next(it)
+    stored = batch if tr.multistep is None else tr.multistep(batch)
+    tr.rb.extend(stored.select(*tr.transition_keys).reshape(-1))
+    frames = batch.numel()
+    tr.state.frames += frames
+    if tr.agent.exploration is not None:
+        tr.agent.exploration.step(frames)
+    if len(tr.rb) >= max(tr.t.warmup_frames, tr.cfg.agent.batch_size):
+        tr.agent.update_from(tr.rb, tr.t.updates_per_batch)
+    tr.collector.update_policy_weights_()
+    return batch
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--iterations", type=int, default=12)
@@ -51,7 +67,7 @@ def main() -> None:
     tic = time.time()
     for i in range(1, a.iterations + 1):
         tr.state.iteration = i
-        _, batch = tr._online_iteration(it)
+        batch = iteration(tr, it)
         r = batch.get(("next", "reward")).squeeze(-1)
         mc = discounted_return(r, gamma).mean()
         q0 = tr.agent.q_value(batch[:, 0]).mean()

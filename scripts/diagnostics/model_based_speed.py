@@ -1,6 +1,6 @@
 """Cost of a model-based training run: the previous settings against the current ones, same process.
 
-    python scripts/model_based_speed.py [--episodes 48] [--rounds 2] [--set learners|levers]
+    python scripts/diagnostics/model_based_speed.py [--episodes 48] [--rounds 2] [--set learners|levers]
 
 Trains ``+experiment=model_based`` for ``--episodes`` episodes (no evaluations, figures or
 checkpoints) with each variant of the chosen set (:data:`SETS`: ``learners``, the two-critic
@@ -23,7 +23,7 @@ from snake_rl.config import compose
 from snake_rl.training import train
 
 PAPER_EPISODES = 1800
-#: (name, overrides of +experiment=model_based): the settings before issue 10, then the parts of
+#: (name, overrides of +experiment=model_based): the settings before the TD3 learner, then the parts of
 #: the fast setting one by one (written out, so the table does not depend on the YAML's defaults).
 LEVERS = (
     (
@@ -39,7 +39,7 @@ LEVERS = (
         ["agent.batch_size=128", "train.updates_per_batch=400", "env.dynamics_algorithm=closed_form"],
     ),
 )
-#: The learners of issue 10: the first (the reference of the ratios) is 17 Dec's two critics with
+#: The model-based learners: the first (the reference of the ratios) is 17 Dec's two critics with
 #: the actor on the first, the others today's experiment (four critics, the actor on their mean).
 LEARNERS = (
     ("two critics, actor on the first (17 Dec)", ["agent.num_qvalue_nets=2", "agent.actor_q=first"]),
