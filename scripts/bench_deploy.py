@@ -71,7 +71,7 @@ def _bench(args, tmp: Path, load_before) -> str:
 
     from snake_rl import export
     from snake_rl.deploy import Policy
-    from snake_rl.evaluation.__main__ import load_actor
+    from snake_rl.cli.runs import load_actor
 
     run = args.run
     if run is None:

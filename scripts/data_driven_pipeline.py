@@ -11,7 +11,7 @@
 3. ``python -m snake_rl.evaluation OUT_DIR/run`` on the shipped held-out trajectories
    (``conf/trajectories/heldout.yaml``) on the database's robot: ``OUT_DIR/run/closed_loop.md`` / ``.json``.
 
-Prints the wall and CPU time of every step (the budget: docs/results.md, "Data-driven in closed loop").
+Prints the wall and CPU time of every step (the budget: docs/history/2026-12-15-data-driven-realistic-plant.md, "The one-command pipeline").
 """
 
 from __future__ import annotations

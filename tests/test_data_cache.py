@@ -54,7 +54,7 @@ def test_the_build_config_maps_to_its_directory(cache_root, monkeypatch):
     h = hashlib.sha1(b"controller=pid failures.max_tip_error=0.2 plant=realistic").hexdigest()[:10]
     over = {"plant": "realistic", "controller": "pid", "failures.max_tip_error": 0.2}
     assert cache.database_dir(8, over) == cache_root / f"pid_db_n8_{h}"
-    assert h == "a1af543846"  # the default data-driven database's name (docs/results.md, docs/data.md)
+    assert h == "a1af543846"  # the default data-driven database's name (docs/data.md)
     assert cache.database_dir(8, dict(reversed(over.items()))) == cache.database_dir(8, over)  # key order
     assert cache.database_dir(9, over).name == f"pid_db_n9_{h}"
     assert cache.database_dir(8, {**over, "seed": 1}) != cache.database_dir(8, over)
