@@ -70,8 +70,8 @@ def _bench(args, tmp: Path, load_before) -> str:
     from tensordict import TensorDict
 
     from snake_rl import export
-    from snake_rl.deploy import Policy
     from snake_rl.cli.runs import load_actor
+    from snake_rl.deploy import Policy
 
     run = args.run
     if run is None:
