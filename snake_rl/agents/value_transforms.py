@@ -5,8 +5,8 @@ MuZero value rescaling) is ``y = h(r + discount * h^-1(Q'_h(s', a')))`` with the
 ``Q_h`` read in h's units. ``h`` is strictly increasing, so the actor's ``argmax_a Q_h(s, a)`` is
 the untransformed critic's, while h compresses the large returns of far-away starts and keeps the
 small ones near the target nearly linear: one l2 loss then fits both with comparable absolute
-precision (the diagnosis it answers: ``docs/results.md``, "Why the learned policy misses the
-target").
+precision (the diagnosis it answers: ``docs/history/2026-12-15-model-based-cheaper-runs.md``, "Why the
+learned policy misses the target").
 
 * ``none``: h(x) = x (the paper's).
 * ``sqrt``: h(x) = sign(x) (sqrt(|x| + 1) - 1) + eps x, eps = :data:`SQRT_EPS` (Pohlen et al.'s 1e-2
