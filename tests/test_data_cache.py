@@ -178,9 +178,11 @@ def _tiny_cfg(*extra):
 def test_training_builds_the_missing_database_in_process_before_the_loop(
     tmp_path, cache_root, no_subprocess, capsys, monkeypatch
 ):
-    order = []
+    order, progress = [], []
     build, make_env = cache.build_database, TASKS["dataset_tracking"].make_env
-    monkeypatch.setattr(cache, "build_database", lambda cfg: order.append("build") or build(cfg))
+    monkeypatch.setattr(
+        cache, "build_database", lambda cfg: order.append("build") or progress.append(cfg["progress"]) or build(cfg)
+    )
     monkeypatch.setattr(TASKS["dataset_tracking"], "make_env", lambda *a, **k: order.append("env") or make_env(*a, **k))
     cfg = _tiny_cfg("train.progress=true", "train.eval_at=[2]")
     s = train(cfg, str(tmp_path / "run"))
@@ -188,7 +190,7 @@ def test_training_builds_the_missing_database_in_process_before_the_loop(
     p = cache.database_dir(2, TINY_BUILD)
     assert load_database(p).n_trajectories == 3
     err = capsys.readouterr().err
-    assert f"building the database {p}" in err and "closed loop" in err  # the build's own progress bar
+    assert f"building the database {p}" in err and progress == [True]  # with the build's own progress bar
     train(_tiny_cfg("train.eval_at=[]"), str(tmp_path / "run2"))  # the next run reuses it
     assert order.count("build") == 1
 
