@@ -11,6 +11,12 @@ Offline (``train.offline=true``, td3bc): the replay buffer is filled once with t
 data set; an episode is ``train.updates_per_episode`` updates followed by one greedy episode on
 ``train.num_envs`` envs, whose mean reward and Q0 make the episode's row.
 
+Set-up, in order: the refusals (a run directory holding a run, ``resume=true`` with nothing to
+resume), the task's data (:meth:`~snake_rl.tasks.base.Task.prepare`: e.g. a missing cached database
+built in this process), torch's threads once (:mod:`snake_rl.training.threads`), seeds, env, agent.
+Evaluations go through the task (:meth:`~snake_rl.tasks.base.Task.evaluate`); the figures logged
+with one are the training figures and those it returned.
+
 Outputs in ``run_dir``: ``metrics.csv``, ``eval.csv``, ``checkpoints/last.pt``, figures,
 ``summary.json``, TorchRL logger files (see :mod:`snake_rl.training.logging`).
 """
