@@ -42,6 +42,7 @@ import torch
 
 from snake_rl.dynamics import SnakeDynamics, SnakeParams
 from snake_rl.dynamics.friction import friction_impulse, mass_matrix_and_tip_jacobian
+from snake_rl.dynamics.model import step_isolating_failures
 
 ARCMIN = math.pi / (180.0 * 60.0)
 DEGREE = math.pi / 180.0
@@ -459,4 +460,59 @@ class Plant:
             self._tips.append(self.tip_position())
 
 
-__all__ = ["PlantConfig", "Plant", "EFFECTS", "IDEAL_VALUES", "without", "only", "ARCMIN", "DEGREE", "VELOCITY_SOURCES"]
+class GuardedDynamics:
+    """The plant, seen by :func:`~snake_rl.controllers.simulate.closed_loop` through this wrapper: rows whose state stops being finite are frozen.
+
+    :meth:`step` advances every row with the real dynamics. A row whose new ``q`` or ``qd`` is not
+    finite (or, when the batched step raises a ``RuntimeError``, whose own one-row step raises) is
+    flagged in :attr:`failed` (with the time in :attr:`failed_at`), kept at its last finite posture
+    with zero velocity and not stepped again, so the other rows run on (closed_loop would otherwise
+    abort the whole batch). Every other attribute is the wrapped plant's. The plant must not be
+    ``scaled`` per row (rows are sliced when some have failed).
+    """
+
+    def __init__(self, dyn, batch_size: int) -> None:
+        self._dyn = dyn
+        self.failed = torch.zeros(batch_size, dtype=torch.bool)
+        self.failed_at = torch.full((batch_size,), math.nan, dtype=torch.float64)
+        self._t = 0.0
+
+    def __getattr__(self, name):
+        return getattr(self._dyn, name)
+
+    def _step_rows(self, q, qd, tau, dt):
+        return step_isolating_failures(lambda a, b, c: self._dyn.step(a, b, c, dt), q, qd, tau, errors=(RuntimeError,))
+
+    def step(self, q, qd, tau, dt):
+        tau = torch.nan_to_num(tau, nan=0.0, posinf=0.0, neginf=0.0)
+        self._t += float(dt)
+        if not bool(self.failed.any()):
+            q_new, qd_new = self._step_rows(q, qd, tau, dt)
+        else:  # failed rows stay frozen and are not stepped again
+            alive = (~self.failed).nonzero().flatten()
+            q_new, qd_new = q.clone(), torch.zeros_like(qd)
+            if alive.numel():
+                q_new[alive], qd_new[alive] = self._step_rows(q[alive], qd[alive], tau[alive], dt)
+        bad = ~(torch.isfinite(q_new).all(-1) & torch.isfinite(qd_new).all(-1))
+        if bool(bad.any()):
+            new = bad & ~self.failed
+            self.failed_at[new] = self._t
+            self.failed |= bad
+            keep = bad.unsqueeze(-1)
+            q_new = torch.where(keep, q, q_new)
+            qd_new = torch.where(keep, torch.zeros_like(qd), qd_new)
+        return q_new, qd_new
+
+
+__all__ = [
+    "PlantConfig",
+    "Plant",
+    "GuardedDynamics",
+    "EFFECTS",
+    "IDEAL_VALUES",
+    "without",
+    "only",
+    "ARCMIN",
+    "DEGREE",
+    "VELOCITY_SOURCES",
+]

@@ -37,10 +37,12 @@ from __future__ import annotations
 import math
 from typing import Callable, Optional, Sequence, Union
 
+import numpy as np
 import torch
 from tensordict import TensorDict
 from tqdm.auto import tqdm
 
+from snake_rl.controllers.compiled import CompiledLoop, check_backend, nan_rows, resolve_backend
 from snake_rl.controllers.plant import Plant
 from snake_rl.kinematics import ReferenceTracker, solve_ik
 from snake_rl.trajectories import DEFAULT_REACH_MARGIN, Trajectory
@@ -92,7 +94,10 @@ def control_torque(
 def step_plant(plant: Plant, tau: torch.Tensor, dist: torch.Tensor, when: str = "") -> None:
     """Step the plant over one control period with ``tau`` + ``dist``; a non-finite joint state raises
     ``FloatingPointError`` naming the batch rows (``when``: where in the run, for the message)."""
-    plant.step(tau, dist)
+    try:
+        plant.step(tau, dist)
+    except torch.linalg.LinAlgError as exc:  # a non-finite stage state breaks the mass matrix's Cholesky
+        raise FloatingPointError(f"closed loop diverged{when}: {exc}") from exc
     bad = ~(torch.isfinite(plant.q).all(-1) & torch.isfinite(plant.qd).all(-1))
     if bool(bad.any()):
         raise FloatingPointError(
@@ -118,6 +123,7 @@ def closed_loop(
     tracker_kw: Optional[dict] = None,
     reach_margin: Optional[float] = DEFAULT_REACH_MARGIN,
     plant: Optional[Plant] = None,
+    backend: str = "auto",
 ) -> TensorDict:
     """Simulate B closed loops (module docstring); returns a TensorDict of batch shape (B, T).
 
@@ -137,6 +143,9 @@ def closed_loop(
         tracker_kw: keyword arguments of :class:`~snake_rl.kinematics.ReferenceTracker`.
         reach_margin: check every Trajectory against ``reach_margin * reach`` first (None: skip).
         plant: the robot (:class:`~snake_rl.controllers.plant.Plant`, built on ``dyn.params``); None: ``dyn``.
+        backend: ``"auto"`` (the compiled kernel where it supports the loop, the torch path otherwise,
+            e.g. on CUDA), ``"compiled"`` (an error where it does not) or ``"torch"``
+            (:mod:`snake_rl.controllers.compiled`). Both give the same result to round-off.
     """
     if getattr(controller, "dt", None) is None or abs(controller.dt - control_dt) > 1e-12:
         raise ValueError(f"controller.dt ({getattr(controller, 'dt', None)}) must equal control_dt ({control_dt})")
@@ -144,6 +153,7 @@ def closed_loop(
         raise ValueError(f"sensor_noise must be >= 0 (metres), got {sensor_noise!r}")
     if setpoint_hold not in SETPOINT_HOLD:
         raise ValueError(f"setpoint_hold must be one of {SETPOINT_HOLD}, got {setpoint_hold!r}")
+    check_backend(backend)
     every = _multiple("sample_dt", sample_dt, control_dt, "control_dt")
     n_samples = _multiple("duration", duration, sample_dt, "sample_dt")
     n_ctrl = every * n_samples
@@ -168,6 +178,7 @@ def closed_loop(
     tracker = ReferenceTracker(dyn, control_dt, **(tracker_kw or {}))
     tracker.reset(q_read)
     controller.reset(B)
+    d = None
     if callable(tau_dist):
         dist_fn = tau_dist
     else:
@@ -175,6 +186,12 @@ def closed_loop(
         d = d.expand(B, nd)
         dist_fn = lambda t, q_, qd_: d  # noqa: E731
 
+    if resolve_backend(backend, dyn, controller, plant, tau_dist) == "compiled":
+        out = _run_compiled(
+            dyn, controller, plant, tracker, X, XD, times, every, n_samples, setpoint_fn, setpoint_hold,
+            sensor_noise, generator, d, progress,
+        )  # fmt: skip
+        return TensorDict(out, batch_size=[B, n_samples + 1])
     names3 = ("x_des", "x_set", "x_tip", "x_meas")
     namesq = ("q", "qd", "q_link", "q_ref", "torque")
     rec = {k: [] for k in names3 + namesq}
@@ -212,6 +229,65 @@ def closed_loop(
     out = {name: torch.stack(v, 1) for name, v in rec.items()}
     out["t"] = times[::every].expand(B, -1).clone()
     return TensorDict(out, batch_size=[B, n_samples + 1])
+
+
+def _run_compiled(
+    dyn, controller, plant, tracker, X, XD, times, every, n_samples, setpoint_fn, setpoint_hold, sensor_noise,
+    generator, dist, progress,
+) -> dict:  # fmt: skip
+    """:func:`closed_loop`'s loop on the compiled kernel, one kernel call per sample period; the
+    random draws (tracker noise, sensor noise, then whatever ``setpoint_fn`` draws) come from
+    ``generator`` in the torch path's order, so both paths see the same noise."""
+    B, nd = X.shape[0], dyn.n_dof
+    loop = CompiledLoop(dyn, controller, plant, tracker, B)
+    Xn, XDn = X.numpy(), XD.numpy()
+    dist_n = np.ascontiguousarray(dist.detach().to(torch.float64).numpy())
+    T = n_samples + 1
+    rec = {k: np.empty((B, T, 3)) for k in ("x_des", "x_set", "x_tip", "x_meas")}
+    rec.update({k: np.empty((B, T, nd)) for k in ("q", "qd", "q_link", "q_ref", "torque")})
+    K = loop.K
+    hold = K.HOLD_NONE if setpoint_fn is None else (K.HOLD_OFFSET if setpoint_hold == "offset" else K.HOLD_VALUE)
+    held = np.zeros((B, 3))
+    kw = dict(dtype=torch.float64)
+    samples = range(T)
+    if progress:
+        samples = tqdm(samples, desc="closed loop", unit="sample")
+    for s in samples:
+        k = s * every
+        t = float(times[k])
+        noise = torch.randn((B, 3), generator=generator, **kw) if loop.on["tracker_noise"] else None
+        extra = torch.randn((B, 3), generator=generator, **kw) if sensor_noise else None
+        x_tip, x_meas = loop.measure(noise, extra, sensor_noise)
+        x_des = Xn[:, k]
+        if setpoint_fn is not None:
+            loop.push()  # the objects' state is the sample's (setpoint functions may read plant.reading())
+            x_new = torch.as_tensor(setpoint_fn(t, torch.from_numpy(x_meas), X[:, k]), **kw)
+            if x_new.shape != (B, 3):
+                raise ValueError(f"setpoint_fn must return a ({B}, 3) tensor, got {tuple(x_new.shape)}")
+            x_new = x_new.numpy()
+            held = np.ascontiguousarray(x_new - x_des if setpoint_hold == "offset" else x_new)
+        x_set = x_des if hold == K.HOLD_NONE else (x_des + held if hold == K.HOLD_OFFSET else held)
+        q_r, qd_r = loop.reading()
+        for name, val in (("x_des", x_des), ("x_set", x_set), ("x_tip", x_tip), ("x_meas", x_meas), ("q", q_r)):
+            rec[name][:, s] = val
+        rec["qd"][:, s], rec["q_link"][:, s] = qd_r, loop.q_link
+        last = s == T - 1
+        n_per = 1 if last else every
+        q_ref, tau, bad_at = loop.run(
+            np.ascontiguousarray(Xn[:, k : k + n_per]), np.ascontiguousarray(XDn[:, k : k + n_per]), held, hold,
+            dist_n, 0 if last else n_per,
+        )  # fmt: skip
+        rec["q_ref"][:, s], rec["torque"][:, s] = q_ref, tau
+        j, rows = nan_rows(bad_at)
+        if j >= 0:
+            loop.push()
+            raise FloatingPointError(
+                f"closed loop diverged at t = {float(times[k + j]):.3f} s: non-finite joint state in batch rows {rows}"
+            )
+    loop.push()
+    out = {name: torch.from_numpy(v) for name, v in rec.items()}
+    out["t"] = times[::every].expand(B, -1).clone()
+    return out
 
 
 def tracking_errors(td: TensorDict, measured: str = "x_tip", desired: str = "x_des") -> dict[str, torch.Tensor]:

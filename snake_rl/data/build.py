@@ -43,14 +43,13 @@ from tensordict import TensorDict
 import snake_rl.controllers as ctl
 from snake_rl.composition import check_composes
 from snake_rl.controllers import closed_loop
-from snake_rl.controllers.plant import Plant
+from snake_rl.controllers.plant import GuardedDynamics, Plant
 from snake_rl.controllers.tuning import fwa_bpnn_pid
 from snake_rl.data import build_config, schema
 from snake_rl.data.build_config import CONTROLLERS, BuildConfigError
 from snake_rl.data.storage import is_database_dir, write_database
 from snake_rl.dtypes import float_dtype
 from snake_rl.dynamics import SnakeDynamics, SnakeParams
-from snake_rl.dynamics.model import step_isolating_failures
 from snake_rl.errors import UserError, debug_requested, report_and_exit
 from snake_rl.trajectories.sets import TrajectorySetConfig, make_trajectory_set
 
@@ -130,50 +129,6 @@ def default_config(overrides: Optional[Mapping | list] = None) -> dict:
     except Exception as exc:  # omegaconf's errors name the key
         raise BuildConfigError(str(exc)) from exc
     return OmegaConf.to_container(cfg, resolve=True)
-
-
-class GuardedDynamics:
-    """The plant, seen by :func:`closed_loop` through this wrapper: rows whose state stops being finite are frozen.
-
-    :meth:`step` advances every row with the real dynamics. A row whose new ``q`` or ``qd`` is not
-    finite (or, when the batched step raises a ``RuntimeError``, whose own one-row step raises) is
-    flagged in :attr:`failed` (with the time in :attr:`failed_at`), kept at its last finite posture
-    with zero velocity and not stepped again, so the other rows run on (closed_loop would otherwise
-    abort the whole batch). Every other attribute is the wrapped plant's. The plant must not be
-    ``scaled`` per row (rows are sliced when some have failed).
-    """
-
-    def __init__(self, dyn, batch_size: int) -> None:
-        self._dyn = dyn
-        self.failed = torch.zeros(batch_size, dtype=torch.bool)
-        self.failed_at = torch.full((batch_size,), math.nan, dtype=torch.float64)
-        self._t = 0.0
-
-    def __getattr__(self, name):
-        return getattr(self._dyn, name)
-
-    def _step_rows(self, q, qd, tau, dt):
-        return step_isolating_failures(lambda a, b, c: self._dyn.step(a, b, c, dt), q, qd, tau, errors=(RuntimeError,))
-
-    def step(self, q, qd, tau, dt):
-        tau = torch.nan_to_num(tau, nan=0.0, posinf=0.0, neginf=0.0)
-        self._t += float(dt)
-        if not bool(self.failed.any()):
-            q_new, qd_new = self._step_rows(q, qd, tau, dt)
-        else:  # failed rows stay frozen and are not stepped again
-            alive = (~self.failed).nonzero().flatten()
-            q_new, qd_new = q.clone(), torch.zeros_like(qd)
-            if alive.numel():
-                q_new[alive], qd_new[alive] = self._step_rows(q[alive], qd[alive], tau[alive], dt)
-        bad = ~(torch.isfinite(q_new).all(-1) & torch.isfinite(qd_new).all(-1))
-        if bool(bad.any()):
-            new = bad & ~self.failed
-            self.failed_at[new] = self._t
-            self.failed |= bad
-            keep = bad.unsqueeze(-1)
-            q_new = torch.where(keep, q, q_new)
-            qd_new = torch.where(keep, torch.zeros_like(qd), qd_new)
-        return q_new, qd_new
 
 
 def failed_rows(td: TensorDict, guard: GuardedDynamics, max_tip_error: Optional[float]) -> dict[int, str]:

@@ -40,11 +40,13 @@ from __future__ import annotations
 from collections import deque
 from typing import Callable, Optional, Sequence
 
+import numpy as np
 import torch
 from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Binary, Bounded, Composite, Unbounded
 from torchrl.envs import EnvBase
 
+from snake_rl.controllers.compiled import CompiledLoop, check_backend, nan_rows, resolve_backend
 from snake_rl.controllers.simulate import control_torque, step_plant
 from snake_rl.kinematics import ReferenceTracker, solve_ik
 
@@ -147,6 +149,9 @@ class ClosedLoopTrackingEnv(EnvBase):
         num_envs: B (>= 1). dtype: of the observations and actions (the simulation runs in ``dyn``'s).
         seed: of the env's generator (``None``: a random seed).
         tracker_kw: keyword arguments of the ``ReferenceTracker``.
+        backend: ``"auto"``, ``"compiled"`` or ``"torch"``: the control periods of a step run in the
+            compiled kernel (:mod:`snake_rl.controllers.compiled`; ``auto``: where it supports the
+            loop) or through the torch objects; the same transitions to round-off.
     """
 
     batch_locked = True
@@ -173,6 +178,7 @@ class ClosedLoopTrackingEnv(EnvBase):
         device: torch.device | str = "cpu",
         seed: Optional[int] = None,
         tracker_kw: Optional[dict] = None,
+        backend: str = "auto",
     ) -> None:
         if isinstance(num_envs, bool) or not isinstance(num_envs, int) or num_envs < 1:
             raise ValueError(f"num_envs must be an integer >= 1, got {num_envs!r}")
@@ -220,6 +226,8 @@ class ClosedLoopTrackingEnv(EnvBase):
         if abs(getattr(self.controller, "dt", float("nan")) - self.control_dt) > 1e-12:
             raise ValueError(f"controller.dt ({getattr(self.controller, 'dt', None)}) must equal control_dt")
         self.tracker = ReferenceTracker(dyn, self.control_dt, **(tracker_kw or {}))
+        self.backend = resolve_backend(check_backend(backend), dyn, self.controller, self.plant)
+        self._loop: Optional[CompiledLoop] = None
         self._sim_kw = dict(dtype=dyn.dtype, device=dyn.device)
         n_ctrl = samples_per_episode * self.every
         self._ctrl_times = torch.arange(n_ctrl + 1, **self._sim_kw) * self.control_dt
@@ -333,15 +341,38 @@ class ClosedLoopTrackingEnv(EnvBase):
         rows = torch.arange(self.num_envs)
         dist = torch.zeros(self.num_envs, self.dyn.n_dof, **self._sim_kw)
         last = self._X.shape[1] - 1
+        if self.backend == "compiled":
+            self._step_compiled(rows, dist, last)
+        else:
+            self._step_torch(rows, dist, last)
+        self._count = self._count + 1
+        self._measure()
+        return self._outputs(True, (self._count >= self.samples_per_episode).unsqueeze(-1))
+
+    def _step_torch(self, rows: torch.Tensor, dist: torch.Tensor, last: int) -> None:
         for j in range(self.every):
             k = (self._count * self.every + j).clamp(max=last)  # each row's control step inside its episode
             x_des, xd_des = self._X[rows, k], self._XD[rows, k]
             t = self._t0 + k.to(self._t0) * self.control_dt
             tau, _ = control_torque(self.tracker, self.plant, self.controller, x_des + self._offset, xd_des, t)
             step_plant(self.plant, tau, dist)
-        self._count = self._count + 1
-        self._measure()
-        return self._outputs(True, (self._count >= self.samples_per_episode).unsqueeze(-1))
+
+    def _step_compiled(self, rows: torch.Tensor, dist: torch.Tensor, last: int) -> None:
+        """The step's control periods in one kernel call on the objects' state (pulled, run, pushed)."""
+        k = (self._count.unsqueeze(-1) * self.every + torch.arange(self.every)).clamp(max=last)  # (B, every)
+        X = self._X[rows.unsqueeze(-1), k].numpy()
+        XD = self._XD[rows.unsqueeze(-1), k].numpy()
+        if self._loop is None:  # its constants once; the state from the objects at every step
+            self._loop = CompiledLoop(self.dyn, self.controller, self.plant, self.tracker, self.num_envs)
+        else:
+            self._loop.pull()
+        loop = self._loop
+        held = np.ascontiguousarray(self._offset.numpy())
+        _, _, bad_at = loop.run(X, XD, held, loop.K.HOLD_OFFSET, dist.numpy(), self.every)
+        loop.push()
+        j, bad = nan_rows(bad_at)
+        if j >= 0:
+            raise FloatingPointError(f"closed loop diverged: non-finite joint state in batch rows {bad}")
 
     def _set_seed(self, seed: Optional[int]) -> None:
         if seed is None:
