@@ -6,9 +6,14 @@ value when the config is composed (the error names the full key, e.g. ``agent.ac
 and cross-field rules are checked by :func:`validate`, which the entry point calls before any work.
 
 Schema nodes (ConfigStore): ``base_config`` (:class:`Config`, the schema of ``conf/config.yaml``);
-group ``env``: ``<task>_schema`` for every task of :data:`snake_rl.tasks.TASKS` (the task's own
+group ``env``: ``<task>_schema`` for every task of :data:`snake_rl.tasks.spec.TASK_SPECS` (the task's own
 ``schema``; ``conf/env/<task>.yaml`` starts with ``defaults: [<task>_schema, _self_]``); groups
 ``agent``, ``network``, ``buffer``, ``logger``: ``<group>_schema``.
+
+This module imports no torch, TorchRL or TensorDict: the option names are :mod:`snake_rl.options`'
+tables and the tasks' schemas and checks are their specs (:mod:`snake_rl.tasks.spec`), so a config is
+composed and refused before a run imports its stack (``docs/benchmarks.md``, "Start-up time of the
+command-line tools"; ``tests/test_startup.py``). torch is imported only to check a non-CPU ``device``.
 """
 
 from __future__ import annotations
@@ -19,27 +24,27 @@ import math
 from dataclasses import dataclass, field
 from typing import Any, List, Optional, Sequence
 
-import torch
 from hydra import compose as hydra_compose
 from hydra import initialize_config_module
 from hydra.core.config_store import ConfigStore
 from hydra.core.global_hydra import GlobalHydra
 from omegaconf import MISSING, DictConfig, OmegaConf
 
-from snake_rl.agents.agent import FAST_UPDATES
-from snake_rl.agents.fast_td3 import ACTOR_Q
-from snake_rl.agents.optim import LR_SCHEDULES
-from snake_rl.agents.value_transforms import VALUE_TRANSFORMS
 from snake_rl.checks import choice, float_range, layers, need, pos_int
-from snake_rl.data.augment import AUGMENTS
 from snake_rl.errors import ConfigError
-from snake_rl.tasks import TASKS, EnvConfig, get_task
-
-AGENTS = ("ddpg", "td3", "td3bc")
-EXPLORATIONS = ("ou", "gaussian", "none")
-LOSS_FUNCTIONS = ("l1", "l2", "smooth_l1")
-STORAGES = ("lazy_tensor", "lazy_memmap")
-LOGGERS = ("csv", "wandb", "tensorboard")
+from snake_rl.options import (
+    ACTOR_Q,
+    AGENTS,
+    AUGMENTS,
+    EXPLORATIONS,
+    FAST_UPDATE_AGENTS,
+    LOGGERS,
+    LOSS_FUNCTIONS,
+    LR_SCHEDULES,
+    STORAGES,
+    VALUE_TRANSFORM_NAMES,
+)
+from snake_rl.tasks.spec import TASK_SPECS, EnvConfig, get_spec
 
 
 # --------------------------------------------------------------------------- other groups
@@ -200,7 +205,13 @@ class TrainConfig:
 class Config:
     """Top level: ``seed``, ``device``, ``resume`` (continue the run in ``hydra.run.dir`` from its
     last checkpoint), ``num_threads`` (torch intra-op threads; 0 = torch's default) and
-    ``run_name`` (a name for the logs and the output folder; experiment files set it)."""
+    ``run_name`` (a name for the logs and the output folder; experiment files set it).
+
+    ``env``, ``agent``, ``network``, ``buffer`` and ``logger`` are typed by their groups' schemas
+    (``conf/<group>/*.yaml`` start with ``<group>_schema``; ``conf/config.yaml`` picks one of each),
+    so they carry no defaults here: Hydra deep-copies every stored schema for each config group it
+    lists (``--help``: about 100 copies), and a ``base_config`` that repeated the groups' fields made
+    each copy larger (``docs/benchmarks.md``, "Start-up time of the command-line tools")."""
 
     seed: int = 0
     device: str = "cpu"
@@ -208,10 +219,10 @@ class Config:
     num_threads: int = 1
     run_name: str = "default"
     env: EnvConfig = MISSING
-    agent: AgentConfig = field(default_factory=AgentConfig)
-    network: NetworkConfig = field(default_factory=NetworkConfig)
-    buffer: BufferConfig = field(default_factory=BufferConfig)
-    logger: LoggerConfig = field(default_factory=LoggerConfig)
+    agent: AgentConfig = MISSING
+    network: NetworkConfig = MISSING
+    buffer: BufferConfig = MISSING
+    logger: LoggerConfig = MISSING
     train: TrainConfig = field(default_factory=TrainConfig)
 
 
@@ -221,8 +232,8 @@ def register_configs() -> None:
     composing (:func:`compose` does)."""
     cs = ConfigStore.instance()
     cs.store(name="base_config", node=Config)
-    for task in TASKS.values():
-        cs.store(group="env", name=f"{task.name}_schema", node=task.schema)
+    for spec in TASK_SPECS.values():
+        cs.store(group="env", name=f"{spec.name}_schema", node=spec.schema)
     cs.store(group="agent", name="agent_schema", node=AgentConfig)
     cs.store(group="network", name="network_schema", node=NetworkConfig)
     cs.store(group="buffer", name="buffer_schema", node=BufferConfig)
@@ -231,7 +242,12 @@ def register_configs() -> None:
 
 # --------------------------------------------------------------------------- validation
 def _check_device_available(dev: str) -> None:
-    """``device`` names hardware this torch build and machine have (before any work starts)."""
+    """``device`` names hardware this torch build and machine have (before any work starts). torch is
+    imported here, at first use, for a non-CPU device only: a CPU config is checked without it."""
+    if dev == "cpu":
+        return
+    import torch
+
     if dev.startswith("cuda"):
         n = torch.cuda.device_count() if torch.cuda.is_available() else 0
         if n == 0:
@@ -277,7 +293,7 @@ def validate(cfg: DictConfig) -> DictConfig:
     _check_device_available(dev)
     need(cfg.num_threads >= 0, "num_threads", "an integer >= 0", cfg.num_threads)
 
-    get_task(cfg.env.kind).validate(cfg.env)
+    get_spec(cfg.env.kind).validate(cfg.env)
 
     a = cfg.agent
     choice(a, "agent", "name", AGENTS)
@@ -289,12 +305,12 @@ def validate(cfg: DictConfig) -> DictConfig:
     float_range(a, "agent", "tau", 0.0, 1.0, lo_open=True)
     float_range(a, "agent", "reward_scale", 0.0, math.inf, lo_open=True, hi_open=True)
     choice(a, "agent", "lr_schedule", LR_SCHEDULES)
-    choice(a, "agent", "value_transform", tuple(VALUE_TRANSFORMS))
+    choice(a, "agent", "value_transform", VALUE_TRANSFORM_NAMES)
     if a.value_transform != "none":
         need(
-            a.fast_update and a.name in FAST_UPDATES,
+            a.fast_update and a.name in FAST_UPDATE_AGENTS,
             "agent.value_transform",
-            f"none unless agent.name is one of {tuple(FAST_UPDATES)} with agent.fast_update=true (the transformed target is "
+            f"none unless agent.name is one of {FAST_UPDATE_AGENTS} with agent.fast_update=true (the transformed target is "
             "implemented in the fast updates only)",
             a.value_transform,
         )
@@ -350,7 +366,7 @@ def validate(cfg: DictConfig) -> DictConfig:
     choice(cfg.buffer, "buffer", "storage", STORAGES)
     choice(cfg.buffer, "buffer", "augment", AUGMENTS)
     if cfg.buffer.augment == "reflection":
-        get_task(cfg.env.kind).reflection(cfg.env)  # raises ConfigError naming the field when there is none
+        get_spec(cfg.env.kind).reflection_signs(cfg.env)  # raises ConfigError naming the field when there is none
     pos_int(cfg.buffer, "buffer", "sample_chunk")
     choice(cfg.logger, "logger", "backend", LOGGERS)
 

@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import torch
 
-FLOAT_DTYPES = {"float32": torch.float32, "float64": torch.float64}
+from snake_rl.options import FLOAT_DTYPE_NAMES
+
+FLOAT_DTYPES = {name: getattr(torch, name) for name in FLOAT_DTYPE_NAMES}
 
 
 def float_dtype(name: str) -> torch.dtype:

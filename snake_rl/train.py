@@ -18,10 +18,10 @@ import hydra
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig
 
+import snake_rl.training as training
 from snake_rl.composition import check_composes
 from snake_rl.config import CONF_MODULE, register_configs, validate
 from snake_rl.errors import UserError, debug_requested, report_and_exit
-from snake_rl.training import train
 from snake_rl.training.disk import disk_full_error
 
 
@@ -30,7 +30,7 @@ def _run(cfg: DictConfig) -> float:
     run_dir = HydraConfig.get().runtime.output_dir
     try:
         validate(cfg)  # ranges first, before any work
-        summary = train(cfg, run_dir)
+        summary = training.train(cfg, run_dir)
     except Exception as exc:  # a user's mistake (config, database, checkpoint) or a full disk: one line
         err = exc if isinstance(exc, UserError) else disk_full_error(exc, run_dir)
         if err is None or debug_requested():

@@ -201,7 +201,7 @@ def test_snake_arm_schema_is_the_env_options():
     import dataclasses
 
     from snake_rl.envs.config import SnakeArmConfig
-    from snake_rl.tasks.snake_arm import SnakeArmEnvSchema, env_options
+    from snake_rl.tasks.spec import SnakeArmEnvSchema, env_options
 
     names = {f.name for f in dataclasses.fields(SnakeArmEnvSchema)} - {"kind", "dtype"}
     assert names == set(SnakeArmConfig.option_names())  # every option, each written once

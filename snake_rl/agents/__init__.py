@@ -1,7 +1,14 @@
-"""Agents: the paper's networks, DDPG/TD3/TD3+BC from TorchRL losses, exploration."""
+"""Agents: the paper's networks, DDPG/TD3/TD3+BC from TorchRL losses, exploration.
 
-from snake_rl.agents.agent import Agent, make_loss
-from snake_rl.agents.exploration import make_exploration
-from snake_rl.agents.networks import PaperCritic, linear_widths, make_actor, make_critic, mlp
+The names are imported from their modules at first use (:mod:`snake_rl.lazy`)."""
 
-__all__ = ["Agent", "PaperCritic", "linear_widths", "make_actor", "make_critic", "make_exploration", "make_loss", "mlp"]
+from snake_rl.lazy import lazy_exports
+
+__getattr__, __dir__, __all__ = lazy_exports(
+    __name__,
+    {
+        "snake_rl.agents.agent": ["Agent", "make_loss"],
+        "snake_rl.agents.exploration": ["make_exploration"],
+        "snake_rl.agents.networks": ["PaperCritic", "linear_widths", "make_actor", "make_critic", "mlp"],
+    },
+)

@@ -38,9 +38,11 @@ from snake_rl.agents.networks import make_actor, make_critic
 from snake_rl.agents.optim import ADAM_IMPLS, DEFAULT_ADAM_IMPL, lr_factor, make_adam
 from snake_rl.agents.updates import LossUpdate, UpdateImpl
 from snake_rl.agents.value_transforms import VALUE_TRANSFORMS
+from snake_rl.options import FAST_UPDATE_AGENTS
 
 VALUE_KEY = "state_action_value"
-FAST_UPDATES = {"ddpg": FastDDPGUpdate, "td3": FastTD3Update}  # agent.fast_update; td3bc: TorchRL loss only
+# agent.fast_update, by name (snake_rl.options.FAST_UPDATE_AGENTS); td3bc: TorchRL loss only
+FAST_UPDATES = dict(zip(FAST_UPDATE_AGENTS, (FastDDPGUpdate, FastTD3Update), strict=True))
 __all__ = ["ADAM_IMPLS", "Agent", "DEFAULT_ADAM_IMPL", "FAST_UPDATES", "make_adam", "make_loss"]
 
 

@@ -26,9 +26,7 @@ from __future__ import annotations
 import torch
 
 from snake_rl.agents.fast_update import FastDDPGUpdate, _Layout, _Nets, _relu_grad
-
-#: ``agent.actor_q``: the actor maximises the first critic (TD3, TorchRL's ``TD3Loss``) or the mean of all K.
-ACTOR_Q = ("first", "mean")
+from snake_rl.options import ACTOR_Q
 
 
 def _blinear(x: torch.Tensor, w: torch.Tensor, b: torch.Tensor) -> torch.Tensor:

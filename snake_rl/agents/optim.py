@@ -19,14 +19,12 @@ from typing import Iterable, Optional, Sequence
 import torch
 
 from snake_rl.agents.fused_adam import DirectFusedAdam, direct_fused_adam_available
+from snake_rl.options import LR_SCHEDULES
 
 ADAM_IMPLS = ("fused", "foreach", "loop")
 DEFAULT_ADAM_IMPL = "fused"  # torch's fused Adam kernel (CPU too, torch 2.13); faster than torch's CPU default,
 # the per-tensor loop: docs/benchmarks.md, "Training throughput against SB3"
 CLIP_EPS = 1e-6  # clip_grad_norm_'s: scale = max_norm / (total_norm + 1e-6)
-#: ``agent.lr_schedule``: how the learning rates go from their configured values (progress 0) to
-#: ``agent.lr_end_factor`` x those (progress 1, the run's last episode).
-LR_SCHEDULES = ("constant", "linear", "cosine")
 
 
 def lr_factor(schedule: str, progress: float, end_factor: float) -> float:

@@ -20,6 +20,8 @@ from typing import Callable
 
 import torch
 
+from snake_rl.options import VALUE_TRANSFORM_NAMES
+
 #: The linear term of the ``sqrt`` transform (R2D2's value; it keeps h invertible with a Lipschitz inverse).
 SQRT_EPS = 1e-3
 
@@ -45,9 +47,7 @@ def _identity(x: torch.Tensor) -> torch.Tensor:
     return x
 
 
-#: ``agent.value_transform`` -> (h, h^-1).
-VALUE_TRANSFORMS: dict[str, tuple[Callable[[torch.Tensor], torch.Tensor], Callable[[torch.Tensor], torch.Tensor]]] = {
-    "none": (_identity, _identity),
-    "sqrt": (_sqrt, _sqrt_inv),
-    "symlog": (_symlog, _symlog_inv),
-}
+#: ``agent.value_transform`` -> (h, h^-1), by the names of :data:`snake_rl.options.VALUE_TRANSFORM_NAMES`.
+VALUE_TRANSFORMS: dict[str, tuple[Callable[[torch.Tensor], torch.Tensor], Callable[[torch.Tensor], torch.Tensor]]] = (
+    dict(zip(VALUE_TRANSFORM_NAMES, ((_identity, _identity), (_sqrt, _sqrt_inv), (_symlog, _symlog_inv)), strict=True))
+)

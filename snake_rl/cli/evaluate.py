@@ -15,12 +15,11 @@ import json
 from pathlib import Path
 from typing import Optional, Sequence
 
-import torch
-
+import snake_rl.training as training
 from snake_rl import atomic
 from snake_rl.cli.runs import CHECKPOINTS, load_actor, load_run
 from snake_rl.errors import cli
-from snake_rl.tasks import TASKS
+from snake_rl.tasks.spec import TASK_SPECS
 
 __all__ = ["main", "load_actor"]
 
@@ -45,15 +44,15 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--out", type=Path, default=None, help="Markdown file (default RUN_DIR/closed_loop.md; the JSON beside it)"
     )
-    for task in TASKS.values():
-        task.add_evaluation_arguments(p.add_argument_group(f"{task.name} runs"))
+    for spec in TASK_SPECS.values():  # the tasks' options from their torch-free specs: --help imports no torch
+        spec.add_evaluation_arguments(p.add_argument_group(f"{spec.name} runs"))
     return p
 
 
 @cli("snake_rl.evaluation")
 def main(argv: Optional[Sequence[str]] = None) -> Path:
     args = parser().parse_args(argv)
-    torch.set_num_threads(args.threads)
+    training.threads.set_threads(args.threads)
     run = load_run(args.run_dir, args.checkpoint)
     text, rows = run.task.evaluate_closed_loop(run.actor, run.cfg, run.env, args)
     out = args.out or args.run_dir / "closed_loop.md"

@@ -1,17 +1,26 @@
-"""A trained run as the tools see it: its config, task, env and the actor of a checkpoint."""
+"""A trained run as the tools see it: its config, task, env and the actor of a checkpoint.
+
+The agents, tasks and training packages are held as lazy packages (:mod:`snake_rl.lazy`): importing
+this module (a tool's ``--help``) imports none of torch, TorchRL or TensorDict; loading a run does.
+"""
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from omegaconf import DictConfig, OmegaConf
-from torchrl.envs import EnvBase
 
-from snake_rl.agents import Agent
+import snake_rl.agents as agents
+import snake_rl.tasks as tasks
+import snake_rl.training as training
 from snake_rl.errors import UserError
-from snake_rl.tasks import Task, get_task
-from snake_rl.training import checkpoint as ckpt
+
+if TYPE_CHECKING:
+    from torchrl.envs import EnvBase
+
+    from snake_rl.tasks import Task
 
 CHECKPOINTS = ("last", "best")
 
@@ -34,6 +43,7 @@ def checkpoint_file(run_dir: Path, which: str = "last") -> Path:
         raise UserError(f"--checkpoint must be one of {CHECKPOINTS}, got {which!r}")
     if not Path(run_dir).is_dir():
         raise UserError(f"{run_dir}: no such run directory")
+    ckpt = training.checkpoint
     path = Path(ckpt.checkpoint_path(str(run_dir)) if which == "last" else ckpt.best_checkpoint_path(str(run_dir)))
     if not path.is_file():
         hint = " (train.keep_best was off, or the run had no scored evaluation)" if which == "best" else ""
@@ -44,11 +54,12 @@ def checkpoint_file(run_dir: Path, which: str = "last") -> Path:
 def load_run(run_dir: Path, which: str = "last") -> Run:
     """The run in ``run_dir`` with the actor of its ``which`` checkpoint."""
     path = checkpoint_file(Path(run_dir), which)
+    ckpt = training.checkpoint
     payload = ckpt.load(str(path), kind=which)
     cfg = OmegaConf.create(ckpt.config_of(payload))
-    task = get_task(cfg.env.kind)
+    task = tasks.get_task(cfg.env.kind)
     env = task.make_env(cfg.env, 1, seed=0)
-    agent = Agent(cfg, int(env.observation_spec["observation"].shape[-1]), env.action_spec_unbatched)
+    agent = agents.Agent(cfg, int(env.observation_spec["observation"].shape[-1]), env.action_spec_unbatched)
     ckpt.load_agent(agent, payload, str(path))
     return Run(agent.actor, cfg, task, env, path)
 

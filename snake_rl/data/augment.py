@@ -22,9 +22,6 @@ import torch
 from tensordict import TensorDictBase
 from torchrl.envs import Transform
 
-#: ``buffer.augment`` values: no augmentation, or the task's reflection.
-AUGMENTS = ("none", "reflection")
-
 
 class Reflection(NamedTuple):
     """A reflection of a task's MDP as diagonal sign vectors: ``observation * obs_sign``, ``action * action_sign``."""

@@ -1,7 +1,14 @@
-"""Snake manipulator dynamics: parameters, kinematics, Lagrangian dynamics, integrators."""
+"""Snake manipulator dynamics: parameters, kinematics, Lagrangian dynamics, integrators.
 
-from snake_rl.dynamics.angles import wrap_angle
-from snake_rl.dynamics.model import INTEGRATORS, SnakeDynamics
-from snake_rl.dynamics.params import KINEMATICS, SnakeParams
+The names are imported from their modules at first use (:mod:`snake_rl.lazy`)."""
 
-__all__ = ["SnakeParams", "SnakeDynamics", "INTEGRATORS", "KINEMATICS", "wrap_angle"]
+from snake_rl.lazy import lazy_exports
+
+__getattr__, __dir__, __all__ = lazy_exports(
+    __name__,
+    {
+        "snake_rl.dynamics.params": ["SnakeParams", "INTEGRATORS", "KINEMATICS"],
+        "snake_rl.dynamics.model": ["SnakeDynamics"],
+        "snake_rl.dynamics.angles": ["wrap_angle"],
+    },
+)

@@ -32,9 +32,7 @@ import torch
 
 from snake_rl.dynamics import numba_arm, numpy_arm
 from snake_rl.dynamics.fast import RigidFastPath
-from snake_rl.dynamics.params import INTEGRATORS, SnakeParams
-
-ALGORITHMS = ("auto", "aba", "cholesky", "closed_form")
+from snake_rl.dynamics.params import ALGORITHMS, INTEGRATORS, SnakeParams
 
 
 class ChainState(NamedTuple):

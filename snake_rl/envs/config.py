@@ -22,8 +22,7 @@ import math
 from dataclasses import dataclass, fields
 from typing import Any, Optional, Sequence, Union
 
-from snake_rl.dynamics import INTEGRATORS, KINEMATICS, SnakeParams
-from snake_rl.dynamics.model import ALGORITHMS
+from snake_rl.dynamics.params import ALGORITHMS, INTEGRATORS, KINEMATICS, SnakeParams
 
 DISTURBANCES = ("none", "constant", "gaussian", "steps")
 EXTRA_OBS = ("q_target", "tip", "tip_target", "mass_scale", "length_scale")

@@ -35,11 +35,7 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Binary, Bounded, Composite, Unbounded
 from torchrl.envs import EnvBase
 
-START_MODES = ("random", "aligned")
-WORKSPACE_MODES = ("data", "reach")
-CORRECTOR_INPUTS = ("paper", "extended")
-CORRECTOR_ACTIONS = ("position", "offset")
-TARGET_KEYS = ("x_des", "x_set")
+from snake_rl.options import CORRECTOR_ACTIONS, CORRECTOR_INPUTS, START_MODES, TARGET_KEYS, WORKSPACE_MODES
 
 
 def desired_velocity(x_des: torch.Tensor, dt: float) -> torch.Tensor:

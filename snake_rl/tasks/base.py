@@ -1,7 +1,9 @@
 """What a task is: one object holding its env config schema, env factory, evaluator, baselines and score.
 
-A task is selected by ``cfg.env.kind``; :data:`snake_rl.tasks.TASKS` lists them. Subclass
-:class:`Task`, set the class attributes, implement the methods, and add an instance to that table
+A task is selected by ``cfg.env.kind``; :data:`snake_rl.tasks.TASKS` lists them. Its config part
+(name, schema, range checks, evaluation options) is a torch-free :class:`~snake_rl.tasks.spec.TaskSpec`
+in :mod:`snake_rl.tasks.spec`, listed in :data:`~snake_rl.tasks.spec.TASK_SPECS`; the task subclasses
+it and :class:`Task`, sets the class attributes, implements the methods, and is added to that table
 (``docs/architecture.md``, "Adding a task").
 """
 
@@ -9,17 +11,16 @@ from __future__ import annotations
 
 import argparse
 import math
-from dataclasses import dataclass
 from typing import Any, ClassVar, Mapping, Optional
 
 import torch
-from omegaconf import MISSING
 from tensordict import TensorDictBase
 from torchrl.envs import EnvBase
 
 from snake_rl.data.augment import Reflection
 from snake_rl.errors import ConfigError
 from snake_rl.evaluation.rollouts import first_episode_rewards, greedy_rollout
+from snake_rl.tasks.spec import TaskSpec
 
 #: The evaluation env's seed is ``cfg.seed + EVAL_SEED_OFFSET``: a stream apart from the training env's.
 EVAL_SEED_OFFSET = 1_000_003
@@ -41,33 +42,20 @@ class Evaluation(dict):
         self.figures: dict[str, str] = {str(k): str(v) for k, v in (figures or {}).items()}
 
 
-@dataclass
-class EnvConfig:
-    """Base of every task's env config (``cfg.env``): ``kind`` names the task."""
+class Task(TaskSpec):
+    """One task of the training entry point: its spec (``name``, ``schema``, ``validate``,
+    ``reflection_signs``, ``add_evaluation_arguments``: :class:`~snake_rl.tasks.spec.TaskSpec`) and
+    class attributes:
 
-    kind: str = MISSING
-
-
-class Task:
-    """One task of the training entry point. Class attributes:
-
-    * ``name``: the ``env.kind`` value and the ``conf/env/<name>.yaml`` file;
-    * ``schema``: the :class:`EnvConfig` subclass of ``cfg.env`` (stored as ``env/<name>_schema``);
     * ``score_key``, ``higher_is_better``: the evaluation metric that ranks evaluations (``train.keep_best``);
     * ``baseline_name``: the classical controller its evaluations are compared with.
     """
 
-    name: ClassVar[str]
-    schema: ClassVar[type]
     score_key: ClassVar[str]
     higher_is_better: ClassVar[bool]
     baseline_name: ClassVar[str]
 
     # ------------------------------------------------------------------ config and env
-    def validate(self, env_cfg) -> None:
-        """Range checks of ``cfg.env`` beyond its schema's types; raise :class:`ConfigError` naming the field."""
-        raise NotImplementedError
-
     def make_env(
         self, env_cfg, batch_size: int, device: torch.device | str = "cpu", seed: Optional[int] = None
     ) -> EnvBase:
@@ -85,10 +73,10 @@ class Task:
 
     def reflection(self, env_cfg) -> Reflection:
         """The reflection that maps the env of ``env_cfg`` onto itself (``buffer.augment=reflection``,
-        :mod:`snake_rl.data.augment`); raise :class:`ConfigError` naming the field when there is none."""
-        raise ConfigError(
-            f"config field buffer.augment must be none for env.kind={self.name}: this task declares no reflection symmetry"
-        )
+        :mod:`snake_rl.data.augment`) from :meth:`reflection_signs`, which raises :class:`ConfigError`
+        naming the field when there is none."""
+        obs_sign, action_sign = self.reflection_signs(env_cfg)
+        return Reflection(obs_sign=obs_sign, action_sign=action_sign)
 
     def prepare(self, cfg, progress: bool = True) -> None:
         """Make what the run's env needs and the config names but does not find (e.g. a database to
@@ -130,9 +118,6 @@ class Task:
         )
 
     # ------------------------------------------------------------------ closed-loop evaluation CLI
-    def add_evaluation_arguments(self, group: argparse._ArgumentGroup) -> None:
-        """The task's own options of ``python -m snake_rl.evaluation`` (none by default)."""
-
     def evaluate_closed_loop(self, actor, cfg, env: EnvBase, args: argparse.Namespace) -> tuple[str, Any]:
         """``(markdown, rows)`` of the closed-loop evaluation of a trained run (``python -m snake_rl.evaluation``)."""
         raise NotImplementedError

@@ -24,63 +24,29 @@ ahead, the tracking error and its previous offset; the networks' inputs differ i
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
-from typing import List
 
 import torch
 
-from snake_rl.checks import choice, float_range, need, pos_int
+from snake_rl.checks import need
 from snake_rl.data.build import make_arm
-from snake_rl.envs.closed_loop_tracking import ONLINE_ACTIONS, ONLINE_REWARDS, ONLINE_STARTS, ClosedLoopTrackingEnv
+from snake_rl.envs.closed_loop_tracking import ClosedLoopTrackingEnv
 from snake_rl.evaluation.closed_loop import compare_methods, integral_setpoint, online_setpoint
 from snake_rl.evaluation.rollouts import greedy_rollout
-from snake_rl.tasks.dataset_closed_loop import QUERY_DT, controller_factory, robot_factory
+from snake_rl.tasks.dataset_closed_loop import controller_factory, robot_factory
+from snake_rl.tasks.spec import (
+    DEFAULT_ONLINE_METHODS,
+    ONLINE_METHODS,
+    TRAJECTORY_SOURCES,
+    OnlineConfig,
+    validate_online,
+)
 from snake_rl.trajectories.sets import TrajectorySetConfig, make_trajectory_set
 
-TRAJECTORY_SOURCES = ("generated", "database")
-#: Methods of the online run's closed-loop evaluation; the default set leaves ``calibrated+online`` out.
-ONLINE_METHODS = ("pid", "calibrated", "online", "integrator", "calibrated+online")
-DEFAULT_ONLINE_METHODS = ("pid", "calibrated", "online", "integrator")
 #: The integrator's gain grid (1/s) and its tuning runs: the first trajectories of the training
 #: pool, from t = 0, on the database's robot (training data only).
 INTEGRATOR_GRID = (0.5, 1.0, 2.0, 4.0, 8.0)
 INTEGRATOR_TUNE_TRAJECTORIES = 4
 INTEGRATOR_TUNE_DURATION = 40.0
-
-
-@dataclass
-class OnlineConfig:
-    """``env.corrector.online``: the closed-loop env of ``corrector.mode=online``.
-
-    Fields (the offset bound is ``corrector.offset_bound``, the episode length ``env.samples_per_episode``
-    env steps, the batch ``train.num_envs`` rows):
-        sample_dt: seconds per env step (set-point period; > 0, a multiple of the build's control_dt).
-        lookahead: the desired tip's look-ahead points, in samples ahead (integers >= 1).
-        feature_scale: metres (> 0) dividing the look-ahead displacements and the tracking error.
-        action: ``offset`` (the set-point offset is ``offset_bound`` x the action, in ``[-1, 1]^3``)
-            or ``increment`` (``increment_bound`` x the action is added to the offset per sample; the
-            offset stays within ``offset_bound``).
-        increment_bound: metres per sample (> 0), of ``action=increment``.
-        reward: ``x_meas`` (the tracker's tip: what the real robot has) or ``x_tip`` (the true tip).
-        start: ``random`` (episode start times on the sample grid) or ``zero``.
-        trajectories: ``generated`` (``n_trajectories`` drawn by the build's generators with
-            ``trajectory_seed``) or ``database`` (the database's train rows).
-        n_trajectories, trajectory_seed: of the generated pool (the database's build uses its ``seed``;
-            the held-out set is a fixed file, never drawn).
-        eval_envs: rows of the greedy evaluation during training.
-    """
-
-    sample_dt: float = QUERY_DT
-    lookahead: List[int] = field(default_factory=lambda: [1, 5, 10])
-    feature_scale: float = 0.01
-    action: str = "offset"
-    increment_bound: float = 0.002
-    reward: str = "x_meas"
-    start: str = "random"
-    trajectories: str = "generated"
-    n_trajectories: int = 32
-    trajectory_seed: int = 1
-    eval_envs: int = 8
 
 
 def online_config(corrector) -> OnlineConfig:
@@ -89,27 +55,6 @@ def online_config(corrector) -> OnlineConfig:
     if isinstance(c, OnlineConfig):
         return c
     return OnlineConfig(**{**OnlineConfig().__dict__, **dict(c or {})})
-
-
-def validate_online(online, prefix: str = "env.corrector.online") -> None:
-    """Range checks of ``corrector.online`` (a :class:`~snake_rl.errors.ConfigError` naming the field)."""
-    float_range(online, prefix, "sample_dt", 0.0, float("inf"), lo_open=True, hi_open=True)
-    float_range(online, prefix, "feature_scale", 0.0, float("inf"), lo_open=True, hi_open=True)
-    look = list(online["lookahead"])
-    need(
-        bool(look) and all(isinstance(h, int) and not isinstance(h, bool) and h >= 1 for h in look),
-        f"{prefix}.lookahead",
-        "a non-empty list of integers >= 1 (samples ahead)",
-        look,
-    )
-    float_range(online, prefix, "increment_bound", 0.0, float("inf"), lo_open=True, hi_open=True)
-    choice(online, prefix, "action", ONLINE_ACTIONS)
-    choice(online, prefix, "reward", ONLINE_REWARDS)
-    choice(online, prefix, "start", ONLINE_STARTS)
-    choice(online, prefix, "trajectories", TRAJECTORY_SOURCES)
-    pos_int(online, prefix, "n_trajectories")
-    pos_int(online, prefix, "trajectory_seed", 0)
-    pos_int(online, prefix, "eval_envs")
 
 
 def generated_trajectories(db, online: OnlineConfig) -> list:

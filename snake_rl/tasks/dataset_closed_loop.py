@@ -21,7 +21,6 @@ lag the path by up to a sample).
 
 from __future__ import annotations
 
-import importlib.resources
 from pathlib import Path
 from typing import Any, Optional
 
@@ -32,13 +31,8 @@ from snake_rl.controllers.calibration import calibrate
 from snake_rl.data.build import make_arm, make_controller, make_plant
 from snake_rl.errors import ConfigError
 from snake_rl.evaluation.closed_loop import calibrated_setpoint, compare_methods, corrector_setpoint, methods_table
+from snake_rl.tasks.spec import DEFAULT_TRAJECTORIES, METHODS, QUERY_DT
 from snake_rl.trajectories import make_trajectory
-
-#: The shipped held-out set (``conf/trajectories/heldout.yaml``, in the package as ``snake_rl.conf``).
-DEFAULT_TRAJECTORIES = Path(str(importlib.resources.files("snake_rl.conf"))) / "trajectories" / "heldout.yaml"
-METHODS = ("pid", "calibrated", "corrector", "calibrated+corrector")
-#: Default seconds between set-point queries (and error samples) in closed loop.
-QUERY_DT = 0.1
 
 
 def load_trajectory_file(path: Path) -> list[tuple[str, Any, float]]:

@@ -10,24 +10,17 @@ loop: the corrector as the controller's set-point on the database's arm, under m
 
 from __future__ import annotations
 
-import argparse
-from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Dict, List, Optional
+from typing import Any, Optional
 
 import torch
 
-from snake_rl.checks import choice, float_range, need, pos_int
+from snake_rl.checks import need
 from snake_rl.data import transitions_view
 from snake_rl.data.build import make_arm
 from snake_rl.data.cache import cached_database, ensure_database
-from snake_rl.dtypes import FLOAT_DTYPES, float_dtype
+from snake_rl.dtypes import float_dtype
 from snake_rl.envs.dataset_tracking import (
-    CORRECTOR_ACTIONS,
-    CORRECTOR_INPUTS,
-    START_MODES,
-    TARGET_KEYS,
-    WORKSPACE_MODES,
     CorrectorSpec,
     DatasetTrackingEnv,
     desired_velocity,
@@ -37,15 +30,17 @@ from snake_rl.envs.dataset_tracking import (
 from snake_rl.errors import ConfigError
 from snake_rl.evaluation.dataset import evaluate_dataset, plot_dataset_eval
 from snake_rl.tasks import closed_loop_online as online_mode
-from snake_rl.tasks.base import EnvConfig, Evaluation, Task
-from snake_rl.tasks.closed_loop_online import OnlineConfig
+from snake_rl.tasks.base import Evaluation, Task
 from snake_rl.tasks.dataset_closed_loop import (
-    DEFAULT_TRAJECTORIES,
-    METHODS,
-    QUERY_DT,
     evaluate_methods,
     load_trajectory_file,
     run_methods,
+)
+from snake_rl.tasks.spec import (
+    DEFAULT_TRAJECTORIES,
+    QUERY_DT,
+    CorrectorConfig,
+    DatasetTrackingSpec,
 )
 from snake_rl.trajectories import CatmullRom
 from snake_rl.trajectories.sets import TrajectorySetConfig, make_trajectory_set
@@ -54,43 +49,6 @@ from snake_rl.trajectories.sets import TrajectorySetConfig, make_trajectory_set
 FIGURE_DIR = "figures"
 #: Largest difference (m) between a regenerated trajectory and the database's x_des to accept it.
 MATCH_TOL = 1e-5
-#: ``env.corrector.mode``: ``offline`` (learned from the database) or ``online`` (residual RL in closed loop).
-CORRECTOR_MODES = ("offline", "online")
-
-
-@dataclass
-class CorrectorConfig:
-    """``env.corrector``: what the learned corrector reads, what its action means, what it is rewarded against.
-
-    Fields:
-        mode: ``offline`` (the default: learned from the database's replayed transitions,
-            :class:`DatasetTrackingEnv`) or ``online`` (residual RL in closed loop on the database's
-            robot, :mod:`snake_rl.tasks.closed_loop_online`: the observation is the desired path now
-            and ahead plus the measured tracking error, the action an offset in
-            ``[-offset_bound, offset_bound]^3`` added to the desired tip, the reward minus the next
-            sample's tip error; ``input``, ``action``, ``velocity_scale`` and ``target`` do not apply).
-        online: :class:`~snake_rl.tasks.closed_loop_online.OnlineConfig`, the online env's settings.
-        input: ``paper`` (the measured tip, 3 values: the paper's observation) or ``extended``
-            (also ``velocity_scale`` x the desired velocity, finite-differenced from the stored
-            ``x_des``: friction and delays make the error grow with the speed).
-        action: ``position`` (the paper: the corrected position, in the workspace box) or
-            ``offset`` (a residual added to the input position, in ``[-offset_bound, offset_bound]^3``).
-        offset_bound: metres, the offset action's bound (> 0).
-        velocity_scale: seconds (> 0), turns the velocity into a length of the positions' order.
-        target: the key the corrected position is rewarded against: ``x_set`` (the set-point the
-            controller was given; equal to ``x_des`` unless the build perturbed set-points, and then the
-            inverse model's right target) or ``x_des`` (the paper's reward on a perturbed database).
-    Deployed in closed loop (``python -m snake_rl.evaluation``) the corrector reads the *desired*
-    path: set-point = corrector(x_des, xd_des), a direct inverse of the closed loop.
-    """
-
-    mode: str = "offline"
-    input: str = "paper"
-    action: str = "position"
-    offset_bound: float = 0.05
-    velocity_scale: float = 10.0
-    target: str = "x_set"
-    online: OnlineConfig = field(default_factory=OnlineConfig)
 
 
 def corrector_config(env_cfg) -> CorrectorConfig:
@@ -110,44 +68,6 @@ def corrector_spec(env_cfg) -> CorrectorSpec:
     """The :class:`CorrectorSpec` of an env config."""
     c = corrector_config(env_cfg)
     return CorrectorSpec(inputs=c.input, action=c.action, velocity_scale=float(c.velocity_scale))
-
-
-@dataclass
-class DatasetTrackingEnvConfig(EnvConfig):
-    """``conf/env/dataset_tracking.yaml``: the data-driven env (:class:`DatasetTrackingEnv`).
-
-    Fields:
-        database: path of a database directory (``python -m snake_rl.data.build``); ``None``: the
-            cache ``$SNAKE_RL_CACHE`` (default ``~/.cache/snake_rl``) ``/pid_db_n<build_n_trajectories>[_<hash>]``
-            (:func:`~snake_rl.data.cache.database_dir`), which the training entry point builds in its
-            own process before the loop when it is missing (:meth:`DatasetTrackingTask.prepare`).
-        build_n_trajectories: trajectories of that build (a small default build).
-        build_overrides: extra ``key=value`` overrides of that build (they are hashed into the cache name).
-        samples_per_episode: the paper's 100 (ablation: 10).
-        start: ``random`` or ``aligned`` episode starts.
-        train_trajectories: database rows to train on (``None``: every row not held out).
-        heldout_trajectories: rows kept for evaluation only (negative: from the end; ``None``:
-            every row not trained on).
-        workspace, workspace_margin: the action box (:func:`workspace_box`); ``reach`` mode uses
-            the arm's reach stored in the database metadata.
-        eval_rows_plot: how many train rows get a Figure-12 plot at each evaluation.
-        corrector: :class:`CorrectorConfig` (input, action layout, reward target).
-        dtype: ``float32`` or ``float64``.
-    """
-
-    kind: str = "dataset_tracking"
-    database: Optional[str] = None
-    build_n_trajectories: int = 8
-    build_overrides: Dict[str, Any] = field(default_factory=dict)
-    samples_per_episode: int = 100
-    start: str = "random"
-    train_trajectories: Optional[List[int]] = None
-    heldout_trajectories: Optional[List[int]] = field(default_factory=lambda: [-2, -1])
-    workspace: str = "data"
-    workspace_margin: float = 0.05
-    eval_rows_plot: int = 1
-    corrector: CorrectorConfig = field(default_factory=CorrectorConfig)
-    dtype: str = "float32"
 
 
 def action_box(env_cfg, db) -> tuple[torch.Tensor, torch.Tensor]:
@@ -205,28 +125,9 @@ def database_trajectories(db, rows_: list[int], dyn) -> tuple[list, list[str]]:
     return out, sources
 
 
-class DatasetTrackingTask(Task):
-    name = "dataset_tracking"
-    schema = DatasetTrackingEnvConfig
+class DatasetTrackingTask(DatasetTrackingSpec, Task):
     score_key, higher_is_better = "mean_error", False
     baseline_name = "pid"
-
-    def validate(self, env_cfg) -> None:
-        choice(env_cfg.corrector, "env.corrector", "mode", CORRECTOR_MODES)
-        if env_cfg.corrector.get("online") is not None:
-            online_mode.validate_online(env_cfg.corrector.online)
-        pos_int(env_cfg, "env", "samples_per_episode")
-        pos_int(env_cfg, "env", "build_n_trajectories")
-        choice(env_cfg, "env", "start", START_MODES)
-        choice(env_cfg, "env", "workspace", WORKSPACE_MODES)
-        float_range(env_cfg, "env", "workspace_margin", 0.0, float("inf"), hi_open=True)
-        pos_int(env_cfg, "env", "eval_rows_plot", 0)
-        choice(env_cfg, "env", "dtype", tuple(FLOAT_DTYPES))
-        choice(env_cfg.corrector, "env.corrector", "input", CORRECTOR_INPUTS)
-        choice(env_cfg.corrector, "env.corrector", "action", CORRECTOR_ACTIONS)
-        choice(env_cfg.corrector, "env.corrector", "target", TARGET_KEYS)
-        float_range(env_cfg.corrector, "env.corrector", "offset_bound", 0.0, float("inf"), lo_open=True, hi_open=True)
-        float_range(env_cfg.corrector, "env.corrector", "velocity_scale", 0.0, float("inf"), lo_open=True, hi_open=True)
 
     def prepare(self, cfg, progress: bool = True) -> None:
         """With ``env.database`` null: build the cache directory of ``env.build_n_trajectories`` and
@@ -363,53 +264,6 @@ class DatasetTrackingTask(Task):
         return td
 
     # ------------------------------------------------------------------ closed loop
-    def add_evaluation_arguments(self, group: argparse._ArgumentGroup) -> None:
-        group.add_argument(
-            "--trajectories",
-            type=Path,
-            default=None,
-            help=f"YAML list of {{name, duration, kwargs}} trajectories (default {DEFAULT_TRAJECTORIES.name}: "
-            "the shipped held-out set)",
-        )
-        group.add_argument(
-            "--rows",
-            default=None,
-            help="database rows instead of --trajectories: heldout | train | all | comma-separated rows",
-        )
-        group.add_argument(
-            "--plant",
-            type=int,
-            default=None,
-            help="plant seed of the robot (default: the database's robot; another seed: transfer)",
-        )
-        group.add_argument("--seeds", type=int, default=1, help="tracker-noise draws per trajectory (pooled)")
-        group.add_argument("--noise-seed", type=int, default=0, help="seed of the tracker noise")
-        group.add_argument(
-            "--methods",
-            default=None,
-            help=f"comma-separated subset of {','.join(METHODS)} (default all); online runs: of "
-            f"{','.join(online_mode.ONLINE_METHODS)} (default {','.join(online_mode.DEFAULT_ONLINE_METHODS)})",
-        )
-        group.add_argument(
-            "--integrator-ki",
-            type=float,
-            default=None,
-            help="online runs: the integrator's gain (1/s) instead of tuning it on training trajectories",
-        )
-        group.add_argument(
-            "--duration",
-            type=float,
-            default=None,
-            help="seconds (default: the longest trajectory's; --rows: the database's duration)",
-        )
-        group.add_argument(
-            "--sample-dt",
-            type=float,
-            default=None,
-            help=f"seconds between set-point queries and error samples (default {QUERY_DT}; online runs: "
-            "their env.corrector.online.sample_dt; a multiple of the control period dividing the duration)",
-        )
-
     def evaluate_closed_loop(self, actor, cfg, env, args) -> tuple[str, Any]:
         """The methods of :mod:`snake_rl.tasks.dataset_closed_loop` on the run's robot (``--conditions`` does
         not apply); an online run's: :data:`~snake_rl.tasks.closed_loop_online.ONLINE_METHODS`."""

@@ -1,8 +1,9 @@
 """The model-based task (the paper's Section 3): torque regulation of the snake arm (:class:`SnakeEnv`).
 
 Its env config is :class:`~snake_rl.envs.SnakeArmConfig` itself: the Hydra schema
-:data:`SnakeArmEnvSchema` is derived from that dataclass's fields and defaults (plus ``kind`` and
-``dtype``), so an option and its default are written once. Evaluation: greedy rollouts from
+:data:`~snake_rl.tasks.spec.SnakeArmEnvSchema` is derived from that dataclass's fields and defaults (plus ``kind`` and
+``dtype``; :class:`~snake_rl.tasks.spec.SnakeArmSpec`, torch-free, holds it and the range checks), so an
+option and its default are written once. Evaluation: greedy rollouts from
 ``train.eval_envs`` random starts (:func:`~snake_rl.evaluation.regulation.regulation_metrics`);
 baselines: PD + gravity, PID + gravity and computed torque on the nominal model
 (:mod:`snake_rl.controllers.regulators`); closed loop: plant conditions beyond training.
@@ -10,16 +11,12 @@ baselines: PD + gravity, PID + gravity and computed torque on the nominal model
 
 from __future__ import annotations
 
-import argparse
-import dataclasses
 from typing import Any, Optional, Sequence
 
 import torch
-from omegaconf import DictConfig, OmegaConf
 from tensordict.nn import TensorDictModule
 from torchrl.envs import InitTracker, TransformedEnv
 
-from snake_rl.checks import choice, need
 from snake_rl.controllers.regulators import (
     CT_KD,
     CT_KP,
@@ -32,41 +29,13 @@ from snake_rl.controllers.regulators import (
     PDGravity,
     PIDGravity,
 )
-from snake_rl.data.augment import Reflection
-from snake_rl.dtypes import FLOAT_DTYPES, float_dtype
-from snake_rl.envs import SnakeArmConfig, SnakeEnv
+from snake_rl.dtypes import float_dtype
+from snake_rl.envs import SnakeEnv
 from snake_rl.errors import ConfigError
 from snake_rl.evaluation.regulation import PlantCondition, plant_conditions, plant_conditions_table, regulation_metrics
 from snake_rl.evaluation.rollouts import greedy_rollout
-from snake_rl.tasks.base import EVAL_SEED_OFFSET, EnvConfig, Evaluation, Task
-
-_SIMPLE_TYPES = {"int": int, "float": float, "bool": bool, "str": str, "Optional[int]": Optional[int]}
-
-
-def _schema_field(f: dataclasses.Field) -> tuple:
-    """A SnakeArmConfig field as an OmegaConf schema field (vectors and ranges: ``Any``, tuples as lists)."""
-    typ = _SIMPLE_TYPES.get(str(f.type), Any)
-    if isinstance(f.default, tuple):
-        return f.name, typ, dataclasses.field(default_factory=lambda v=f.default: list(v))
-    return f.name, typ, dataclasses.field(default=f.default)
-
-
-#: The Hydra schema of ``conf/env/snake_arm.yaml``: every SnakeArmConfig field with its default,
-#: ``kind`` and ``dtype`` (the env's float type).
-SnakeArmEnvSchema = dataclasses.make_dataclass(
-    "SnakeArmEnvSchema",
-    [("kind", str, dataclasses.field(default="snake_arm")), ("dtype", str, dataclasses.field(default="float32"))]
-    + [_schema_field(f) for f in dataclasses.fields(SnakeArmConfig)],
-    bases=(EnvConfig,),
-)
-
-
-def env_options(env_cfg) -> dict:
-    """The SnakeEnv options of an env config (every field but ``kind`` and ``dtype``)."""
-    d = OmegaConf.to_container(env_cfg, resolve=True) if isinstance(env_cfg, DictConfig) else dict(env_cfg)
-    for key in ("kind", "dtype"):
-        d.pop(key, None)
-    return d
+from snake_rl.tasks.base import EVAL_SEED_OFFSET, Evaluation, Task
+from snake_rl.tasks.spec import SnakeArmSpec, env_options
 
 
 def _baseline_policy(cls, cfg, kp: float, kd: float, **extra) -> TensorDictModule:
@@ -99,20 +68,9 @@ def pid_gravity_policy(cfg, kp: float = PID_KP, kd: float = PID_KD, ki: float = 
     return _baseline_policy(PIDGravity, cfg, kp, kd, ki=ki, dt=float(cfg.env.dt))
 
 
-class SnakeArmTask(Task):
-    name = "snake_arm"
-    schema = SnakeArmEnvSchema
+class SnakeArmTask(SnakeArmSpec, Task):
     score_key, higher_is_better = "eval_reward", True
     baseline_name = "pd_gravity"
-
-    def validate(self, env_cfg) -> None:
-        choice(env_cfg, "env", "dtype", tuple(FLOAT_DTYPES))
-        try:
-            SnakeArmConfig(**env_options(env_cfg))
-        except TypeError as exc:  # an option SnakeArmConfig does not have
-            need(False, "env", f"SnakeEnv options among {SnakeArmConfig.option_names()}", str(exc))
-        except ValueError as exc:  # SnakeArmConfig's message names the option and its range
-            raise ConfigError(f"config field env.{exc}") from exc
 
     def make_env(self, env_cfg, batch_size: int, device="cpu", seed: Optional[int] = None) -> SnakeEnv:
         return SnakeEnv(
@@ -128,27 +86,6 @@ class SnakeArmTask(Task):
 
     def sample_time(self, env_cfg) -> float:
         return float(env_cfg.dt)
-
-    def reflection(self, env_cfg) -> Reflection:
-        """The mirror of the arm in its vertical plane: every yaw angle, yaw rate and yaw torque
-        changes sign, the pitches stay (gravity is vertical, the yaw axes are vertical at the base:
-        ``docs/training.md``, "Symmetry augmentation"). It maps the env onto itself when the
-        target's yaws are 0 and fixed, the disturbance is none or zero-mean (``gaussian``,
-        ``steps``: symmetric draws) and the observation is ``[q, qd]`` (no ``extra_obs``)."""
-        field = "config field buffer.augment=reflection needs"
-        opts = SnakeArmConfig(**env_options(env_cfg))
-        n = 2 * opts.n_links
-        target = torch.as_tensor(opts.q_target, dtype=torch.float64).expand(n)
-        if opts.disturbance == "constant":
-            raise ConfigError(
-                f"{field} env.disturbance among none, gaussian, steps (a constant torque is not mirrored)"
-            )
-        if opts.q_target_range is not None or bool((target[0::2] != 0).any()):
-            raise ConfigError(f"{field} env.q_target_range=null and every yaw entry of env.q_target 0")
-        if opts.extra_obs:
-            raise ConfigError(f"{field} env.extra_obs=[] (the observation [q, qd]), got {list(opts.extra_obs)}")
-        yaw = [(-1.0 if k % 2 == 0 else 1.0) for k in range(n)]
-        return Reflection(obs_sign=yaw + yaw, action_sign=yaw)
 
     def evaluate(self, actor, cfg, device, seed, episode=None, run_dir=None) -> Evaluation:
         """:func:`regulation_metrics` of ``train.eval_envs`` greedy episodes from starts drawn with
@@ -198,17 +135,6 @@ class SnakeArmTask(Task):
                     {"condition": cond.name, "controller": name, **self.evaluate(policy, c, torch.device(device), seed)}
                 )
         return rows
-
-    def add_evaluation_arguments(self, group: argparse._ArgumentGroup) -> None:
-        group.add_argument(
-            "--starts", type=int, default=None, help="random starts per condition (default: the run's train.eval_envs)"
-        )
-        group.add_argument(
-            "--start-seed",
-            type=int,
-            default=None,
-            help="seed of the random starts (default: the run's evaluation seed)",
-        )
 
     def evaluate_closed_loop(self, actor, cfg, env, args) -> tuple[str, Any]:
         if args.starts is not None and args.starts < 1:

@@ -1,6 +1,13 @@
-"""Training: the loop, its envs, logging, checkpoints and figures."""
+"""Training: the loop, its envs, logging, checkpoints and figures.
 
-from snake_rl.training.envs import make_base_env, make_env
-from snake_rl.training.loop import Trainer, train
+The names are imported from their modules at first use (:mod:`snake_rl.lazy`)."""
 
-__all__ = ["Trainer", "make_base_env", "make_env", "train"]
+from snake_rl.lazy import lazy_exports
+
+__getattr__, __dir__, __all__ = lazy_exports(
+    __name__,
+    {
+        "snake_rl.training.envs": ["make_base_env", "make_env"],
+        "snake_rl.training.loop": ["Trainer", "train"],
+    },
+)

@@ -24,57 +24,24 @@ The paper's circle (Section 4.1) is the default :class:`Circle`:
 It starts at (0.3, 0.65, 0) and turns counterclockwise seen from +y (from above): positive
 rotation about +y takes +x towards -z, which is also the sense of a positive yaw angle.
 Its points lie sqrt(0.65^2 + 0.3^2) = 0.716 m from the base.
+
+The names are imported from their modules at first use (:mod:`snake_rl.lazy`).
 """
 
-from snake_rl.trajectories.base import (
-    DEFAULT_CHECK_SAMPLES,
-    DEFAULT_REACH_MARGIN,
-    MAX_REDRAWS,
-    Trajectory,
-    plane_axes,
+from snake_rl.lazy import lazy_exports
+
+__getattr__, __dir__, __all__ = lazy_exports(
+    __name__,
+    {
+        "snake_rl.trajectories.base": [
+            "Trajectory",
+            "plane_axes",
+            "DEFAULT_REACH_MARGIN",
+            "DEFAULT_CHECK_SAMPLES",
+            "MAX_REDRAWS",
+        ],
+        "snake_rl.trajectories.planar": ["Ellipse", "Circle", "Lissajous", "FigureEight", "Helix"],
+        "snake_rl.trajectories.splines": ["Waypoints", "CatmullRom", "RandomSpline"],
+        "snake_rl.trajectories.catalog": ["TRAJECTORIES", "make_trajectory", "paper_circle"],
+    },
 )
-from snake_rl.trajectories.planar import Circle, Ellipse, FigureEight, Helix, Lissajous
-from snake_rl.trajectories.splines import CatmullRom, RandomSpline, Waypoints
-
-TRAJECTORIES = {
-    "circle": Circle,
-    "ellipse": Ellipse,
-    "lissajous": Lissajous,
-    "figure_eight": FigureEight,
-    "helix": Helix,
-    "waypoints": Waypoints,
-    "spline": CatmullRom,
-    "random_spline": RandomSpline,
-}
-
-
-def make_trajectory(name: str, **kwargs) -> Trajectory:
-    """Build a trajectory by name (for Hydra configs): one of :data:`TRAJECTORIES`' keys."""
-    if name not in TRAJECTORIES:
-        raise ValueError(f"trajectory name must be one of {sorted(TRAJECTORIES)}, got {name!r}")
-    return TRAJECTORIES[name](**kwargs)
-
-
-def paper_circle(**overrides) -> Circle:
-    """The paper's circle: centre (0, 0.65, 0), radius 0.3 m, plane y = 0.65, 100 s, counterclockwise from +y."""
-    return Circle(**overrides)
-
-
-__all__ = [
-    "Trajectory",
-    "Ellipse",
-    "Circle",
-    "Lissajous",
-    "FigureEight",
-    "Helix",
-    "Waypoints",
-    "CatmullRom",
-    "RandomSpline",
-    "TRAJECTORIES",
-    "make_trajectory",
-    "paper_circle",
-    "plane_axes",
-    "DEFAULT_REACH_MARGIN",
-    "DEFAULT_CHECK_SAMPLES",
-    "MAX_REDRAWS",
-]

@@ -1,0 +1,374 @@
+"""The tasks' config layer, without torch: each task's env config schema, its range checks, its
+reflection check and its options of ``python -m snake_rl.evaluation``; :data:`TASK_SPECS` lists them
+by ``env.kind``.
+
+A task's :class:`TaskSpec` is the part of it the config schema (:mod:`snake_rl.config`) and the
+tools' argument parsers need: it imports no torch, TorchRL or TensorDict (the data, envs and
+evaluation stacks), so a refused config or ``--help`` does not pay for them (``docs/benchmarks.md``,
+"Start-up time of the command-line tools"). The task itself (:class:`snake_rl.tasks.base.Task`,
+the env factory, evaluator and baselines) subclasses its spec: ``SnakeArmTask(SnakeArmSpec, Task)``,
+listed in :data:`snake_rl.tasks.TASKS`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import importlib.resources
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, ClassVar, Dict, List, Optional
+
+from omegaconf import MISSING, DictConfig, OmegaConf
+
+from snake_rl.checks import choice, float_range, need, pos_int
+from snake_rl.envs.config import SnakeArmConfig
+from snake_rl.errors import ConfigError
+from snake_rl.options import (
+    CORRECTOR_ACTIONS,
+    CORRECTOR_INPUTS,
+    FLOAT_DTYPE_NAMES,
+    ONLINE_ACTIONS,
+    ONLINE_REWARDS,
+    ONLINE_STARTS,
+    START_MODES,
+    TARGET_KEYS,
+    WORKSPACE_MODES,
+)
+
+# --------------------------------------------------------------------------- option names
+#: The shipped held-out set (``conf/trajectories/heldout.yaml``, in the package as ``snake_rl.conf``).
+DEFAULT_TRAJECTORIES = Path(str(importlib.resources.files("snake_rl.conf"))) / "trajectories" / "heldout.yaml"
+METHODS = ("pid", "calibrated", "corrector", "calibrated+corrector")
+#: Default seconds between set-point queries (and error samples) in closed loop.
+QUERY_DT = 0.1
+#: ``env.corrector.mode``: ``offline`` (learned from the database) or ``online`` (residual RL in closed loop).
+CORRECTOR_MODES = ("offline", "online")
+#: ``env.corrector.online.trajectories``.
+TRAJECTORY_SOURCES = ("generated", "database")
+#: Methods of the online run's closed-loop evaluation; the default set leaves ``calibrated+online`` out.
+ONLINE_METHODS = ("pid", "calibrated", "online", "integrator", "calibrated+online")
+DEFAULT_ONLINE_METHODS = ("pid", "calibrated", "online", "integrator")
+
+
+# --------------------------------------------------------------------------- schemas
+@dataclass
+class EnvConfig:
+    """Base of every task's env config (``cfg.env``): ``kind`` names the task."""
+
+    kind: str = MISSING
+
+
+_SIMPLE_TYPES = {"int": int, "float": float, "bool": bool, "str": str, "Optional[int]": Optional[int]}
+
+
+def _schema_field(f: dataclasses.Field) -> tuple:
+    """A SnakeArmConfig field as an OmegaConf schema field (vectors and ranges: ``Any``, tuples as lists)."""
+    typ = _SIMPLE_TYPES.get(str(f.type), Any)
+    if isinstance(f.default, tuple):
+        return f.name, typ, dataclasses.field(default_factory=lambda v=f.default: list(v))
+    return f.name, typ, dataclasses.field(default=f.default)
+
+
+#: The Hydra schema of ``conf/env/snake_arm.yaml``: every SnakeArmConfig field with its default,
+#: ``kind`` and ``dtype`` (the env's float type).
+SnakeArmEnvSchema = dataclasses.make_dataclass(
+    "SnakeArmEnvSchema",
+    [("kind", str, dataclasses.field(default="snake_arm")), ("dtype", str, dataclasses.field(default="float32"))]
+    + [_schema_field(f) for f in dataclasses.fields(SnakeArmConfig)],
+    bases=(EnvConfig,),
+)
+
+
+def env_options(env_cfg) -> dict:
+    """The SnakeEnv options of an env config (every field but ``kind`` and ``dtype``)."""
+    d = OmegaConf.to_container(env_cfg, resolve=True) if isinstance(env_cfg, DictConfig) else dict(env_cfg)
+    for key in ("kind", "dtype"):
+        d.pop(key, None)
+    return d
+
+
+@dataclass
+class OnlineConfig:
+    """``env.corrector.online``: the closed-loop env of ``corrector.mode=online``.
+
+    Fields (the offset bound is ``corrector.offset_bound``, the episode length ``env.samples_per_episode``
+    env steps, the batch ``train.num_envs`` rows):
+        sample_dt: seconds per env step (set-point period; > 0, a multiple of the build's control_dt).
+        lookahead: the desired tip's look-ahead points, in samples ahead (integers >= 1).
+        feature_scale: metres (> 0) dividing the look-ahead displacements and the tracking error.
+        action: ``offset`` (the set-point offset is ``offset_bound`` x the action, in ``[-1, 1]^3``)
+            or ``increment`` (``increment_bound`` x the action is added to the offset per sample; the
+            offset stays within ``offset_bound``).
+        increment_bound: metres per sample (> 0), of ``action=increment``.
+        reward: ``x_meas`` (the tracker's tip: what the real robot has) or ``x_tip`` (the true tip).
+        start: ``random`` (episode start times on the sample grid) or ``zero``.
+        trajectories: ``generated`` (``n_trajectories`` drawn by the build's generators with
+            ``trajectory_seed``) or ``database`` (the database's train rows).
+        n_trajectories, trajectory_seed: of the generated pool (the database's build uses its ``seed``;
+            the held-out set is a fixed file, never drawn).
+        eval_envs: rows of the greedy evaluation during training.
+    """
+
+    sample_dt: float = QUERY_DT
+    lookahead: List[int] = field(default_factory=lambda: [1, 5, 10])
+    feature_scale: float = 0.01
+    action: str = "offset"
+    increment_bound: float = 0.002
+    reward: str = "x_meas"
+    start: str = "random"
+    trajectories: str = "generated"
+    n_trajectories: int = 32
+    trajectory_seed: int = 1
+    eval_envs: int = 8
+
+
+@dataclass
+class CorrectorConfig:
+    """``env.corrector``: what the learned corrector reads, what its action means, what it is rewarded against.
+
+    Fields:
+        mode: ``offline`` (the default: learned from the database's replayed transitions,
+            :class:`~snake_rl.envs.DatasetTrackingEnv`) or ``online`` (residual RL in closed loop on the database's
+            robot, :mod:`snake_rl.tasks.closed_loop_online`: the observation is the desired path now
+            and ahead plus the measured tracking error, the action an offset in
+            ``[-offset_bound, offset_bound]^3`` added to the desired tip, the reward minus the next
+            sample's tip error; ``input``, ``action``, ``velocity_scale`` and ``target`` do not apply).
+        online: :class:`OnlineConfig`, the online env's settings.
+        input: ``paper`` (the measured tip, 3 values: the paper's observation) or ``extended``
+            (also ``velocity_scale`` x the desired velocity, finite-differenced from the stored
+            ``x_des``: friction and delays make the error grow with the speed).
+        action: ``position`` (the paper: the corrected position, in the workspace box) or
+            ``offset`` (a residual added to the input position, in ``[-offset_bound, offset_bound]^3``).
+        offset_bound: metres, the offset action's bound (> 0).
+        velocity_scale: seconds (> 0), turns the velocity into a length of the positions' order.
+        target: the key the corrected position is rewarded against: ``x_set`` (the set-point the
+            controller was given; equal to ``x_des`` unless the build perturbed set-points, and then the
+            inverse model's right target) or ``x_des`` (the paper's reward on a perturbed database).
+    Deployed in closed loop (``python -m snake_rl.evaluation``) the corrector reads the *desired*
+    path: set-point = corrector(x_des, xd_des), a direct inverse of the closed loop.
+    """
+
+    mode: str = "offline"
+    input: str = "paper"
+    action: str = "position"
+    offset_bound: float = 0.05
+    velocity_scale: float = 10.0
+    target: str = "x_set"
+    online: OnlineConfig = field(default_factory=OnlineConfig)
+
+
+@dataclass
+class DatasetTrackingEnvConfig(EnvConfig):
+    """``conf/env/dataset_tracking.yaml``: the data-driven env (:class:`~snake_rl.envs.DatasetTrackingEnv`).
+
+    Fields:
+        database: path of a database directory (``python -m snake_rl.data.build``); ``None``: the
+            cache ``$SNAKE_RL_CACHE`` (default ``~/.cache/snake_rl``) ``/pid_db_n<build_n_trajectories>[_<hash>]``
+            (:func:`~snake_rl.data.cache.database_dir`), which the training entry point builds in its
+            own process before the loop when it is missing (:meth:`~snake_rl.tasks.dataset_tracking.DatasetTrackingTask.prepare`).
+        build_n_trajectories: trajectories of that build (a small default build).
+        build_overrides: extra ``key=value`` overrides of that build (they are hashed into the cache name).
+        samples_per_episode: the paper's 100 (ablation: 10).
+        start: ``random`` or ``aligned`` episode starts.
+        train_trajectories: database rows to train on (``None``: every row not held out).
+        heldout_trajectories: rows kept for evaluation only (negative: from the end; ``None``:
+            every row not trained on).
+        workspace, workspace_margin: the action box (:func:`~snake_rl.envs.dataset_tracking.workspace_box`); ``reach`` mode uses
+            the arm's reach stored in the database metadata.
+        eval_rows_plot: how many train rows get a Figure-12 plot at each evaluation.
+        corrector: :class:`CorrectorConfig` (input, action layout, reward target).
+        dtype: ``float32`` or ``float64``.
+    """
+
+    kind: str = "dataset_tracking"
+    database: Optional[str] = None
+    build_n_trajectories: int = 8
+    build_overrides: Dict[str, Any] = field(default_factory=dict)
+    samples_per_episode: int = 100
+    start: str = "random"
+    train_trajectories: Optional[List[int]] = None
+    heldout_trajectories: Optional[List[int]] = field(default_factory=lambda: [-2, -1])
+    workspace: str = "data"
+    workspace_margin: float = 0.05
+    eval_rows_plot: int = 1
+    corrector: CorrectorConfig = field(default_factory=CorrectorConfig)
+    dtype: str = "float32"
+
+
+# --------------------------------------------------------------------------- checks
+def validate_online(online, prefix: str = "env.corrector.online") -> None:
+    """Range checks of ``corrector.online`` (a :class:`~snake_rl.errors.ConfigError` naming the field)."""
+    float_range(online, prefix, "sample_dt", 0.0, float("inf"), lo_open=True, hi_open=True)
+    float_range(online, prefix, "feature_scale", 0.0, float("inf"), lo_open=True, hi_open=True)
+    look = list(online["lookahead"])
+    need(
+        bool(look) and all(isinstance(h, int) and not isinstance(h, bool) and h >= 1 for h in look),
+        f"{prefix}.lookahead",
+        "a non-empty list of integers >= 1 (samples ahead)",
+        look,
+    )
+    float_range(online, prefix, "increment_bound", 0.0, float("inf"), lo_open=True, hi_open=True)
+    choice(online, prefix, "action", ONLINE_ACTIONS)
+    choice(online, prefix, "reward", ONLINE_REWARDS)
+    choice(online, prefix, "start", ONLINE_STARTS)
+    choice(online, prefix, "trajectories", TRAJECTORY_SOURCES)
+    pos_int(online, prefix, "n_trajectories")
+    pos_int(online, prefix, "trajectory_seed", 0)
+    pos_int(online, prefix, "eval_envs")
+
+
+class TaskSpec:
+    """The config part of a task. Class attributes:
+
+    * ``name``: the ``env.kind`` value and the ``conf/env/<name>.yaml`` file;
+    * ``schema``: the :class:`EnvConfig` subclass of ``cfg.env`` (stored as ``env/<name>_schema``).
+    """
+
+    name: ClassVar[str]
+    schema: ClassVar[type]
+
+    def validate(self, env_cfg) -> None:
+        """Range checks of ``cfg.env`` beyond its schema's types; raise :class:`ConfigError` naming the field."""
+        raise NotImplementedError
+
+    def reflection_signs(self, env_cfg) -> tuple[list[float], list[float]]:
+        """``(obs_sign, action_sign)``, the +1 / -1 vectors of the reflection that maps the env of ``env_cfg``
+        onto itself (``buffer.augment=reflection``, :mod:`snake_rl.data.augment`); raise
+        :class:`ConfigError` naming the field when there is none."""
+        raise ConfigError(
+            f"config field buffer.augment must be none for env.kind={self.name}: this task declares no reflection symmetry"
+        )
+
+    def add_evaluation_arguments(self, group: argparse._ArgumentGroup) -> None:
+        """The task's own options of ``python -m snake_rl.evaluation`` (none by default)."""
+
+
+class SnakeArmSpec(TaskSpec):
+    """The model-based task's config: :class:`SnakeArmConfig` itself (:data:`SnakeArmEnvSchema`)."""
+
+    name = "snake_arm"
+    schema = SnakeArmEnvSchema
+
+    def validate(self, env_cfg) -> None:
+        choice(env_cfg, "env", "dtype", FLOAT_DTYPE_NAMES)
+        try:
+            SnakeArmConfig(**env_options(env_cfg))
+        except TypeError as exc:  # an option SnakeArmConfig does not have
+            need(False, "env", f"SnakeEnv options among {SnakeArmConfig.option_names()}", str(exc))
+        except ValueError as exc:  # SnakeArmConfig's message names the option and its range
+            raise ConfigError(f"config field env.{exc}") from exc
+
+    def reflection_signs(self, env_cfg) -> tuple[list[float], list[float]]:
+        """The mirror of the arm in its vertical plane: every yaw angle, yaw rate and yaw torque
+        changes sign, the pitches stay (gravity is vertical, the yaw axes are vertical at the base:
+        ``docs/training.md``, "Symmetry augmentation"). It maps the env onto itself when the
+        target's yaws are 0 and fixed, the disturbance is none or zero-mean (``gaussian``,
+        ``steps``: symmetric draws) and the observation is ``[q, qd]`` (no ``extra_obs``). Returns ``(obs_sign, action_sign)``."""
+        field = "config field buffer.augment=reflection needs"
+        opts = SnakeArmConfig(**env_options(env_cfg))
+        n = 2 * opts.n_links
+        if opts.disturbance == "constant":
+            raise ConfigError(
+                f"{field} env.disturbance among none, gaussian, steps (a constant torque is not mirrored)"
+            )
+        if opts.q_target_range is not None or any(v != 0 for v in opts.q_target[0::2]):
+            raise ConfigError(f"{field} env.q_target_range=null and every yaw entry of env.q_target 0")
+        if opts.extra_obs:
+            raise ConfigError(f"{field} env.extra_obs=[] (the observation [q, qd]), got {list(opts.extra_obs)}")
+        yaw = [(-1.0 if k % 2 == 0 else 1.0) for k in range(n)]
+        return yaw + yaw, yaw
+
+    def add_evaluation_arguments(self, group: argparse._ArgumentGroup) -> None:
+        group.add_argument(
+            "--starts", type=int, default=None, help="random starts per condition (default: the run's train.eval_envs)"
+        )
+        group.add_argument(
+            "--start-seed",
+            type=int,
+            default=None,
+            help="seed of the random starts (default: the run's evaluation seed)",
+        )
+
+
+class DatasetTrackingSpec(TaskSpec):
+    """The data-driven task's config (:class:`DatasetTrackingEnvConfig`)."""
+
+    name = "dataset_tracking"
+    schema = DatasetTrackingEnvConfig
+
+    def validate(self, env_cfg) -> None:
+        choice(env_cfg.corrector, "env.corrector", "mode", CORRECTOR_MODES)
+        if env_cfg.corrector.get("online") is not None:
+            validate_online(env_cfg.corrector.online)
+        pos_int(env_cfg, "env", "samples_per_episode")
+        pos_int(env_cfg, "env", "build_n_trajectories")
+        choice(env_cfg, "env", "start", START_MODES)
+        choice(env_cfg, "env", "workspace", WORKSPACE_MODES)
+        float_range(env_cfg, "env", "workspace_margin", 0.0, float("inf"), hi_open=True)
+        pos_int(env_cfg, "env", "eval_rows_plot", 0)
+        choice(env_cfg, "env", "dtype", FLOAT_DTYPE_NAMES)
+        choice(env_cfg.corrector, "env.corrector", "input", CORRECTOR_INPUTS)
+        choice(env_cfg.corrector, "env.corrector", "action", CORRECTOR_ACTIONS)
+        choice(env_cfg.corrector, "env.corrector", "target", TARGET_KEYS)
+        float_range(env_cfg.corrector, "env.corrector", "offset_bound", 0.0, float("inf"), lo_open=True, hi_open=True)
+        float_range(env_cfg.corrector, "env.corrector", "velocity_scale", 0.0, float("inf"), lo_open=True, hi_open=True)
+
+    def add_evaluation_arguments(self, group: argparse._ArgumentGroup) -> None:
+        group.add_argument(
+            "--trajectories",
+            type=Path,
+            default=None,
+            help=f"YAML list of {{name, duration, kwargs}} trajectories (default {DEFAULT_TRAJECTORIES.name}: "
+            "the shipped held-out set)",
+        )
+        group.add_argument(
+            "--rows",
+            default=None,
+            help="database rows instead of --trajectories: heldout | train | all | comma-separated rows",
+        )
+        group.add_argument(
+            "--plant",
+            type=int,
+            default=None,
+            help="plant seed of the robot (default: the database's robot; another seed: transfer)",
+        )
+        group.add_argument("--seeds", type=int, default=1, help="tracker-noise draws per trajectory (pooled)")
+        group.add_argument("--noise-seed", type=int, default=0, help="seed of the tracker noise")
+        group.add_argument(
+            "--methods",
+            default=None,
+            help=f"comma-separated subset of {','.join(METHODS)} (default all); online runs: of "
+            f"{','.join(ONLINE_METHODS)} (default {','.join(DEFAULT_ONLINE_METHODS)})",
+        )
+        group.add_argument(
+            "--integrator-ki",
+            type=float,
+            default=None,
+            help="online runs: the integrator's gain (1/s) instead of tuning it on training trajectories",
+        )
+        group.add_argument(
+            "--duration",
+            type=float,
+            default=None,
+            help="seconds (default: the longest trajectory's; --rows: the database's duration)",
+        )
+        group.add_argument(
+            "--sample-dt",
+            type=float,
+            default=None,
+            help=f"seconds between set-point queries and error samples (default {QUERY_DT}; online runs: "
+            "their env.corrector.online.sample_dt; a multiple of the control period dividing the duration)",
+        )
+
+
+#: Every task's config part, by ``env.kind`` (:data:`snake_rl.tasks.TASKS` holds the tasks themselves).
+TASK_SPECS: dict[str, TaskSpec] = {t.name: t for t in (SnakeArmSpec(), DatasetTrackingSpec())}
+
+
+def get_spec(kind: str) -> TaskSpec:
+    """The task spec of ``env.kind`` (a :class:`ConfigError` naming the known kinds otherwise)."""
+    try:
+        return TASK_SPECS[kind]
+    except KeyError:
+        raise ConfigError(f"config field env.kind must be one of {tuple(TASK_SPECS)}, got {kind!r}") from None

@@ -1,0 +1,176 @@
+"""The command-line tools start without torch, TorchRL or TensorDict until a run starts: a refused
+training config, ``--help`` and config validation import none of them (``docs/benchmarks.md``,
+"Start-up time of the command-line tools"). Checked on the modules a real process imports
+(``python -X importtime`` lists every one), not on timings. Also: the lazy package ``__init__``s
+(:mod:`snake_rl.lazy`) export every name they list, and the torch-free option tables agree with the
+modules that implement the options."""
+
+import importlib
+import os
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import pytest
+
+from snake_rl.options import FLOAT_DTYPE_NAMES, VALUE_TRANSFORM_NAMES
+
+REPO = Path(__file__).resolve().parents[1]
+HEAVY = ("torch", "torchrl", "tensordict")
+#: The lazy packages (their ``__init__`` is a ``lazy_exports`` table).
+PACKAGES = sorted(
+    ".".join(p.parent.relative_to(REPO).parts)
+    for p in (REPO / "snake_rl").rglob("__init__.py")
+    if "lazy_exports(" in p.read_text()
+)
+
+
+def run(args, **kw) -> subprocess.CompletedProcess:
+    """``python -X importtime ARGS`` in the repository, one thread, ``HYDRA_FULL_ERROR`` unset."""
+    env = {k: v for k, v in os.environ.items() if k != "HYDRA_FULL_ERROR"}
+    env["OMP_NUM_THREADS"] = "1"
+    return subprocess.run(
+        [sys.executable, "-X", "importtime", *args],
+        cwd=REPO,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=120,
+        **kw,
+    )
+
+
+def imported(stderr: str) -> set[str]:
+    """The modules a ``-X importtime`` process imported (its ``import time: self | cumulative | name`` lines)."""
+    return {line.rsplit("|", 1)[1].strip() for line in stderr.splitlines() if line.startswith("import time:")}
+
+
+def heavy(stderr: str) -> list[str]:
+    return sorted(m for m in imported(stderr) if m.split(".")[0] in HEAVY)
+
+
+def messages(stderr: str) -> list[str]:
+    return [line for line in stderr.splitlines() if line.strip() and not line.startswith("import time:")]
+
+
+def test_a_refused_training_config_imports_no_torch(tmp_path):
+    out = run(["-m", "snake_rl.train", "agent.gamma=2", f"hydra.run.dir={tmp_path / 'run'}"])
+    assert out.returncode == 2, out.stderr[-2000:]
+    assert messages(out.stderr) == [
+        "snake_rl.train: config field agent.gamma must be a finite number in [0.0, 1.0], got 2.0"
+    ], messages(out.stderr)
+    assert "snake_rl.config" in imported(out.stderr)
+    assert heavy(out.stderr) == []
+
+
+@pytest.mark.parametrize("module", ["snake_rl.train", "snake_rl.evaluation"])
+def test_help_imports_no_torch(module):
+    out = run(["-m", module, "--help"])
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert "Traceback" not in out.stderr
+    assert heavy(out.stderr) == []
+    if module == "snake_rl.evaluation":  # the tasks' own options come from their torch-free specs
+        assert "--start-seed" in out.stdout and "--integrator-ki" in out.stdout
+
+
+def test_validation_of_every_task_and_option_imports_no_torch():
+    """``snake_rl.config``: composing and validating configs of every task (the online corrector and the
+    reflection check included), and refusing bad ones, imports none of the heavy modules."""
+    script = textwrap.dedent(
+        """
+        import sys
+        from snake_rl.config import compose, validate
+        from snake_rl.errors import ConfigError
+
+        ok = [
+            [],
+            ["+experiment=model_based", "buffer.augment=reflection"],
+            ["+experiment=data_driven", "env.corrector.input=extended"],
+            ["+experiment=closed_loop_online"],
+            ["agent=td3", "agent.value_transform=sqrt", "agent.actor_q=mean", "env.dtype=float64"],
+        ]
+        bad = [
+            ["agent.gamma=2"],
+            ["+bogus_key=1"],
+            ["env.joints=heavy"],
+            ["agent.lr_schedule=step"],
+            ["+experiment=data_driven", "buffer.augment=reflection"],
+            ["+experiment=model_based", "buffer.augment=reflection", "env.disturbance=constant"],
+            ["+experiment=closed_loop_online", "env.corrector.online.action=jump"],
+        ]
+        for overrides in ok:
+            validate(compose(overrides))
+        for overrides in bad:
+            try:
+                validate(compose(overrides))
+            except ConfigError as err:
+                print("refused:", err)
+            else:
+                raise SystemExit(f"accepted: {overrides}")
+        print("heavy:", sorted(m for m in sys.modules if m.split(".")[0] in ("torch", "torchrl", "tensordict")))
+        """
+    )
+    out = subprocess.run([sys.executable, "-c", script], cwd=REPO, capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr[-2000:]
+    lines = out.stdout.splitlines()
+    assert sum(line.startswith("refused: config field") for line in lines) == 7, out.stdout
+    assert lines[-1] == "heavy: []", out.stdout
+
+
+# ----------------------------------------------------------------------------- lazy packages
+@pytest.mark.parametrize("package", PACKAGES)
+def test_a_lazy_package_exports_every_name_it_lists(package):
+    pkg = importlib.import_module(package)
+    for name in pkg.__all__:
+        assert getattr(pkg, name) is not None
+        assert name in dir(pkg)
+        # an exported name is not also a module of the package (its import would rebind the name)
+        assert not (REPO / Path(*package.split(".")) / f"{name}.py").exists(), f"{package}.{name}"
+    with pytest.raises(AttributeError):
+        pkg.no_such_name  # noqa: B018
+
+
+def test_the_public_names_import_as_before():
+    import gymnasium as gym
+
+    import snake_rl
+    from snake_rl.envs import SnakeArmConfig, SnakeEnv
+    from snake_rl.tasks import TASKS, get_task
+    from snake_rl.training import train
+
+    assert SnakeEnv.__module__ == "snake_rl.envs.snake_env" and SnakeArmConfig.__name__ == "SnakeArmConfig"
+    assert callable(train) and get_task("snake_arm") is TASKS["snake_arm"]
+    assert "snake_rl/SnakeArm-v0" in gym.registry and snake_rl.__version__
+    assert snake_rl.training.checkpoint.__name__ == "snake_rl.training.checkpoint"  # a module, at first use
+
+
+# ----------------------------------------------------------------------------- one definition each
+def test_the_tasks_are_their_specs():
+    from snake_rl.tasks import TASKS
+    from snake_rl.tasks.spec import TASK_SPECS
+
+    assert list(TASKS) == list(TASK_SPECS)
+    for kind, spec in TASK_SPECS.items():
+        assert isinstance(TASKS[kind], type(spec)) and TASKS[kind].schema is spec.schema
+
+
+def test_the_implementations_follow_the_option_tables():
+    from snake_rl.agents.agent import FAST_UPDATES
+    from snake_rl.agents.value_transforms import VALUE_TRANSFORMS
+    from snake_rl.dtypes import FLOAT_DTYPES
+    from snake_rl.options import FAST_UPDATE_AGENTS
+
+    assert tuple(FAST_UPDATES) == FAST_UPDATE_AGENTS
+    assert tuple(VALUE_TRANSFORMS) == VALUE_TRANSFORM_NAMES
+    assert tuple(FLOAT_DTYPES) == FLOAT_DTYPE_NAMES
+
+
+def test_the_online_env_options_match_the_table():
+    """``snake_rl.envs.closed_loop_tracking`` still defines its own ONLINE_* tuples (to be imported from
+    :mod:`snake_rl.options` there); until then they must agree with the table the config checks."""
+    from snake_rl import options
+    from snake_rl.envs import closed_loop_tracking as env
+
+    for name in ("ONLINE_ACTIONS", "ONLINE_REWARDS", "ONLINE_STARTS"):
+        assert getattr(env, name) == getattr(options, name), name
