@@ -40,6 +40,7 @@ action_key: x_set          # the transitions' action: x_set (set-point) | x_des 
 dtype: float32             # stored float dtype: float32 | float64 (the simulation runs in float64)
 progress: true             # tqdm bar over the control steps
 num_threads: 1             # torch CPU threads (null: torch's default); small batches run fastest on one
+backend: auto              # closed-loop simulation: auto (the compiled kernel on the CPU where it supports the loop) | compiled | torch
 trajectories:              # snake_rl.trajectories.sets.TrajectorySetConfig
   include_circle: true
   mix: {random_spline: 0.5, circle: 0.1, ellipse: 0.1, lissajous: 0.1, figure_eight: 0.1, helix: 0.1}

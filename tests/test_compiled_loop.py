@@ -105,8 +105,16 @@ def _pair(make_controller, duration=0.5, plant_cfg=None, **kw):
         ctrl = make_controller(dyn)
         out.append(
             closed_loop(
-                dyn, ctrl, trajs, duration, control_dt=0.01, sample_dt=0.05, plant=plant, generator=gen,
-                backend=backend, **kw_run,
+                dyn,
+                ctrl,
+                trajs,
+                duration,
+                control_dt=0.01,
+                sample_dt=0.05,
+                plant=plant,
+                generator=gen,
+                backend=backend,
+                **kw_run,
             )  # fmt: skip
         )
     return out
@@ -157,7 +165,11 @@ def test_setpoint_functions_noise_and_disturbance_match(hold):
 
     dist = torch.linspace(-0.05, 0.05, ARM.n_dof, dtype=torch.float64)
     a, b = _pair(
-        lambda dyn: PID(ARM.n_dof, model=dyn), setpoint_fn=setpoint, setpoint_hold=hold, sensor_noise=1e-4, tau_dist=dist
+        lambda dyn: PID(ARM.n_dof, model=dyn),
+        setpoint_fn=setpoint,
+        setpoint_hold=hold,
+        sensor_noise=1e-4,
+        tau_dist=dist,
     )
     _same(a, b)
 
@@ -189,7 +201,9 @@ def test_guarded_rows_fail_alike_and_unguarded_divergence_raises_alike():
         td = closed_loop(dyn, _crazy(dyn), trajs, 1.0, sample_dt=0.1, plant=plant, backend=backend)
         guards.append((guard.failed.tolist(), guard.failed_at.tolist(), td["x_tip"][0]))
         with pytest.raises(FloatingPointError) as exc:
-            closed_loop(dyn, _crazy(dyn), trajs, 1.0, sample_dt=0.1, plant=Plant(PlantConfig.ideal(), ARM, 0), backend=backend)
+            closed_loop(
+                dyn, _crazy(dyn), trajs, 1.0, sample_dt=0.1, plant=Plant(PlantConfig.ideal(), ARM, 0), backend=backend
+            )
         errors.append(str(exc.value))
     (fa, ta, xa), (fb, tb, xb) = guards
     assert fa == fb == [False, True]

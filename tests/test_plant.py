@@ -79,8 +79,10 @@ def test_ideal_plant_is_todays_loop_bit_for_bit():
     dyn = SnakeDynamics(ARM2)
     tips, torques = reference_loop(dyn, PID(4, model=dyn), traj, 0.5)
     for plant in (None, Plant(PlantConfig.ideal(), ARM2, seed=5)):
-        td = closed_loop(dyn, PID(4, model=dyn), traj, 0.5, control_dt=DT, sample_dt=DT, plant=plant)
+        td = closed_loop(dyn, PID(4, model=dyn), traj, 0.5, control_dt=DT, sample_dt=DT, plant=plant, backend="torch")
         assert torch.equal(td["x_tip"], tips) and torch.equal(td["torque"], torques)
+        fast = closed_loop(dyn, PID(4, model=dyn), traj, 0.5, control_dt=DT, sample_dt=DT, plant=plant)
+        assert torch.allclose(fast["x_tip"], tips, rtol=0, atol=1e-12) and torch.equal(fast["x_meas"], fast["x_tip"])
         assert torch.equal(td["x_meas"], td["x_tip"]) and torch.equal(td["q"], td["q_link"])
 
 

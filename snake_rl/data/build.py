@@ -256,6 +256,7 @@ def _simulate(c: dict) -> tuple[TensorDict, list[str], list[dict], dict]:
         setpoint_hold=sp.get("hold", "offset"),
         reach_margin=tcfg.reach_margin,
         plant=plant,
+        backend=c.get("backend", "auto"),
     )
     t_end = time.perf_counter()
     dtype = float_dtype(c["dtype"])

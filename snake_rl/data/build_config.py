@@ -18,6 +18,7 @@ from hydra.core.config_store import ConfigStore
 from omegaconf import MISSING, DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
+from snake_rl.controllers.compiled import BACKENDS
 from snake_rl.controllers.plant import PlantConfig
 from snake_rl.data import schema
 from snake_rl.dtypes import FLOAT_DTYPES
@@ -116,6 +117,7 @@ class BuildConfig:
     dtype: str = "float32"
     progress: bool = True
     num_threads: Optional[int] = 1
+    backend: str = "auto"
     trajectories: TrajectoriesConfig = field(default_factory=TrajectoriesConfig)
 
 
@@ -191,6 +193,7 @@ def validate(cfg) -> dict:
         c["num_threads"],
     )
     _need(c["substeps"] >= 1, "substeps", "an integer >= 1", c["substeps"])
+    _need(c.get("backend", "auto") in BACKENDS, "backend", f"one of {BACKENDS}", c.get("backend"))
     _need(c["integrator"] in INTEGRATORS, "integrator", f"one of {INTEGRATORS}", c["integrator"])
     _need(c["dtype"] in DTYPES, "dtype", f"one of {DTYPES}", c["dtype"])
     _need(c["action_key"] in schema.ACTION_KEYS, "action_key", f"one of {schema.ACTION_KEYS}", c["action_key"])

@@ -120,6 +120,7 @@ def make_online_env(
         dtype=dtype,
         device=torch.device(device),
         seed=seed,
+        backend=str(build.get("backend", "auto")),
     )
 
 
