@@ -21,9 +21,9 @@ import numpy as np
 import torch
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "tests"))
+sys.path.insert(0, str(ROOT))
 
-from closed_loop_rows import DURATION, KEYS, run_rows  # noqa: E402
+from tests.closed_loop_rows import DURATION, KEYS, run_rows  # noqa: E402
 
 
 def main(argv=None) -> int:

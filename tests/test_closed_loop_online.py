@@ -224,3 +224,24 @@ def test_tiny_training_and_closed_loop_evaluation(tiny_db, tmp_path):
     assert "Integrator gain" in out.read_text()
     with pytest.raises(SystemExit):
         main([str(run_dir), "--rows", "train", "--duration", "2", "--sample-dt", "0.2"])
+
+
+def test_the_compiled_and_torch_backends_give_the_same_transitions():
+    """Every control period of a step runs in the kernel or in the torch objects: the same MDP,
+    across episode ends and a partial reset (the rows not reset keep their state)."""
+    envs = {b: make_env(B=3, seed=4, backend=b) for b in ("compiled", "torch")}
+    assert envs["compiled"].backend == "compiled" and envs["torch"].backend == "torch"
+    tds = {b: env.reset() for b, env in envs.items()}
+    for i, a in enumerate(actions(3, 12, seed=2)):
+        out = {}
+        for b, env in envs.items():
+            td = tds[b].clone().set("action", a)
+            out[b] = env.step(td)["next"]
+            tds[b] = out[b].exclude("reward", "done", "terminated", "truncated")
+            if i == 6:  # reset row 1 only
+                tds[b] = env.reset(tds[b].set("_reset", torch.tensor([[False], [True], [False]]))).exclude("_reset")
+        for key in ("observation", "error", "tip_error", "reward"):
+            diff = float((out["compiled"][key] - out["torch"][key]).abs().max())
+            assert diff <= 1e-5, (i, key, diff)  # float32 observations (features scaled by 1/0.01 m)
+    plants = [env.plant for env in envs.values()]
+    assert float((plants[0].q - plants[1].q).abs().max()) < 1e-9

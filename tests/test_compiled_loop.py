@@ -21,12 +21,12 @@ import numpy as np
 import pytest
 import torch
 
-from snake_rl.controllers import PID, BPNNPID, ComputedTorque, ControllerStack, closed_loop, default_fwa_bpnn_pid
+from snake_rl.controllers import BPNNPID, PID, ComputedTorque, ControllerStack, closed_loop, default_fwa_bpnn_pid
 from snake_rl.controllers.compiled import AVAILABLE, resolve_backend, unsupported_reason
 from snake_rl.controllers.plant import GuardedDynamics, Plant, PlantConfig, without
 from snake_rl.dynamics import SnakeDynamics
-
-from closed_loop_rows import ARM, DURATION, KEYS, SMOOTH, run_rows
+from snake_rl.trajectories.sets import TrajectorySetConfig, make_trajectory_set
+from tests.closed_loop_rows import ARM, DURATION, KEYS, run_rows
 
 pytestmark = [
     pytest.mark.skipif(not AVAILABLE, reason="the compiled backend needs numba"),
@@ -92,8 +92,6 @@ def test_matches_the_torch_path_live():
 
 def _pair(make_controller, duration=0.5, plant_cfg=None, **kw):
     dyn = SnakeDynamics(ARM)
-    from closed_loop_rows import make_trajectory_set, TrajectorySetConfig
-
     trajs, _, _ = make_trajectory_set(1, ARM.reach, 10.0, 0, TrajectorySetConfig.from_dict(None))
     out = []
     for backend in ("compiled", "torch"):
@@ -191,8 +189,6 @@ def _crazy(dyn):
 
 def test_guarded_rows_fail_alike_and_unguarded_divergence_raises_alike():
     dyn = SnakeDynamics(ARM)
-    from closed_loop_rows import TrajectorySetConfig, make_trajectory_set
-
     trajs, _, _ = make_trajectory_set(1, ARM.reach, 2.0, 0, TrajectorySetConfig.from_dict(None))
     guards, errors = [], []
     for backend in ("compiled", "torch"):
