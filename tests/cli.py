@@ -1,9 +1,10 @@
 """Run a Hydra command-line tool (``python -m snake_rl.train``, ``python -m snake_rl.data.build``) for
 the tests of its refusals: as a process (what a user runs) or inside the test's process (its
 ``main()`` with ``sys.argv`` and the working directory set as ``python -m`` would set them, stdout and
-stderr captured at the file descriptors). In a process most of a refused call's time is the imports
-(torch, TensorDict, TorchRL: docs/benchmarks.md, "Known limits"), which the test process has already
-paid for; the refusal's code path (Hydra's composition, the schema, ``validate``, the entry point's
+stderr captured at the file descriptors). In a process, a refusal that reaches the data or training
+stack (a database, a checkpoint, a build) pays for importing torch, TensorDict and TorchRL, which the
+test process has already paid for (a refused config does not import them: docs/benchmarks.md,
+"Start-up time of the command-line tools"); the refusal's code path (Hydra's composition, the schema, ``validate``, the entry point's
 ``UserError`` handling and exit status) is the same either way. Each tool keeps at least one test
 that runs it as a process (tests/test_cli_errors.py).
 """
