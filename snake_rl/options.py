@@ -41,7 +41,7 @@ LOGGERS = ("csv", "wandb", "tensorboard")
 #: The float dtypes by config name (``snake_rl.dtypes.FLOAT_DTYPES`` maps them to torch's).
 FLOAT_DTYPE_NAMES = ("float32", "float64")
 
-# --------------------------------------------------------------------------- data-driven env (snake_rl.envs.dataset_tracking)
+# ---------------------------------------------------------------- data-driven env (snake_rl.envs.dataset_tracking)
 #: ``env.start``.
 START_MODES = ("random", "aligned")
 #: ``env.workspace``.
@@ -53,7 +53,7 @@ CORRECTOR_ACTIONS = ("position", "offset")
 #: ``env.corrector.target``.
 TARGET_KEYS = ("x_des", "x_set")
 
-# --------------------------------------------------------------------------- online env (snake_rl.envs.closed_loop_tracking)
+# ---------------------------------------------------------------- online env (snake_rl.envs.closed_loop_tracking)
 #: ``env.corrector.online.reward``.
 ONLINE_REWARDS = ("x_meas", "x_tip")
 #: ``env.corrector.online.start``.

@@ -39,6 +39,7 @@ from snake_rl.options import (
 # --------------------------------------------------------------------------- option names
 #: The shipped held-out set (``conf/trajectories/heldout.yaml``, in the package as ``snake_rl.conf``).
 DEFAULT_TRAJECTORIES = Path(str(importlib.resources.files("snake_rl.conf"))) / "trajectories" / "heldout.yaml"
+#: Methods of the data-driven run's closed-loop evaluation (``--methods``).
 METHODS = ("pid", "calibrated", "corrector", "calibrated+corrector")
 #: Default seconds between set-point queries (and error samples) in closed loop.
 QUERY_DT = 0.1
@@ -166,7 +167,8 @@ class DatasetTrackingEnvConfig(EnvConfig):
         database: path of a database directory (``python -m snake_rl.data.build``); ``None``: the
             cache ``$SNAKE_RL_CACHE`` (default ``~/.cache/snake_rl``) ``/pid_db_n<build_n_trajectories>[_<hash>]``
             (:func:`~snake_rl.data.cache.database_dir`), which the training entry point builds in its
-            own process before the loop when it is missing (:meth:`~snake_rl.tasks.dataset_tracking.DatasetTrackingTask.prepare`).
+            own process before the loop when it is missing
+            (:meth:`~snake_rl.tasks.dataset_tracking.DatasetTrackingTask.prepare`).
         build_n_trajectories: trajectories of that build (a small default build).
         build_overrides: extra ``key=value`` overrides of that build (they are hashed into the cache name).
         samples_per_episode: the paper's 100 (ablation: 10).
@@ -174,8 +176,8 @@ class DatasetTrackingEnvConfig(EnvConfig):
         train_trajectories: database rows to train on (``None``: every row not held out).
         heldout_trajectories: rows kept for evaluation only (negative: from the end; ``None``:
             every row not trained on).
-        workspace, workspace_margin: the action box (:func:`~snake_rl.envs.dataset_tracking.workspace_box`); ``reach`` mode uses
-            the arm's reach stored in the database metadata.
+        workspace, workspace_margin: the action box (:func:`~snake_rl.envs.dataset_tracking.workspace_box`);
+            ``reach`` mode uses the arm's reach stored in the database metadata.
         eval_rows_plot: how many train rows get a Figure-12 plot at each evaluation.
         corrector: :class:`CorrectorConfig` (input, action layout, reward target).
         dtype: ``float32`` or ``float64``.
@@ -264,7 +266,8 @@ class SnakeArmSpec(TaskSpec):
         changes sign, the pitches stay (gravity is vertical, the yaw axes are vertical at the base:
         ``docs/training.md``, "Symmetry augmentation"). It maps the env onto itself when the
         target's yaws are 0 and fixed, the disturbance is none or zero-mean (``gaussian``,
-        ``steps``: symmetric draws) and the observation is ``[q, qd]`` (no ``extra_obs``). Returns ``(obs_sign, action_sign)``."""
+        ``steps``: symmetric draws) and the observation is ``[q, qd]`` (no ``extra_obs``). Returns
+        ``(obs_sign, action_sign)``."""
         field = "config field buffer.augment=reflection needs"
         opts = SnakeArmConfig(**env_options(env_cfg))
         n = 2 * opts.n_links
