@@ -29,9 +29,18 @@ from tests.closed_loop_rows import DURATION, KEYS, run_rows  # noqa: E402
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--out", default=str(ROOT / "tests" / "data" / "closed_loop_reference.npz"))
+    p.add_argument(
+        "--algorithm",
+        default="cholesky",
+        choices=["cholesky", "aba"],
+        help="the robot's forward dynamics on the torch path (aba: the same loop with other round-off)",
+    )
     args = p.parse_args(argv)
     torch.set_num_threads(1)
-    td, labels = run_rows("torch", DURATION, progress=True)
+    # aba: the rows under quantisation only, for the spread of their statistics between two
+    # equivalent implementations (docs/benchmarks.md)
+    only = ("quantisation", "all") if args.algorithm == "aba" else ()
+    td, labels = run_rows("torch", DURATION, progress=True, algorithm=args.algorithm, only=only)
     out = {k: td[k].numpy() for k in KEYS}
     np.savez_compressed(args.out, labels=np.array(labels), **out)
     print(f"wrote {args.out}: {len(labels)} rows x {td.shape[1]} samples")

@@ -67,14 +67,16 @@ def test_matches_the_stored_torch_path_over_100_s():
         keep = t <= 0.5 if _quantised(label) else slice(None)
         for key in KEYS:
             _close(td[key][i].numpy()[keep], ref[key][i][keep], label, key)
-    # under quantisation: the same tracking statistics (the paths part after the first count flip)
+    # under quantisation: the same tracking statistics (the paths part after the first count flip),
+    # within 2 % plus the tip motion of one encoder count of every joint (reach x resolution)
     x_des = td["x_des"].numpy()
+    count = ARM.reach * PlantConfig().encoder_resolution
     for i, label in enumerate(labels):
         if _quantised(label):
             a = np.linalg.norm(td["x_tip"][i].numpy() - x_des[i], axis=-1)
             b = np.linalg.norm(ref["x_tip"][i] - x_des[i], axis=-1)
-            assert abs(a.mean() - b.mean()) <= 0.05 * b.mean(), (label, a.mean(), b.mean())
-            assert abs(a.max() - b.max()) <= 0.1 * b.max(), (label, a.max(), b.max())
+            for stat in (np.mean, np.max):
+                assert abs(stat(a) - stat(b)) <= 0.02 * stat(b) + count, (label, stat.__name__, stat(a), stat(b))
 
 
 def test_matches_the_torch_path_live():
@@ -223,3 +225,17 @@ def test_backend_choice():
     with pytest.raises(ValueError, match="backend must be one of"):
         resolve_backend("fast", dyn, pid)
     assert isinstance(default_fwa_bpnn_pid(dyn)[0], BPNNPID)
+
+
+def test_rows_split_over_threads_give_the_same_bits():
+    """torch's thread count splits the kernel's rows over threads; rows are independent."""
+    n = torch.get_num_threads()
+    try:
+        torch.set_num_threads(1)
+        one, _ = run_rows("compiled", 1.0, sample_dt=0.1)
+        torch.set_num_threads(3)
+        three, _ = run_rows("compiled", 1.0, sample_dt=0.1)
+    finally:
+        torch.set_num_threads(n)
+    for key in ("x_tip", "x_meas", "q", "qd", "q_link", "q_ref", "torque"):
+        assert torch.equal(one[key], three[key]), key

@@ -396,38 +396,90 @@ class CompiledLoop:
 
     def run(self, X: np.ndarray, XD: np.ndarray, held: np.ndarray, hold: int, dist: np.ndarray, n_steps: int):
         """Run ``X.shape[1]`` control periods (the plant steps in the first ``n_steps``); returns
-        (q_ref, tau) of the first period and the first non-finite period per row (-1: none)."""
-        B, nd, K, c, b, s = self.B, self.nd, self.K, self.c, self.b, self.bs
+        (q_ref, tau) of the first period and the first non-finite period per row (-1: none).
+
+        With :func:`threads` > 1 (torch's thread count) the rows are split into that many blocks, each run by the kernel
+        (which releases the GIL) on its own thread; rows are independent, so the result is the same."""
+        B, nd = self.B, self.nd
         out_qref, out_tau = np.empty((B, nd)), np.empty((B, nd))
         bad_at = np.empty(B, dtype=np.int64)
-        on, latency_on = self.on, self.latency_on
-        K.loop_segment(
-            self.n, X.shape[1], n_steps, self.dt, hold, 0, True,
-            X, XD, held, dist,
-            self.ik_L, self.tracker.iters, self.tracker.damping, self.tracker.null_rate, self.tracker.max_step,
-            self.t_haslim, self.t_lo, self.t_hi, NULL_EPS, self.tq, self.tqd, self.t_hasqd, self.q_rest,
-            c["kind"], c["L"], c["m"], c["arm"], c["damp"], self.c_g, c["kp"], c["ki"], c["kd"], c["taumax"],
-            c["wgt"], c["grav"], c["aw"], c["imax"], c["kb"], c["incl"], self.c_int,
-            self.nh, self.b_ry, self.b_est, self.b_se, b["lr"], b["mom"], b["kmin"], b["kmax"], s["w1"], s["w2"],
-            s["dw1"], s["dw2"], s["e1"], s["e2"], s["v"], s["v1"], s["y1"], s["hasprev"], s["x"], s["o2"],
-            s["net3"], s["dk"], s["gains"],
-            self.p_L, self.p_m, self.p_arm, self.p_damp, self.p_g, self.p_substeps, self.p_rk4, self.p_off,
-            self.p_payload, self.p_comp, self.p_halfbl, self.p_coul, self.p_load, self.p_visc, self.p_taumax,
-            self.p_res, self.p_delay, self.p_truevel, on["encoder_offset"], on["payload_mass"], on["joint_stiffness"],
-            on["backlash"], on["dry"], on["tau_max"], on["encoder_resolution"], on["transmission"], on["fd_velocity"],
-            self.sweeps,
-            self.q, self.qd, self.pimp, self.bk, self.tau_s, self.q_link, self.hist_r, self.hist_v, self.n_hist,
-            self.tips, self.n_tips, latency_on,
-            self.guard, self.failed, self.failed_at, self.guard_t,
-            out_qref, out_tau, bad_at,
-        )  # fmt: skip
+        blocks = _row_blocks(B, threads())
+        if len(blocks) == 1:
+            self._run_rows(slice(0, B), X, XD, held, hold, dist, n_steps, out_qref, out_tau, bad_at)
+        else:
+            jobs = [
+                _pool(len(blocks)).submit(
+                    self._run_rows, sl, X, XD, held, hold, dist, n_steps, out_qref, out_tau, bad_at
+                )
+                for sl in blocks
+            ]
+            for job in jobs:
+                job.result()
         self.n_hist = min(self.hist_r.shape[0], self.n_hist + n_steps)
-        if latency_on:
+        if self.latency_on:
             self.n_tips = min(self.tips.shape[0], self.n_tips + n_steps)
         if self.guard:
             self.guard_t = _advance_time(self.guard_t, self.dt, n_steps)
         self.t_hasqd[:] = True
         return out_qref, out_tau, bad_at
+
+    def _run_rows(self, r, X, XD, held, hold, dist, n_steps, out_qref, out_tau, bad_at) -> None:
+        """The kernel on the rows ``r`` (a slice): views of the row-major arrays, copies of the histories."""
+        K, c, b, s, on = self.K, self.c, self.b, self.bs, self.on
+        hist_r, hist_v, tips = (np.ascontiguousarray(a[:, r]) for a in (self.hist_r, self.hist_v, self.tips))
+        br = r if s["w1"].shape[0] else slice(0, 0)  # BPNN state exists only with a BPNN row
+        bs = {k: v[br] for k, v in s.items()}
+        bb = {k: v[br] for k, v in b.items()}
+        K.loop_segment(
+            self.n, X.shape[1], n_steps, self.dt, hold, 0, True,
+            X[r], XD[r], held[r], dist[r],
+            self.ik_L[r], self.tracker.iters, self.tracker.damping, self.tracker.null_rate, self.tracker.max_step,
+            self.t_haslim, self.t_lo[r], self.t_hi[r], NULL_EPS, self.tq[r], self.tqd[r], self.t_hasqd[r],
+            self.q_rest[r],
+            c["kind"][r], c["L"][r], c["m"][r], c["arm"][r], c["damp"][r], self.c_g, c["kp"][r], c["ki"][r],
+            c["kd"][r], c["taumax"][r], c["wgt"][r], c["grav"][r], c["aw"][r], c["imax"][r], c["kb"][r],
+            c["incl"][r], self.c_int[r],
+            self.nh, self.b_ry, self.b_est, self.b_se, bb["lr"], bb["mom"], bb["kmin"], bb["kmax"], bs["w1"],
+            bs["w2"], bs["dw1"], bs["dw2"], bs["e1"], bs["e2"], bs["v"], bs["v1"], bs["y1"], bs["hasprev"], bs["x"],
+            bs["o2"], bs["net3"], bs["dk"], bs["gains"],
+            self.p_L[r], self.p_m[r], self.p_arm[r], self.p_damp[r], self.p_g, self.p_substeps, self.p_rk4,
+            self.p_off[r], self.p_payload[r], self.p_comp[r], self.p_halfbl[r], self.p_coul[r], self.p_load[r],
+            self.p_visc[r], self.p_taumax[r], self.p_res[r], self.p_delay[r], self.p_truevel[r],
+            on["encoder_offset"], on["payload_mass"], on["joint_stiffness"], on["backlash"], on["dry"],
+            on["tau_max"], on["encoder_resolution"], on["transmission"], on["fd_velocity"], self.sweeps,
+            self.q[r], self.qd[r], self.pimp[r], self.bk[r], self.tau_s[r], self.q_link[r], hist_r, hist_v,
+            self.n_hist, tips, self.n_tips, self.latency_on,
+            self.guard, self.failed[r], self.failed_at[r], self.guard_t,
+            out_qref[r], out_tau[r], bad_at[r],
+        )  # fmt: skip
+        self.hist_r[:, r], self.hist_v[:, r], self.tips[:, r] = hist_r, hist_v, tips
+
+
+_POOLS: dict = {}
+
+
+def threads() -> int:
+    """Threads the compiled closed loop splits its rows over: torch's intra-op thread count
+    (``torch.set_num_threads``, the tools' ``num_threads``), so one setting governs both."""
+    return torch.get_num_threads()
+
+
+def _pool(n: int):
+    from concurrent.futures import ThreadPoolExecutor
+
+    if n not in _POOLS:
+        _POOLS[n] = ThreadPoolExecutor(max_workers=n, thread_name_prefix="snake_rl-loop")
+    return _POOLS[n]
+
+
+#: fewest rows a thread's block gets (smaller blocks cost more in hand-offs than they save)
+MIN_ROWS_PER_THREAD = 4
+
+
+def _row_blocks(B: int, n: int) -> list:
+    n = max(1, min(n, B // MIN_ROWS_PER_THREAD))
+    edges = [round(i * B / n) for i in range(n + 1)]
+    return [slice(edges[i], edges[i + 1]) for i in range(n)]
 
 
 def _advance_time(t: float, dt: float, steps: int) -> float:

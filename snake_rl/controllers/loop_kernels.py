@@ -164,6 +164,23 @@ def mass_matrix(n, m, arm, CJ, H):
 
 
 @_jit
+def mass_times(n, m, arm, CJ, v, out):
+    """H(q) v = sum_i m_i J_i^T (J_i v) + armature v, without forming H."""
+    for k in range(2 * n):
+        out[k] = arm[k] * v[k]
+    for i in range(n):
+        top = 2 * i + 2
+        a0 = a1 = a2 = 0.0
+        for k in range(top):
+            a0 += CJ[i, 0, k] * v[k]
+            a1 += CJ[i, 1, k] * v[k]
+            a2 += CJ[i, 2, k] * v[k]
+        a0, a1, a2 = m[i] * a0, m[i] * a1, m[i] * a2
+        for k in range(top):
+            out[k] += CJ[i, 0, k] * a0 + CJ[i, 1, k] * a1 + CJ[i, 2, k] * a2
+
+
+@_jit
 def bias_terms(n, m, g, CJ, acc, out):
     """C qd + G (2n,) from the com Jacobians and the accelerations at qdd = 0."""
     for k in range(2 * n):
@@ -217,13 +234,24 @@ def cholesky_solve(Lc, b, x, nd):
 
 
 @_jit
-def cholesky_inverse(Lc, Minv, nd, col, tmp):
+def cholesky_inverse(Lc, Minv, nd, Li):
+    """M^-1 = L^-T L^-1 from the Cholesky factor ``Lc`` (``Li``: (nd, nd) scratch for L^-1)."""
     for j in range(nd):
         for i in range(nd):
-            col[i] = 1.0 if i == j else 0.0
-        cholesky_solve(Lc, col, tmp, nd)
-        for i in range(nd):
-            Minv[i, j] = tmp[i]
+            Li[i, j] = 0.0
+        Li[j, j] = 1.0 / Lc[j, j]
+        for i in range(j + 1, nd):
+            s = 0.0
+            for k in range(j, i):
+                s += Lc[i, k] * Li[k, j]
+            Li[i, j] = -s / Lc[i, i]
+    for i in range(nd):
+        for j in range(i, nd):
+            s = 0.0
+            for k in range(j, nd):
+                s += Li[k, i] * Li[k, j]
+            Minv[i, j] = s
+            Minv[j, i] = s
 
 
 @_jit
@@ -248,14 +276,16 @@ def alloc_work(n):
 
 
 @_jit
-def forward_dynamics(q, qd, tau, L, m, arm, damp, g, n, W, qdd):
-    """qdd = H^-1 (tau - C qd - G - D qd)."""
+def forward_dynamics(q, qd, tau, L, m, arm, damp, g, n, W, qdd, have_h=False):
+    """qdd = H^-1 (tau - C qd - G - D qd); ``have_h``: ``W`` already holds the frames, com
+    Jacobians and H(q) of this ``q`` (the plant step computed them)."""
     ax, pj, d, com, CJ, acc, H, Lc, rhs, b = W[0], W[1], W[2], W[3], W[4], W[5], W[6], W[7], W[8], W[9]
     nd = 2 * n
-    frames(q, L, n, ax, pj, d)
-    com_jacobians(n, L, ax, pj, d, com, CJ)
+    if not have_h:
+        frames(q, L, n, ax, pj, d)
+        com_jacobians(n, L, ax, pj, d, com, CJ)
+        mass_matrix(n, m, arm, CJ, H)
     com_accelerations(n, L, qd, ax, d, acc)
-    mass_matrix(n, m, arm, CJ, H)
     bias_terms(n, m, g, CJ, acc, b)
     for k in range(nd):
         rhs[k] = tau[k] - b[k] - damp[k] * qd[k]
@@ -264,13 +294,15 @@ def forward_dynamics(q, qd, tau, L, m, arm, damp, g, n, W, qdd):
 
 
 @_jit
-def integrate(q, qd, tau, L, m, arm, damp, g, n, h, substeps, rk4, W, S):
-    """(q, qd) in place after ``substeps`` steps of ``h`` (RK4 or semi-implicit Euler). ``S``: (10, 2n) scratch."""
+def integrate(q, qd, tau, L, m, arm, damp, g, n, h, substeps, rk4, W, S, have_h=False):
+    """(q, qd) in place after ``substeps`` steps of ``h`` (RK4 or semi-implicit Euler). ``S``: (10, 2n)
+    scratch; ``have_h``: ``W`` holds the frames, com Jacobians and H of the start ``q``."""
     nd = 2 * n
     k1a, k2a, k3a, k4a, qs, vs, k2v, k3v, k4v = S[0], S[1], S[2], S[3], S[4], S[5], S[6], S[7], S[8]
-    for _ in range(substeps):
+    for sub in range(substeps):
+        first = have_h and sub == 0
         if rk4:
-            forward_dynamics(q, qd, tau, L, m, arm, damp, g, n, W, k1a)
+            forward_dynamics(q, qd, tau, L, m, arm, damp, g, n, W, k1a, first)
             for k in range(nd):
                 k2v[k] = qd[k] + 0.5 * h * k1a[k]
                 qs[k] = q[k] + 0.5 * h * qd[k]
@@ -287,7 +319,7 @@ def integrate(q, qd, tau, L, m, arm, damp, g, n, h, substeps, rk4, W, S):
                 q[k] = q[k] + (h / 6.0) * (qd[k] + 2 * k2v[k] + 2 * k3v[k] + k4v[k])
                 qd[k] = qd[k] + (h / 6.0) * (k1a[k] + 2 * k2a[k] + 2 * k3a[k] + k4a[k])
         else:
-            forward_dynamics(q, qd, tau, L, m, arm, damp, g, n, W, k1a)
+            forward_dynamics(q, qd, tau, L, m, arm, damp, g, n, W, k1a, first)
             for k in range(nd):
                 qd[k] = qd[k] + h * k1a[k]
                 q[k] = q[k] + h * qd[k]
@@ -402,20 +434,23 @@ def tracker_update(
 
 # ---------------------------------------------------------------------------------------------- controllers
 @_jit
-def model_terms(q, L, m, arm, g, n, weighting, gravity, v, u, W, Hm):
-    """u = W(q) v + G(q) with W = H_m(q) (``weighting``) or I; H_m left in ``Hm`` when weighting."""
+def model_terms(q, L, m, arm, g, n, weighting, gravity, v, u, W, Hm, need_h=True):
+    """u = W(q) v + G(q) with W = H_m(q) (``weighting``) or I; with ``need_h`` H_m is left in ``Hm``
+    (for a solve), else H_m v is formed without H_m."""
     nd = 2 * n
     ax, pj, d, com, CJ, G = W[0], W[1], W[2], W[3], W[4], W[12]
     if weighting or gravity:
         frames(q, L, n, ax, pj, d)
         com_jacobians(n, L, ax, pj, d, com, CJ)
-    if weighting:
+    if weighting and need_h:
         mass_matrix(n, m, arm, CJ, Hm)
         for k in range(nd):
             s = 0.0
             for j in range(nd):
                 s += Hm[k, j] * v[j]
             u[k] = s
+    elif weighting:
+        mass_times(n, m, arm, CJ, v, u)
     else:
         for k in range(nd):
             u[k] = v[k]
@@ -449,7 +484,7 @@ def pid_compute(
     for k in range(nd):
         e[k] = q_ref[k] - q[k]
         v[k] = kp[k] * e[k] + integ[k] + kd[k] * (qd_ref[k] - qd[k])
-    model_terms(q, L, m, arm, g, n, wgt, grav, v, tau, W, Hm)  # tau holds u
+    model_terms(q, L, m, arm, g, n, wgt, grav, v, tau, W, Hm, aw == AW_BACK)  # tau holds u
     if aw == AW_BACK:
         diff = np.empty(nd)
         for k in range(nd):
@@ -558,7 +593,7 @@ def bpnn_compute(
         d2e = e[j] - 2 * e1[j] + e2[j]
         v_new[j] = vv[j] + gains[j, 0] * de + gains[j, 1] * dt * e[j] + gains[j, 2] * d2e / dt
         pdk[j, 0], pdk[j, 1], pdk[j, 2] = de / s_e, e[j] / s_e, d2e / s_e
-    model_terms(q, L, m, arm, g, n, wgt, grav, v_new, tau, W, Hm)  # tau holds u
+    model_terms(q, L, m, arm, g, n, wgt, grav, v_new, tau, W, Hm, False)  # tau holds u
     clipped = False
     for j in range(nd):
         s = min(max(tau[j], -tau_max[j]), tau_max[j])
@@ -572,7 +607,8 @@ def bpnn_compute(
             gravity_only(q, L, m, g, n, W, G)
         for j in range(nd):
             rhs[j] = tau[j] - (G[j] if grav else 0.0)
-        if wgt:
+        if wgt:  # W[4] holds the com Jacobians at q (model_terms, gravity_only)
+            mass_matrix(n, m, arm, W[4], Hm)
             solve_spd(Hm, rhs, v_new, nd, W[7])
         else:
             for j in range(nd):
@@ -690,7 +726,7 @@ def loop_segment(
         S = np.empty((10, nd))
         Hm = np.empty((nd, nd))
         Minv = np.empty((nd, nd))
-        col = np.empty(nd)
+        Li = np.empty((nd, nd))
         tmp = np.empty(nd)
         qr = np.empty(nd)
         qdr = np.empty(nd)
@@ -764,10 +800,13 @@ def loop_segment(
                 tmax_p[k] = min(max(tau[k], -tm), tm) if on_tmax else tau[k]
                 total[k] = tmax_p[k] + dist[b, k]
             need_h = on_dry or on_pay
-            if need_h:
+            if need_h:  # H(q) of the true arm: the friction's, and the first dynamics stage's
                 frames(q0, p_L[b], n, W[0], W[1], W[2])
                 com_jacobians(n, p_L[b], W[0], W[1], W[2], W[3], W[4])
-                mass_matrix(n, p_m[b], p_arm[b], W[4], Hm)
+                mass_matrix(n, p_m[b], p_arm[b], W[4], W[6])
+                for i in range(nd):
+                    for k in range(nd):
+                        Hm[i, k] = W[6][i, k]
                 if on_pay:
                     tip_jacobian(n, W[0], W[1], W[10])
                     for k in range(nd):
@@ -796,6 +835,7 @@ def loop_segment(
                     p_rk4,
                     W,
                     S,
+                    need_h,
                 )
             ok = True
             for k in range(nd):
@@ -811,7 +851,7 @@ def loop_segment(
             tau_f_on = False
             if on_dry:
                 cholesky(Hm, W[7], nd)
-                cholesky_inverse(W[7], Minv, nd, col, tmp)
+                cholesky_inverse(W[7], Minv, nd, Li)
                 for k in range(nd):
                     bound[k] = dt * (p_coul[b] + p_load[b] * abs(tmax_p[k]))
                 pb = pimp[b]
