@@ -239,3 +239,36 @@ def test_rows_split_over_threads_give_the_same_bits():
         torch.set_num_threads(n)
     for key in ("x_tip", "x_meas", "q", "qd", "q_link", "q_ref", "torque"):
         assert torch.equal(one[key], three[key]), key
+
+
+def test_kernel_dynamics_against_the_torch_model():
+    """The kernels' articulated-body and Cholesky forward dynamics, H and the gravity against
+    ``SnakeDynamics`` at random states of an arm with unequal links (independent implementations)."""
+    from snake_rl.controllers import loop_kernels as K
+    from snake_rl.dynamics import SnakeParams
+
+    g = torch.Generator().manual_seed(0)
+    params = SnakeParams(
+        n_links=5,
+        link_length=(0.1 + 0.2 * torch.rand(5, generator=g, dtype=torch.float64)).tolist(),
+        link_mass=(0.05 + 0.3 * torch.rand(5, generator=g, dtype=torch.float64)).tolist(),
+        armature=(1e-3 * (1 + torch.rand(10, generator=g, dtype=torch.float64))).tolist(),
+        damping=(0.05 * torch.rand(10, generator=g, dtype=torch.float64)).tolist(),
+    )
+    dyn = SnakeDynamics(params)
+    q, qd, tau = (3 * torch.rand(8, 10, generator=g, dtype=torch.float64) - 1.5 for _ in range(3))
+    want = dyn.forward_dynamics(q, qd, tau).numpy()
+    H_want, G_want = dyn.mass_matrix(q).numpy(), dyn.gravity(q).numpy()
+    L, m = np.array(params.lengths), np.array(params.masses)
+    arm, damp = np.array(params.armatures), np.array(params.dampings)
+    W = K.alloc_work(5)
+    for i in range(8):
+        a, c = np.empty(10), np.empty(10)
+        K.aba_forward_dynamics(q[i].numpy(), qd[i].numpy(), tau[i].numpy(), L, m, arm, damp, params.gravity, 5, W, a)
+        K.forward_dynamics(q[i].numpy(), qd[i].numpy(), tau[i].numpy(), L, m, arm, damp, params.gravity, 5, W, c)
+        scale = np.abs(want[i]).max()
+        assert np.abs(a - want[i]).max() <= 1e-10 * scale and np.abs(c - want[i]).max() <= 1e-10 * scale
+        assert np.abs(W[6] - H_want[i]).max() <= 1e-13  # forward_dynamics left H(q) in W[6]
+        G = np.empty(10)
+        K.gravity_only(q[i].numpy(), L, m, params.gravity, 5, W, G)
+        assert np.abs(G - G_want[i]).max() <= 1e-12

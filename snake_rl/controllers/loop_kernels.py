@@ -272,19 +272,25 @@ def alloc_work(n):
         f((3, nd)),  # 10 J
         f(nd),  # 11 tmp
         f(nd),  # 12 tmp2
+        f((n, 6, 6)),  # 13 articulated inertias
+        f((n, 2, 6)),  # 14 joint motion subspaces
+        f((n, 6)),  # 15 velocity-product accelerations
+        f((n, 6)),  # 16 bias forces
+        f((n, 2, 6)),  # 17 K = U D^-1
+        f((n, 2)),  # 18 D^-1 u
+        f((6, 6)),  # 19 v, v_a, v_new, U (2 rows), a
     )
 
 
 @_jit
-def forward_dynamics(q, qd, tau, L, m, arm, damp, g, n, W, qdd, have_h=False):
-    """qdd = H^-1 (tau - C qd - G - D qd); ``have_h``: ``W`` already holds the frames, com
-    Jacobians and H(q) of this ``q`` (the plant step computed them)."""
+def forward_dynamics(q, qd, tau, L, m, arm, damp, g, n, W, qdd):
+    """qdd = H^-1 (tau - C qd - G - D qd) from H and the Newton-Euler bias, by Cholesky (O(n^3); the
+    check of :func:`aba_forward_dynamics`)."""
     ax, pj, d, com, CJ, acc, H, Lc, rhs, b = W[0], W[1], W[2], W[3], W[4], W[5], W[6], W[7], W[8], W[9]
     nd = 2 * n
-    if not have_h:
-        frames(q, L, n, ax, pj, d)
-        com_jacobians(n, L, ax, pj, d, com, CJ)
-        mass_matrix(n, m, arm, CJ, H)
+    frames(q, L, n, ax, pj, d)
+    com_jacobians(n, L, ax, pj, d, com, CJ)
+    mass_matrix(n, m, arm, CJ, H)
     com_accelerations(n, L, qd, ax, d, acc)
     bias_terms(n, m, g, CJ, acc, b)
     for k in range(nd):
@@ -294,36 +300,157 @@ def forward_dynamics(q, qd, tau, L, m, arm, damp, g, n, W, qdd, have_h=False):
 
 
 @_jit
-def integrate(q, qd, tau, L, m, arm, damp, g, n, h, substeps, rk4, W, S, have_h=False):
-    """(q, qd) in place after ``substeps`` steps of ``h`` (RK4 or semi-implicit Euler). ``S``: (10, 2n)
-    scratch; ``have_h``: ``W`` holds the frames, com Jacobians and H of the start ``q``."""
+def aba_forward_dynamics(q, qd, tau, L, m, arm, damp, g, n, W, qdd):
+    """qdd = H^-1 (tau - C qd - G - D qd) by the articulated-body algorithm (:mod:`snake_rl.dynamics.aba`;
+    dense 6x6 spatial inertias about the world origin, motion (angular, linear), force (moment,
+    force)), O(n); ``W``: the row's work arrays (:func:`alloc_work`)."""
+    ax, pj, d = W[0], W[1], W[2]
+    A6, S, cacc, pA, K, Du, V = W[13], W[14], W[15], W[16], W[17], W[18], W[19]
+    v, va, vn, U, a = V[0], V[1], V[2], V[3:5], V[5]
+    frames(q, L, n, ax, pj, d)
+    for r in range(6):
+        v[r] = 0.0
+    for i in range(n):
+        p0, p1, p2 = pj[i, 0], pj[i, 1], pj[i, 2]
+        for t in range(2):
+            k = 2 * i + t
+            w0, w1, w2 = ax[k, 0], ax[k, 1], ax[k, 2]
+            S[i, t, 0], S[i, t, 1], S[i, t, 2] = w0, w1, w2
+            S[i, t, 3], S[i, t, 4], S[i, t, 5] = p1 * w2 - p2 * w1, p2 * w0 - p0 * w2, p0 * w1 - p1 * w0
+        qa, qb = qd[2 * i], qd[2 * i + 1]
+        for r in range(6):
+            va[r] = v[r] + qa * S[i, 0, r]
+            vn[r] = va[r] + qb * S[i, 1, r]
+        # velocity-product acceleration: v x (qa S_a) + va x (qb S_b) (spatial motion cross products)
+        for r in range(6):
+            cacc[i, r] = 0.0
+        for src, t, rate in ((0, 0, qa), (1, 1, qb)):
+            if src == 0:
+                u0, u1, u2, l0, l1, l2 = v[0], v[1], v[2], v[3], v[4], v[5]
+            else:
+                u0, u1, u2, l0, l1, l2 = va[0], va[1], va[2], va[3], va[4], va[5]
+            s0, s1, s2 = rate * S[i, t, 0], rate * S[i, t, 1], rate * S[i, t, 2]
+            s3, s4, s5 = rate * S[i, t, 3], rate * S[i, t, 4], rate * S[i, t, 5]
+            cacc[i, 0] += u1 * s2 - u2 * s1
+            cacc[i, 1] += u2 * s0 - u0 * s2
+            cacc[i, 2] += u0 * s1 - u1 * s0
+            cacc[i, 3] += (u1 * s5 - u2 * s4) + (l1 * s2 - l2 * s1)
+            cacc[i, 4] += (u2 * s3 - u0 * s5) + (l2 * s0 - l0 * s2)
+            cacc[i, 5] += (u0 * s4 - u1 * s3) + (l0 * s1 - l1 * s0)
+        # the point mass at the centre c: inertia about the origin and its bias force
+        h = 0.5 * L[i]
+        c0, c1, c2 = p0 + h * d[i, 0], p1 + h * d[i, 1], p2 + h * d[i, 2]
+        mi = m[i]
+        w0, w1, w2 = vn[0], vn[1], vn[2]
+        e0 = vn[3] + (w1 * c2 - w2 * c1)
+        e1 = vn[4] + (w2 * c0 - w0 * c2)
+        e2 = vn[5] + (w0 * c1 - w1 * c0)
+        F0, F1, F2 = mi * (w1 * e2 - w2 * e1), mi * (w2 * e0 - w0 * e2), mi * (w0 * e1 - w1 * e0)
+        pA[i, 0], pA[i, 1], pA[i, 2] = c1 * F2 - c2 * F1, c2 * F0 - c0 * F2, c0 * F1 - c1 * F0
+        pA[i, 3], pA[i, 4], pA[i, 5] = F0, F1, F2
+        I6 = A6[i]
+        cc = c0 * c0 + c1 * c1 + c2 * c2
+        I6[0, 0], I6[0, 1], I6[0, 2] = mi * (cc - c0 * c0), -mi * c0 * c1, -mi * c0 * c2
+        I6[1, 0], I6[1, 1], I6[1, 2] = -mi * c1 * c0, mi * (cc - c1 * c1), -mi * c1 * c2
+        I6[2, 0], I6[2, 1], I6[2, 2] = -mi * c2 * c0, -mi * c2 * c1, mi * (cc - c2 * c2)
+        # B = m [c]x (upper right), B^T lower left, M = m 1
+        I6[0, 3], I6[0, 4], I6[0, 5] = 0.0, -mi * c2, mi * c1
+        I6[1, 3], I6[1, 4], I6[1, 5] = mi * c2, 0.0, -mi * c0
+        I6[2, 3], I6[2, 4], I6[2, 5] = -mi * c1, mi * c0, 0.0
+        for r in range(3):
+            for cI in range(3):
+                I6[3 + r, cI] = I6[cI, 3 + r]
+                I6[3 + r, 3 + cI] = mi if r == cI else 0.0
+        for r in range(6):
+            v[r] = vn[r]
+    for i in range(n - 1, -1, -1):
+        I6 = A6[i]
+        for t in range(2):
+            for r in range(6):
+                acc_ = 0.0
+                for cI in range(6):
+                    acc_ += I6[r, cI] * S[i, t, cI]
+                U[t, r] = acc_
+        d00 = arm[2 * i]
+        d01 = 0.0
+        d11 = arm[2 * i + 1]
+        sp_a = 0.0
+        sp_b = 0.0
+        for r in range(6):
+            d00 += S[i, 0, r] * U[0, r]
+            d01 += S[i, 0, r] * U[1, r]
+            d11 += S[i, 1, r] * U[1, r]
+            sp_a += S[i, 0, r] * pA[i, r]
+            sp_b += S[i, 1, r] * pA[i, r]
+        u_a = tau[2 * i] - sp_a - damp[2 * i] * qd[2 * i]
+        u_b = tau[2 * i + 1] - sp_b - damp[2 * i + 1] * qd[2 * i + 1]
+        inv_det = 1.0 / (d00 * d11 - d01 * d01)
+        i00, i01, i11 = d11 * inv_det, -d01 * inv_det, d00 * inv_det
+        for r in range(6):
+            K[i, 0, r] = U[0, r] * i00 + U[1, r] * i01
+            K[i, 1, r] = U[0, r] * i01 + U[1, r] * i11
+        Du[i, 0] = i00 * u_a + i01 * u_b
+        Du[i, 1] = i01 * u_a + i11 * u_b
+        if i == 0:
+            break
+        # I_a = I - K U^T (added into the parent's), p_a = p + I_a c + K u (into the parent's bias)
+        P6 = A6[i - 1]
+        for r in range(6):
+            for cI in range(6):
+                Ia = I6[r, cI] - K[i, 0, r] * U[0, cI] - K[i, 1, r] * U[1, cI]
+                I6[r, cI] = Ia
+                P6[r, cI] += Ia
+        for r in range(6):
+            acc_ = 0.0
+            for cI in range(6):
+                acc_ += I6[r, cI] * cacc[i, cI]
+            pA[i - 1, r] += pA[i, r] + acc_ + K[i, 0, r] * u_a + K[i, 1, r] * u_b
+    for r in range(6):
+        a[r] = 0.0
+    a[4] = g  # minus gravity: the base's fictitious acceleration
+    for i in range(n):
+        for r in range(6):
+            a[r] += cacc[i, r]
+        qa_ = Du[i, 0]
+        qb_ = Du[i, 1]
+        for r in range(6):
+            qa_ -= K[i, 0, r] * a[r]
+            qb_ -= K[i, 1, r] * a[r]
+        qdd[2 * i] = qa_
+        qdd[2 * i + 1] = qb_
+        for r in range(6):
+            a[r] += qa_ * S[i, 0, r] + qb_ * S[i, 1, r]
+
+
+@_jit
+def integrate(q, qd, tau, L, m, arm, damp, g, n, h, substeps, rk4, W, S):
+    """(q, qd) in place after ``substeps`` steps of ``h`` (RK4 or semi-implicit Euler) with the
+    articulated-body forward dynamics. ``S``: (10, 2n) scratch."""
     nd = 2 * n
-    k1a, k2a, k3a, k4a, qs, vs, k2v, k3v, k4v = S[0], S[1], S[2], S[3], S[4], S[5], S[6], S[7], S[8]
-    for sub in range(substeps):
-        first = have_h and sub == 0
+    k1a, k2a, k3a, k4a, qs, k2v, k3v, k4v = S[0], S[1], S[2], S[3], S[4], S[6], S[7], S[8]
+    for _ in range(substeps):
         if rk4:
-            forward_dynamics(q, qd, tau, L, m, arm, damp, g, n, W, k1a, first)
+            aba_forward_dynamics(q, qd, tau, L, m, arm, damp, g, n, W, k1a)
             for k in range(nd):
                 k2v[k] = qd[k] + 0.5 * h * k1a[k]
                 qs[k] = q[k] + 0.5 * h * qd[k]
-            forward_dynamics(qs, k2v, tau, L, m, arm, damp, g, n, W, k2a)
+            aba_forward_dynamics(qs, k2v, tau, L, m, arm, damp, g, n, W, k2a)
             for k in range(nd):
                 k3v[k] = qd[k] + 0.5 * h * k2a[k]
                 qs[k] = q[k] + 0.5 * h * k2v[k]
-            forward_dynamics(qs, k3v, tau, L, m, arm, damp, g, n, W, k3a)
+            aba_forward_dynamics(qs, k3v, tau, L, m, arm, damp, g, n, W, k3a)
             for k in range(nd):
                 k4v[k] = qd[k] + h * k3a[k]
                 qs[k] = q[k] + h * k3v[k]
-            forward_dynamics(qs, k4v, tau, L, m, arm, damp, g, n, W, k4a)
+            aba_forward_dynamics(qs, k4v, tau, L, m, arm, damp, g, n, W, k4a)
             for k in range(nd):
                 q[k] = q[k] + (h / 6.0) * (qd[k] + 2 * k2v[k] + 2 * k3v[k] + k4v[k])
                 qd[k] = qd[k] + (h / 6.0) * (k1a[k] + 2 * k2a[k] + 2 * k3a[k] + k4a[k])
         else:
-            forward_dynamics(q, qd, tau, L, m, arm, damp, g, n, W, k1a, first)
+            aba_forward_dynamics(q, qd, tau, L, m, arm, damp, g, n, W, k1a)
             for k in range(nd):
                 qd[k] = qd[k] + h * k1a[k]
                 q[k] = q[k] + h * qd[k]
-        _ = vs
 
 
 # ---------------------------------------------------------------------------------------------- 3x3 solve
@@ -800,13 +927,10 @@ def loop_segment(
                 tmax_p[k] = min(max(tau[k], -tm), tm) if on_tmax else tau[k]
                 total[k] = tmax_p[k] + dist[b, k]
             need_h = on_dry or on_pay
-            if need_h:  # H(q) of the true arm: the friction's, and the first dynamics stage's
+            if need_h:  # H(q) of the true arm (the friction's) and the tip Jacobian (the payload's)
                 frames(q0, p_L[b], n, W[0], W[1], W[2])
                 com_jacobians(n, p_L[b], W[0], W[1], W[2], W[3], W[4])
-                mass_matrix(n, p_m[b], p_arm[b], W[4], W[6])
-                for i in range(nd):
-                    for k in range(nd):
-                        Hm[i, k] = W[6][i, k]
+                mass_matrix(n, p_m[b], p_arm[b], W[4], Hm)
                 if on_pay:
                     tip_jacobian(n, W[0], W[1], W[10])
                     for k in range(nd):
@@ -835,7 +959,6 @@ def loop_segment(
                     p_rk4,
                     W,
                     S,
-                    need_h,
                 )
             ok = True
             for k in range(nd):
