@@ -166,11 +166,10 @@ def test_the_implementations_follow_the_option_tables():
     assert tuple(FLOAT_DTYPES) == FLOAT_DTYPE_NAMES
 
 
-def test_the_online_env_options_match_the_table():
-    """``snake_rl.envs.closed_loop_tracking`` still defines its own ONLINE_* tuples (to be imported from
-    :mod:`snake_rl.options` there); until then they must agree with the table the config checks."""
+def test_the_online_env_takes_its_options_from_the_table():
+    """``snake_rl.envs.closed_loop_tracking`` checks its arguments against the table the config checks."""
     from snake_rl import options
     from snake_rl.envs import closed_loop_tracking as env
 
     for name in ("ONLINE_ACTIONS", "ONLINE_REWARDS", "ONLINE_STARTS"):
-        assert getattr(env, name) == getattr(options, name), name
+        assert getattr(env, name) is getattr(options, name), name

@@ -49,10 +49,7 @@ from torchrl.envs import EnvBase
 from snake_rl.controllers.compiled import CompiledLoop, check_backend, nan_rows, resolve_backend
 from snake_rl.controllers.simulate import control_torque, step_plant
 from snake_rl.kinematics import ReferenceTracker, solve_ik
-
-ONLINE_REWARDS = ("x_meas", "x_tip")
-ONLINE_STARTS = ("random", "zero")
-ONLINE_ACTIONS = ("offset", "increment")
+from snake_rl.options import ONLINE_ACTIONS, ONLINE_REWARDS, ONLINE_STARTS
 
 
 def next_offset(
