@@ -9,6 +9,7 @@ import torch
 from snake_rl.controllers import PID, closed_loop
 from snake_rl.controllers.plant import EFFECTS, Plant, PlantConfig, only, without
 from snake_rl.dynamics import SnakeDynamics, SnakeParams
+from snake_rl.kinematics import solve_ik
 from snake_rl.trajectories.sets import TrajectorySetConfig, make_trajectory_set
 
 ARM = SnakeParams(n_links=10, link_length=0.1, link_mass=0.1)
@@ -31,13 +32,15 @@ def run_rows(
     sample_dt: float = SAMPLE_DT,
     algorithm: str = "cholesky",
     only: tuple = (),
+    q0_jitter: tuple = (0.0, 0),
 ):
     """(closed_loop result, row labels ``"<condition> / <trajectory>"``).
 
     ``algorithm``: the torch path's forward dynamics of the robot: ``"cholesky"`` (its default with
     a robot per row) or ``"aba"`` (the articulated-body algorithm: the same physics with other
     round-off; it takes one robot per call, so each condition runs as its own closed loop).
-    ``only``: condition names to run (default all)."""
+    ``only``: condition names to run (default all). ``q0_jitter = (size, seed)``: the start posture
+    (the nominal IK of each first point) moved by uniform noise of ``size`` rad."""
     dyn = SnakeDynamics(ARM)
     trajs, names, _ = make_trajectory_set(1, ARM.reach, DURATION, 0, TrajectorySetConfig.from_dict(None))
     conds = [c for c in conditions() if not only or c[0] in only]
@@ -52,11 +55,17 @@ def run_rows(
             [0] * len(configs) if len(configs) > len(trajs) else 0,
         )
         plant.dyn.algorithm = algorithm
+        rows_tr = [t for _ in group for t in trajs]
+        q0 = None
+        if q0_jitter[0]:
+            x0 = torch.stack([t.positions(torch.zeros(1, dtype=torch.float64))[0] for t in rows_tr])
+            g = torch.Generator().manual_seed(int(q0_jitter[1]))
+            q0 = solve_ik(dyn, x0).q + q0_jitter[0] * (2 * torch.rand(len(rows_tr), ARM.n_dof, generator=g) - 1)
         parts.append(
             closed_loop(
                 dyn,
                 PID(ARM.n_dof, model=dyn),
-                [t for _ in group for t in trajs],
+                rows_tr,
                 duration,
                 control_dt=0.01,
                 sample_dt=sample_dt,
@@ -64,6 +73,7 @@ def run_rows(
                 generator=torch.Generator().manual_seed(3),
                 backend=backend,
                 progress=progress,
+                q0=q0,
             )
         )
     return (parts[0] if len(parts) == 1 else torch.cat(parts, 0)), labels

@@ -67,16 +67,18 @@ def test_matches_the_stored_torch_path_over_100_s():
         keep = t <= 0.5 if _quantised(label) else slice(None)
         for key in KEYS:
             _close(td[key][i].numpy()[keep], ref[key][i][keep], label, key)
-    # under quantisation: the same tracking statistics (the paths part after the first count flip),
-    # within 2 % plus the tip motion of one encoder count of every joint (reach x resolution)
+    # under quantisation: the same tracking statistics (the paths part after the first count flip):
+    # the mean within 2 %, the max within 8 %, each plus the tip motion of one encoder count of every
+    # joint (reach x resolution). A start posture moved by 1e-14 rad moves them by up to 0.8 % and
+    # 3.6 % (python scripts/closed_loop_reference.py --quantisation, docs/benchmarks.md).
     x_des = td["x_des"].numpy()
     count = ARM.reach * PlantConfig().encoder_resolution
     for i, label in enumerate(labels):
         if _quantised(label):
             a = np.linalg.norm(td["x_tip"][i].numpy() - x_des[i], axis=-1)
             b = np.linalg.norm(ref["x_tip"][i] - x_des[i], axis=-1)
-            for stat in (np.mean, np.max):
-                assert abs(stat(a) - stat(b)) <= 0.02 * stat(b) + count, (label, stat.__name__, stat(a), stat(b))
+            for stat, rel in ((np.mean, 0.02), (np.max, 0.08)):
+                assert abs(stat(a) - stat(b)) <= rel * stat(b) + count, (label, stat.__name__, stat(a), stat(b))
 
 
 def test_matches_the_torch_path_live():
