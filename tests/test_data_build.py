@@ -333,3 +333,18 @@ def test_tip_error_limit_marks_failures():
     fails = build_mod.failed_rows(td, guard, max_tip_error=0.1)
     assert sorted(fails) == [0, 2] and "tip error 0.2" in fails[2] and "non-finite" in fails[0]
     assert sorted(build_mod.failed_rows(td, guard, max_tip_error=None)) == [0]
+
+
+def test_the_backends_build_the_same_database_and_a_bad_backend_is_refused(tmp_path):
+    """``backend=compiled`` (the default on the CPU) and ``backend=torch`` simulate the same closed
+    loops to round-off; an unknown backend is refused naming the field and the choices."""
+    base = ["n_trajectories=1", "duration=2", "plant=realistic", "controller=pid", "progress=false"]
+    out = {}
+    for b in ("compiled", "torch"):
+        td, names, _, _ = build_mod.simulate(build_mod.default_config(base + [f"out={tmp_path / b}", f"backend={b}"]))
+        out[b] = td
+    for key in ("x_tip", "q", "torque"):
+        diff = float((out["compiled"][key].double() - out["torch"][key].double()).abs().max())
+        assert diff < 1e-6, (key, diff)  # stored as float32
+    with pytest.raises(build_config.BuildConfigError, match="backend.*auto"):
+        build_mod.validate_config(build_mod.default_config(base + [f"out={tmp_path / 'x'}", "backend=fast"]))
