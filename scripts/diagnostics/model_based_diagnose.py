@@ -31,18 +31,10 @@ def discounted_return(reward: torch.Tensor, gamma: float) -> torch.Tensor:
 
 
 def iteration(tr: Trainer, it) -> object:
-    """One online iteration as the Trainer runs it (collect, store, anneal the exploration, update after
-    the warm-up, refresh the collector's policy), without its metrics rows; returns the collected batch."""
+    """One online iteration as the Trainer runs it (:meth:`Trainer.learn_from` on the next batch),
+    without its metrics rows; returns the collected batch."""
     batch = next(it)
-    stored = batch if tr.multistep is None else tr.multistep(batch)
-    tr.rb.extend(stored.select(*tr.transition_keys).reshape(-1))
-    frames = batch.numel()
-    tr.state.frames += frames
-    if tr.agent.exploration is not None:
-        tr.agent.exploration.step(frames)
-    if len(tr.rb) >= max(tr.t.warmup_frames, tr.cfg.agent.batch_size):
-        tr.agent.update_from(tr.rb, tr.t.updates_per_batch)
-    tr.collector.update_policy_weights_()
+    tr.learn_from(batch)
     return batch
 
 

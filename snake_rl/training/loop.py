@@ -297,7 +297,6 @@ class Trainer:
 
     # ----------------------------------------------------------------- loops
     def _online_iteration(self, iterator) -> tuple[float, object]:
-        t = self.t
         tic = time.time()
         batch = next(iterator)
         # the budget (or the stop reward) reached inside the batch: keep the steps up to that
@@ -305,18 +304,23 @@ class Trainer:
         rows, cut = self._take_rows(self._episode_rows(batch))
         if cut is not None:
             batch = batch[:, : cut + 1]
+        self.learn_from(batch)
+        sps = batch.numel() / max(time.time() - tic, 1e-9)
+        self._write_rows(rows, sps)
+        return sps, batch
+
+    def learn_from(self, batch) -> None:
+        """One online iteration's learning from a collected ``batch``: store its transitions, anneal
+        the exploration by its frames, update after the warm-up, refresh the collector's policy."""
         stored = batch if self.multistep is None else self.multistep(batch)
         self.rb.extend(stored.select(*self.transition_keys).reshape(-1))
         frames = batch.numel()
         self.state.frames += frames
         if self.agent.exploration is not None:
             self.agent.exploration.step(frames)
-        if len(self.rb) >= max(t.warmup_frames, self.cfg.agent.batch_size):
-            self.agent.update_from(self.rb, t.updates_per_batch)
+        if len(self.rb) >= max(self.t.warmup_frames, self.cfg.agent.batch_size):
+            self.agent.update_from(self.rb, self.t.updates_per_batch)
         self.collector.update_policy_weights_()
-        sps = frames / max(time.time() - tic, 1e-9)
-        self._write_rows(rows, sps)
-        return sps, batch
 
     def _offline_iteration(self) -> tuple[float, object]:
         tic = time.time()
