@@ -7,7 +7,7 @@ Every RUN_DIR is a data-driven run on the SAME database. For each robot seed of 
 database's kind of plant drawn with that seed; the database's own seed is the "same robot", any
 other a transfer), ONE closed loop runs on every trajectory: ``pid``, ``calibrated`` (least squares
 on the database's train rows, :mod:`snake_rl.controllers.calibration`) and, per run, ``corrector[<run>]``
-and ``calibrated+corrector[<run>]`` (:mod:`snake_rl.tasks.dataset_closed_loop`). Prints one Markdown
+and ``calibrated+corrector[<run>]`` (:mod:`snake_rl.tasks.dataset_tracking`). Prints one Markdown
 table per robot (pooled over the trajectories) with every method's mean tip error over the PID's and
 over the calibrated PID's, and writes the per-trajectory tables and the JSON beside ``--out``.
 ``--ilc N``: also iterative learning control (:mod:`snake_rl.controllers.ilc`) with N trials after the
@@ -31,21 +31,19 @@ def main(argv=None) -> None:
     from snake_rl.controllers.calibration import calibrate
     from snake_rl.controllers.ilc import ILCConfig
     from snake_rl.data.build import make_arm
-    from snake_rl.evaluation.closed_loop import (
+    from snake_rl.evaluation.tracking import (
         calibrated_setpoint,
         compare_methods,
+        controller_factory,
         corrector_setpoint,
+        load_trajectory_file,
         methods_table,
+        robot_factory,
         run_ilc,
     )
-    from snake_rl.tasks.dataset_closed_loop import (
-        DEFAULT_TRAJECTORIES,
-        QUERY_DT,
-        controller_factory,
-        load_trajectory_file,
-        robot_factory,
-    )
-    from snake_rl.tasks.dataset_tracking import corrector_spec, database, rows
+    from snake_rl.tasks.database import database, rows
+    from snake_rl.tasks.dataset_tracking import corrector_spec
+    from snake_rl.tasks.spec import DEFAULT_TRAJECTORIES, QUERY_DT
 
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("runs", type=Path, nargs="+")

@@ -53,10 +53,10 @@ CORRECTOR_ACTIONS = ("position", "offset")
 #: ``env.corrector.target``.
 TARGET_KEYS = ("x_des", "x_set")
 
-# ---------------------------------------------------------------- online env (snake_rl.envs.closed_loop_tracking)
-#: ``env.corrector.online.reward``.
-ONLINE_REWARDS = ("x_meas", "x_tip")
-#: ``env.corrector.online.start``.
-ONLINE_STARTS = ("random", "zero")
-#: ``env.corrector.online.action``.
-ONLINE_ACTIONS = ("offset", "increment")
+# ------------------------------------------------ closed-loop tracking env (snake_rl.envs.closed_loop_tracking)
+#: ``env.reward`` of ``env.kind=closed_loop_tracking``.
+CLOSED_LOOP_REWARDS = ("x_meas", "x_tip")
+#: ``env.start`` of ``env.kind=closed_loop_tracking``.
+CLOSED_LOOP_STARTS = ("random", "zero")
+#: ``env.action`` of ``env.kind=closed_loop_tracking``.
+CLOSED_LOOP_ACTIONS = ("offset", "increment")

@@ -40,10 +40,10 @@ from snake_rl.controllers import closed_loop
 from snake_rl.data.build import make_arm
 from snake_rl.envs.render import ArmRenderer, RenderConfig
 from snake_rl.errors import UserError
-from snake_rl.evaluation.closed_loop import actor_setpoint_fn
+from snake_rl.evaluation.mismatch import actor_setpoint_fn
 from snake_rl.tasks import eval_seed
-from snake_rl.tasks.dataset_closed_loop import controller_factory, robot_factory
-from snake_rl.tasks.dataset_tracking import database, database_trajectories, rows
+from snake_rl.evaluation.tracking import controller_factory, robot_factory
+from snake_rl.tasks.database import database, database_trajectories, rows
 from snake_rl.training.logging import group_name, init_wandb
 
 #: Frame rate cap (frames per second) of a model-based animation played in real time.

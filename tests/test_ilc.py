@@ -7,7 +7,7 @@ from snake_rl.controllers import PID
 from snake_rl.controllers.ilc import ILCConfig, SetpointILC
 from snake_rl.controllers.plant import Plant, PlantConfig, only
 from snake_rl.dynamics import SnakeDynamics, SnakeParams
-from snake_rl.evaluation.closed_loop import calibrated_setpoint, compare_methods, run_ilc
+from snake_rl.evaluation.tracking import calibrated_setpoint, compare_methods, run_ilc
 from snake_rl.trajectories import Circle
 
 

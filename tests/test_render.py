@@ -184,7 +184,7 @@ def test_tracking_video_simulates_the_databases_robot(data_driven_run, tmp_path,
     """The video runs the database's robot (robot_factory: its plant and plant_seed), not the nominal arm."""
     import snake_rl.render as render
     from snake_rl.data.loading import load_database
-    from snake_rl.tasks.dataset_closed_loop import robot_factory
+    from snake_rl.evaluation.tracking import robot_factory
 
     seen = {}
     real = render.closed_loop

@@ -97,7 +97,7 @@ def test_validation_of_every_task_and_option_imports_no_torch():
             ["agent.lr_schedule=step"],
             ["+experiment=data_driven", "buffer.augment=reflection"],
             ["+experiment=model_based", "buffer.augment=reflection", "env.disturbance=constant"],
-            ["+experiment=closed_loop_online", "env.corrector.online.action=jump"],
+            ["+experiment=closed_loop_online", "env.action=jump"],
         ]
         for overrides in ok:
             validate(compose(overrides))
@@ -166,10 +166,10 @@ def test_the_implementations_follow_the_option_tables():
     assert tuple(FLOAT_DTYPES) == FLOAT_DTYPE_NAMES
 
 
-def test_the_online_env_takes_its_options_from_the_table():
+def test_the_closed_loop_env_takes_its_options_from_the_table():
     """``snake_rl.envs.closed_loop_tracking`` checks its arguments against the table the config checks."""
     from snake_rl import options
     from snake_rl.envs import closed_loop_tracking as env
 
-    for name in ("ONLINE_ACTIONS", "ONLINE_REWARDS", "ONLINE_STARTS"):
+    for name in ("CLOSED_LOOP_ACTIONS", "CLOSED_LOOP_REWARDS", "CLOSED_LOOP_STARTS"):
         assert getattr(env, name) is getattr(options, name), name

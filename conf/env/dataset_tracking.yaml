@@ -1,7 +1,7 @@
 # The data-driven env (snake_rl.envs.DatasetTrackingEnv): replays the PID trajectory database.
 # Observation: measured tip (3); action: corrected position (3) in the workspace box; reward:
 # -|action - x_des|; an episode: samples_per_episode consecutive samples of one trajectory.
-# Schema: DatasetTrackingEnvConfig (snake_rl/tasks/dataset_tracking.py), every field documented there.
+# Schema: DatasetTrackingEnvConfig (snake_rl/tasks/spec.py), every field documented there.
 defaults:
   - dataset_tracking_schema
   - _self_
@@ -26,38 +26,14 @@ workspace: data
 workspace_margin: 0.05
 eval_rows_plot: 1
 dtype: float32
-# The learned corrector (CorrectorConfig in snake_rl/tasks/dataset_tracking.py): input paper (the
+# The learned corrector (CorrectorConfig in snake_rl/tasks/spec.py): input paper (the
 # measured tip) | extended (+ velocity_scale x desired velocity); action position (the paper) |
 # offset (a residual in [-offset_bound, offset_bound]^3, m); reward target x_set (the set-point the
-# PID was given; = x_des unless the build perturbed set-points) | x_des.
-# mode offline (the default): learned from the database's replayed transitions (the fields above and
-# input/action/velocity_scale/target below); mode online: residual RL in closed loop on the database's
-# robot and controller (snake_rl/tasks/closed_loop_online.py, +experiment=closed_loop_online): the
-# observation is the desired tip now and `online.lookahead` samples ahead (relative to now) plus the
-# measured tracking error x_meas - x_des (both / online.feature_scale) and the previous offset
-# (/ offset_bound); the action in [-1, 1]^3 (online.action): offset_bound (m) x action is the
-# set-point offset added to x_des (offset), or increment_bound (m) x action is added to that offset
-# each sample (increment; the offset stays within offset_bound); the reward minus the next sample's |x - x_des|, x = online.reward (x_meas: the tracker, what
-# a real robot has | x_tip: the true tip); an episode = samples_per_episode env steps of
-# online.sample_dt s along a trajectory drawn from online.trajectories (generated: n_trajectories
-# drawn by the build's generators with trajectory_seed | database: the train rows; never the
-# held-out set); online.eval_envs greedy episodes per training evaluation.
+# PID was given; = x_des unless the build perturbed set-points) | x_des. The corrector learned in
+# closed loop on the database's robot is its own task: env=closed_loop_tracking.
 corrector:
-  mode: offline
   input: paper
   action: position
   offset_bound: 0.05
   velocity_scale: 10.0
   target: x_set
-  online:
-    sample_dt: 0.1
-    lookahead: [1, 5, 10]
-    feature_scale: 0.01
-    action: offset
-    increment_bound: 0.002
-    reward: x_meas
-    start: random
-    trajectories: generated
-    n_trajectories: 32
-    trajectory_seed: 1
-    eval_envs: 8

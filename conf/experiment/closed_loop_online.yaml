@@ -1,18 +1,18 @@
 # @package _global_
-# Residual RL in closed loop (env.corrector.mode=online; the paper's "continuous learning"):
+# Residual RL in closed loop (env=closed_loop_tracking; the paper's "continuous learning"):
 # TD3 learns a bounded set-point offset while the database's controller (the joint-space PID of the
 # default realistic database) drives the database's robot (conf/plant/realistic.yaml, plant_seed 0),
 # one batch row per trajectory (snake_rl.envs.closed_loop_tracking.ClosedLoopTrackingEnv).
 # Observation: the desired tip now and 1 / 5 / 10 samples (0.1 / 0.5 / 1 s) ahead, the measured
 # tracking error, the previous offset; action: the set-point offset (<= 3 cm per axis); reward:
 # -|x_meas - x_des| at the next 0.1 s sample. Online collection (not train.offline); no warm start
-# from an offline corrector (its input and output differ:
-# snake_rl/tasks/closed_loop_online.py).
+# from a dataset-tracking corrector (its input and output differ:
+# snake_rl/tasks/closed_loop_tracking.py).
 # Run: python -m snake_rl.train +experiment=closed_loop_online ; evaluate on the held-out paths:
 # python -m snake_rl.evaluation RUN_DIR [--plant SEED]
 defaults:
   - override /preset: none
-  - override /env: dataset_tracking
+  - override /env: closed_loop_tracking
   - override /agent: td3
   - override /network: paper
 
@@ -20,13 +20,10 @@ run_name: closed_loop_online
 env:
   # one episode = 100 env steps of 0.1 s (10 s of a 100 s training trajectory, random start)
   samples_per_episode: 100
-  corrector:
-    mode: online
-    offset_bound: 0.03
-    online:
-      action: offset
-      # 16 greedy evaluation episodes cost about what 8 do (the same batched closed loop)
-      eval_envs: 16
+  offset_bound: 0.03
+  action: offset
+  # 16 greedy evaluation episodes cost about what 8 do (the same batched closed loop)
+  eval_envs: 16
 agent:
   # The action is in units of the offset bound ([-1, 1]^3, x 3 cm). Pilots (seed 0, 2 iterations;
   # greedy mean tip error, the PID 10.8 mm on the same episodes) with the action in metres instead

@@ -24,7 +24,6 @@ if TYPE_CHECKING:
 
 CHECKPOINTS = ("last", "best")
 
-
 @dataclass
 class Run:
     """``actor`` (the trained greedy policy), ``cfg`` (the run's config), ``task``, ``env`` (a
@@ -52,7 +51,10 @@ def checkpoint_file(run_dir: Path, which: str = "last") -> Path:
 
 
 def load_run(run_dir: Path, which: str = "last") -> Run:
-    """The run in ``run_dir`` with the actor of its ``which`` checkpoint."""
+    """The run in ``run_dir`` with the actor of its ``which`` checkpoint (its config in today's layout:
+    :func:`~snake_rl.training.checkpoint.config_of` applies :func:`~snake_rl.tasks.spec.upgrade_config`,
+    so a run saved with ``env.kind: dataset_tracking`` and ``env.corrector.mode: online`` loads as a
+    ``closed_loop_tracking`` run)."""
     path = checkpoint_file(Path(run_dir), which)
     ckpt = training.checkpoint
     payload = ckpt.load(str(path), kind=which)

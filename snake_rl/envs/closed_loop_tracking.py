@@ -6,7 +6,7 @@ database's, built on the NOMINAL model) driving the robot (a
 :class:`~snake_rl.controllers.plant.Plant`: the controller reads only its encoders, the
 observation only its tracker):
 
-* observation (key ``observation``, :func:`online_observation`): the desired tip now, the
+* observation (key ``observation``, :func:`residual_observation`): the desired tip now, the
   desired tip ``lookahead`` samples ahead relative to now, the measured tracking error
   ``x_meas - x_des`` now (both divided by ``feature_scale``) and the offset held since the last
   step (divided by ``offset_bound``: with it a memoryless policy can act like an integrator);
@@ -49,7 +49,7 @@ from torchrl.envs import EnvBase
 from snake_rl.controllers.compiled import CompiledLoop, check_backend, nan_rows, resolve_backend
 from snake_rl.controllers.simulate import control_torque, step_plant
 from snake_rl.kinematics import ReferenceTracker, solve_ik
-from snake_rl.options import ONLINE_ACTIONS, ONLINE_REWARDS, ONLINE_STARTS
+from snake_rl.options import CLOSED_LOOP_ACTIONS, CLOSED_LOOP_REWARDS, CLOSED_LOOP_STARTS
 
 
 def next_offset(
@@ -66,11 +66,11 @@ def next_offset(
 
 
 def observation_dim(n_lookahead: int) -> int:
-    """Length of :func:`online_observation` with ``n_lookahead`` look-ahead samples."""
+    """Length of :func:`residual_observation` with ``n_lookahead`` look-ahead samples."""
     return 9 + 3 * int(n_lookahead)
 
 
-def online_observation(
+def residual_observation(
     x_des: torch.Tensor,
     ahead: torch.Tensor,
     x_meas: torch.Tensor,
@@ -78,7 +78,7 @@ def online_observation(
     feature_scale: float,
     offset_bound: float,
 ) -> torch.Tensor:
-    """The online corrector's input ``(B, 9 + 3 L)`` (shared by the env and the closed-loop evaluation).
+    """The residual corrector's input ``(B, 9 + 3 L)`` (shared by the env and the closed-loop evaluation).
 
     Args:
         x_des: (B, 3) desired tip now (m; already of order 1 on this arm).
@@ -141,8 +141,8 @@ class ClosedLoopTrackingEnv(EnvBase):
             ``increment_bound`` x action); the action box is ``[-1, 1]^3`` (:func:`next_offset`).
         increment_bound: metres per sample (> 0), for ``action="increment"``.
         feature_scale: metres (> 0), the scale of the relative observation features.
-        reward: ``"x_meas"`` or ``"x_tip"`` (:data:`ONLINE_REWARDS`).
-        start: ``"random"`` or ``"zero"`` (:data:`ONLINE_STARTS`).
+        reward: ``"x_meas"`` or ``"x_tip"`` (:data:`CLOSED_LOOP_REWARDS`).
+        start: ``"random"`` or ``"zero"`` (:data:`CLOSED_LOOP_STARTS`).
         num_envs: B (>= 1). dtype: of the observations and actions (the simulation runs in ``dyn``'s).
         seed: of the env's generator (``None``: a random seed).
         tracker_kw: keyword arguments of the ``ReferenceTracker``.
@@ -183,12 +183,12 @@ class ClosedLoopTrackingEnv(EnvBase):
         self.trajectories = list(trajectories)
         if not self.trajectories:
             raise ValueError("trajectories must be a non-empty sequence of Trajectory objects")
-        if reward not in ONLINE_REWARDS:
-            raise ValueError(f"reward must be one of {ONLINE_REWARDS}, got {reward!r}")
-        if start not in ONLINE_STARTS:
-            raise ValueError(f"start must be one of {ONLINE_STARTS}, got {start!r}")
-        if action not in ONLINE_ACTIONS:
-            raise ValueError(f"action must be one of {ONLINE_ACTIONS}, got {action!r}")
+        if reward not in CLOSED_LOOP_REWARDS:
+            raise ValueError(f"reward must be one of {CLOSED_LOOP_REWARDS}, got {reward!r}")
+        if start not in CLOSED_LOOP_STARTS:
+            raise ValueError(f"start must be one of {CLOSED_LOOP_STARTS}, got {start!r}")
+        if action not in CLOSED_LOOP_ACTIONS:
+            raise ValueError(f"action must be one of {CLOSED_LOOP_ACTIONS}, got {action!r}")
         for name, v in (
             ("offset_bound", offset_bound),
             ("increment_bound", increment_bound),
@@ -283,7 +283,7 @@ class ClosedLoopTrackingEnv(EnvBase):
         rows = torch.arange(self.num_envs)
         n = self._count.clamp(max=self.samples_per_episode)  # a finished row not reset stays at its end
         x_des, ahead = self._X[rows, n * self.every], self._ahead[rows, n]
-        obs = online_observation(x_des, ahead, self._x_meas, self._offset, self.feature_scale, self.offset_bound)
+        obs = residual_observation(x_des, ahead, self._x_meas, self._offset, self.feature_scale, self.offset_bound)
         e_meas = (self._x_meas - x_des).norm(dim=-1, keepdim=True)
         e_tip = (self._x_tip - x_des).norm(dim=-1, keepdim=True)
         out = {"observation": obs, "error": e_meas, "tip_error": e_tip}
@@ -379,11 +379,11 @@ class ClosedLoopTrackingEnv(EnvBase):
 
 __all__ = [
     "ClosedLoopTrackingEnv",
-    "online_observation",
+    "residual_observation",
     "observation_dim",
     "merge_rows",
-    "ONLINE_REWARDS",
-    "ONLINE_STARTS",
-    "ONLINE_ACTIONS",
+    "CLOSED_LOOP_REWARDS",
+    "CLOSED_LOOP_STARTS",
+    "CLOSED_LOOP_ACTIONS",
     "next_offset",
 ]

@@ -10,7 +10,7 @@ import torch
 from omegaconf import OmegaConf
 from tensordict import TensorDictBase
 
-from snake_rl.evaluation.closed_loop import MISMATCH_CONDITIONS, Condition
+from snake_rl.evaluation.mismatch import MISMATCH_CONDITIONS, Condition
 from snake_rl.evaluation.rollouts import first_episode_rewards
 
 #: Column order of :func:`regulation_metrics` (the ``eval.csv`` columns of a model-based run).

@@ -9,8 +9,8 @@ it and :class:`Task`, sets the class attributes, implements the methods, and is 
 
 from __future__ import annotations
 
-import argparse
 import math
+from pathlib import Path
 from typing import Any, ClassVar, Mapping, Optional
 
 import torch
@@ -44,7 +44,7 @@ class Evaluation(dict):
 
 class Task(TaskSpec):
     """One task of the training entry point: its spec (``name``, ``schema``, ``validate``,
-    ``reflection_signs``, ``add_evaluation_arguments``: :class:`~snake_rl.tasks.spec.TaskSpec`) and
+    ``reflection_signs``, ``evaluation_options``: :class:`~snake_rl.tasks.spec.TaskSpec`) and
     class attributes:
 
     * ``score_key``, ``higher_is_better``: the evaluation metric that ranks evaluations (``train.keep_best``);
@@ -117,7 +117,11 @@ class Task(TaskSpec):
             f"config field train.offline must be false for env.kind={self.name}: this task has no offline data set"
         )
 
-    # ------------------------------------------------------------------ closed-loop evaluation CLI
-    def evaluate_closed_loop(self, actor, cfg, env: EnvBase, args: argparse.Namespace) -> tuple[str, Any]:
-        """``(markdown, rows)`` of the closed-loop evaluation of a trained run (``python -m snake_rl.evaluation``)."""
+    # ------------------------------------------------------------------ closed-loop evaluation
+    def evaluate_closed_loop(
+        self, actor, cfg, env: EnvBase, options, run_dir: Path, checkpoint: str = "last"
+    ) -> tuple[str, Any]:
+        """``(markdown, rows)`` of the closed-loop evaluation of a trained run (``python -m snake_rl.evaluation``):
+        ``options`` an instance of the task's :attr:`evaluation_options` dataclass; ``run_dir`` and
+        ``checkpoint`` (``last`` or ``best``) name the run in the text."""
         raise NotImplementedError

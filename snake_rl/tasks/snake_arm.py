@@ -136,7 +136,11 @@ class SnakeArmTask(SnakeArmSpec, Task):
                 )
         return rows
 
-    def evaluate_closed_loop(self, actor, cfg, env, args) -> tuple[str, Any]:
+    def evaluate_closed_loop(self, actor, cfg, env, options, run_dir, checkpoint="last") -> tuple[str, Any]:
+        """The greedy actor beside the nominal-model baselines under :func:`plant_conditions` of the run's
+        disturbance (``options.conditions``: all, or the nominal plant only), ``options`` a
+        :class:`~snake_rl.tasks.spec.SnakeArmEvaluationOptions`."""
+        args = options
         if args.starts is not None and args.starts < 1:
             raise ConfigError(f"--starts must be an integer >= 1, got {args.starts}")
         conditions = plant_conditions(cfg.env.disturbance)
@@ -145,7 +149,7 @@ class SnakeArmTask(SnakeArmSpec, Task):
         n = args.starts or int(cfg.train.eval_envs)
         seed = args.start_seed if args.start_seed is not None else "of the run"
         text = (
-            f"Closed loop, model-based run `{args.run_dir}` ({args.checkpoint} checkpoint; env disturbance "
+            f"Closed loop, model-based run `{run_dir}` ({checkpoint} checkpoint; env disturbance "
             f"{cfg.env.disturbance}, starts in {list(cfg.env.init_q_range)} rad in training): the greedy actor "
             f"against PD + gravity, PID + gravity and computed torque (nominal model), {n} random starts per "
             f"condition (seed {seed}), "

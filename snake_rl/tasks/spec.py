@@ -12,7 +12,6 @@ listed in :data:`snake_rl.tasks.TASKS`.
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import importlib.resources
 from dataclasses import dataclass, field
@@ -25,12 +24,12 @@ from snake_rl.checks import choice, float_range, need, pos_int
 from snake_rl.envs.config import SnakeArmConfig
 from snake_rl.errors import ConfigError
 from snake_rl.options import (
+    CLOSED_LOOP_ACTIONS,
+    CLOSED_LOOP_REWARDS,
+    CLOSED_LOOP_STARTS,
     CORRECTOR_ACTIONS,
     CORRECTOR_INPUTS,
     FLOAT_DTYPE_NAMES,
-    ONLINE_ACTIONS,
-    ONLINE_REWARDS,
-    ONLINE_STARTS,
     START_MODES,
     TARGET_KEYS,
     WORKSPACE_MODES,
@@ -39,17 +38,16 @@ from snake_rl.options import (
 # --------------------------------------------------------------------------- option names
 #: The shipped held-out set (``conf/trajectories/heldout.yaml``, in the package as ``snake_rl.conf``).
 DEFAULT_TRAJECTORIES = Path(str(importlib.resources.files("snake_rl.conf"))) / "trajectories" / "heldout.yaml"
-#: Methods of the data-driven run's closed-loop evaluation (``--methods``).
+#: Methods of the dataset-tracking run's closed-loop evaluation (``--methods``).
 METHODS = ("pid", "calibrated", "corrector", "calibrated+corrector")
 #: Default seconds between set-point queries (and error samples) in closed loop.
 QUERY_DT = 0.1
-#: ``env.corrector.mode``: ``offline`` (learned from the database) or ``online`` (residual RL in closed loop).
-CORRECTOR_MODES = ("offline", "online")
-#: ``env.corrector.online.trajectories``.
+#: ``env.trajectories`` of ``env.kind=closed_loop_tracking``.
 TRAJECTORY_SOURCES = ("generated", "database")
-#: Methods of the online run's closed-loop evaluation; the default set leaves ``calibrated+online`` out.
-ONLINE_METHODS = ("pid", "calibrated", "online", "integrator", "calibrated+online")
-DEFAULT_ONLINE_METHODS = ("pid", "calibrated", "online", "integrator")
+#: Methods of the closed-loop-tracking run's evaluation (``online``: the corrector, learned online);
+#: the default set leaves ``calibrated+online`` out.
+CLOSED_LOOP_METHODS = ("pid", "calibrated", "online", "integrator", "calibrated+online")
+DEFAULT_CLOSED_LOOP_METHODS = ("pid", "calibrated", "online", "integrator")
 
 
 # --------------------------------------------------------------------------- schemas
@@ -90,11 +88,89 @@ def env_options(env_cfg) -> dict:
 
 
 @dataclass
-class OnlineConfig:
-    """``env.corrector.online``: the closed-loop env of ``corrector.mode=online``.
+class CorrectorConfig:
+    """``env.corrector`` of ``env.kind=dataset_tracking``: what the learned corrector reads, what its
+    action means, what it is rewarded against.
 
-    Fields (the offset bound is ``corrector.offset_bound``, the episode length ``env.samples_per_episode``
-    env steps, the batch ``train.num_envs`` rows):
+    Fields:
+        input: ``paper`` (the measured tip, 3 values: the paper's observation) or ``extended``
+            (also ``velocity_scale`` x the desired velocity, finite-differenced from the stored
+            ``x_des``: friction and delays make the error grow with the speed).
+        action: ``position`` (the paper: the corrected position, in the workspace box) or
+            ``offset`` (a residual added to the input position, in ``[-offset_bound, offset_bound]^3``).
+        offset_bound: metres, the offset action's bound (> 0).
+        velocity_scale: seconds (> 0), turns the velocity into a length of the positions' order.
+        target: the key the corrected position is rewarded against: ``x_set`` (the set-point the
+            controller was given; equal to ``x_des`` unless the build perturbed set-points, and then the
+            inverse model's right target) or ``x_des`` (the paper's reward on a perturbed database).
+    Deployed in closed loop (``python -m snake_rl.evaluation``) the corrector reads the *desired*
+    path: set-point = corrector(x_des, xd_des), a direct inverse of the closed loop.
+    """
+
+    input: str = "paper"
+    action: str = "position"
+    offset_bound: float = 0.05
+    velocity_scale: float = 10.0
+    target: str = "x_set"
+
+
+@dataclass
+class DatabaseEnvConfig(EnvConfig):
+    """The fields of the tasks built on a trajectory database (``dataset_tracking``, ``closed_loop_tracking``).
+
+    Fields:
+        database: path of a database directory (``python -m snake_rl.data.build``); ``None``: the
+            cache ``$SNAKE_RL_CACHE`` (default ``~/.cache/snake_rl``) ``/pid_db_n<build_n_trajectories>[_<hash>]``
+            (:func:`~snake_rl.data.cache.database_dir`), which the training entry point builds in its
+            own process before the loop when it is missing
+            (:meth:`~snake_rl.tasks.database.DatabaseTask.prepare`).
+        build_n_trajectories: trajectories of that build (a small default build).
+        build_overrides: extra ``key=value`` overrides of that build (they are hashed into the cache name).
+        samples_per_episode: env steps of an episode (dataset tracking: the paper's 100, ablation 10).
+        train_trajectories: database rows to train on (``None``: every row not held out).
+        heldout_trajectories: rows kept for evaluation only (negative: from the end; ``None``:
+            every row not trained on).
+        dtype: ``float32`` or ``float64``.
+    """
+
+    database: Optional[str] = None
+    build_n_trajectories: int = 8
+    build_overrides: Dict[str, Any] = field(default_factory=dict)
+    samples_per_episode: int = 100
+    train_trajectories: Optional[List[int]] = None
+    heldout_trajectories: Optional[List[int]] = field(default_factory=lambda: [-2, -1])
+    dtype: str = "float32"
+
+
+@dataclass
+class DatasetTrackingEnvConfig(DatabaseEnvConfig):
+    """``conf/env/dataset_tracking.yaml``: the data-driven env replaying the database
+    (:class:`~snake_rl.envs.DatasetTrackingEnv`), the :class:`DatabaseEnvConfig` fields and:
+
+    Fields:
+        start: ``random`` or ``aligned`` episode starts.
+        workspace, workspace_margin: the action box (:func:`~snake_rl.envs.dataset_tracking.workspace_box`);
+            ``reach`` mode uses the arm's reach stored in the database metadata.
+        eval_rows_plot: how many train rows get a Figure-12 plot at each evaluation.
+        corrector: :class:`CorrectorConfig` (input, action layout, reward target).
+    """
+
+    kind: str = "dataset_tracking"
+    start: str = "random"
+    workspace: str = "data"
+    workspace_margin: float = 0.05
+    eval_rows_plot: int = 1
+    corrector: CorrectorConfig = field(default_factory=CorrectorConfig)
+
+
+@dataclass
+class ClosedLoopTrackingEnvConfig(DatabaseEnvConfig):
+    """``conf/env/closed_loop_tracking.yaml``: residual RL in closed loop on the database's robot
+    (:class:`~snake_rl.envs.closed_loop_tracking.ClosedLoopTrackingEnv`), the :class:`DatabaseEnvConfig`
+    fields (an episode is ``samples_per_episode`` env steps, the batch ``train.num_envs`` rows) and:
+
+    Fields:
+        offset_bound: metres (> 0), the bound of the set-point offset.
         sample_dt: seconds per env step (set-point period; > 0, a multiple of the build's control_dt).
         lookahead: the desired tip's look-ahead points, in samples ahead (integers >= 1).
         feature_scale: metres (> 0) dividing the look-ahead displacements and the tracking error.
@@ -111,6 +187,8 @@ class OnlineConfig:
         eval_envs: rows of the greedy evaluation during training.
     """
 
+    kind: str = "closed_loop_tracking"
+    offset_bound: float = 0.05
     sample_dt: float = QUERY_DT
     lookahead: List[int] = field(default_factory=lambda: [1, 5, 10])
     feature_scale: float = 0.01
@@ -124,111 +202,88 @@ class OnlineConfig:
     eval_envs: int = 8
 
 
-@dataclass
-class CorrectorConfig:
-    """``env.corrector``: what the learned corrector reads, what its action means, what it is rewarded against.
-
-    Fields:
-        mode: ``offline`` (the default: learned from the database's replayed transitions,
-            :class:`~snake_rl.envs.DatasetTrackingEnv`) or ``online`` (residual RL in closed loop on the database's
-            robot, :mod:`snake_rl.tasks.closed_loop_online`: the observation is the desired path now
-            and ahead plus the measured tracking error, the action an offset in
-            ``[-offset_bound, offset_bound]^3`` added to the desired tip, the reward minus the next
-            sample's tip error; ``input``, ``action``, ``velocity_scale`` and ``target`` do not apply).
-        online: :class:`OnlineConfig`, the online env's settings.
-        input: ``paper`` (the measured tip, 3 values: the paper's observation) or ``extended``
-            (also ``velocity_scale`` x the desired velocity, finite-differenced from the stored
-            ``x_des``: friction and delays make the error grow with the speed).
-        action: ``position`` (the paper: the corrected position, in the workspace box) or
-            ``offset`` (a residual added to the input position, in ``[-offset_bound, offset_bound]^3``).
-        offset_bound: metres, the offset action's bound (> 0).
-        velocity_scale: seconds (> 0), turns the velocity into a length of the positions' order.
-        target: the key the corrected position is rewarded against: ``x_set`` (the set-point the
-            controller was given; equal to ``x_des`` unless the build perturbed set-points, and then the
-            inverse model's right target) or ``x_des`` (the paper's reward on a perturbed database).
-    Deployed in closed loop (``python -m snake_rl.evaluation``) the corrector reads the *desired*
-    path: set-point = corrector(x_des, xd_des), a direct inverse of the closed loop.
-    """
-
-    mode: str = "offline"
-    input: str = "paper"
-    action: str = "position"
-    offset_bound: float = 0.05
-    velocity_scale: float = 10.0
-    target: str = "x_set"
-    online: OnlineConfig = field(default_factory=OnlineConfig)
+# --------------------------------------------------------------------------- evaluation options
+def option(default: Any = None, help: str = "", choices: Optional[tuple] = None) -> Any:
+    """A field of a task's evaluation options (``python -m snake_rl.evaluation``): its default, its
+    help and its allowed values (:mod:`snake_rl.cli.evaluate` turns each field into ``--<name>``)."""
+    return field(default=default, metadata={"help": help, "choices": choices})
 
 
 @dataclass
-class DatasetTrackingEnvConfig(EnvConfig):
-    """``conf/env/dataset_tracking.yaml``: the data-driven env (:class:`~snake_rl.envs.DatasetTrackingEnv`).
+class SnakeArmEvaluationOptions:
+    """The model-based run's closed-loop evaluation: plant conditions beyond training."""
 
-    Fields:
-        database: path of a database directory (``python -m snake_rl.data.build``); ``None``: the
-            cache ``$SNAKE_RL_CACHE`` (default ``~/.cache/snake_rl``) ``/pid_db_n<build_n_trajectories>[_<hash>]``
-            (:func:`~snake_rl.data.cache.database_dir`), which the training entry point builds in its
-            own process before the loop when it is missing
-            (:meth:`~snake_rl.tasks.dataset_tracking.DatasetTrackingTask.prepare`).
-        build_n_trajectories: trajectories of that build (a small default build).
-        build_overrides: extra ``key=value`` overrides of that build (they are hashed into the cache name).
-        samples_per_episode: the paper's 100 (ablation: 10).
-        start: ``random`` or ``aligned`` episode starts.
-        train_trajectories: database rows to train on (``None``: every row not held out).
-        heldout_trajectories: rows kept for evaluation only (negative: from the end; ``None``:
-            every row not trained on).
-        workspace, workspace_margin: the action box (:func:`~snake_rl.envs.dataset_tracking.workspace_box`);
-            ``reach`` mode uses the arm's reach stored in the database metadata.
-        eval_rows_plot: how many train rows get a Figure-12 plot at each evaluation.
-        corrector: :class:`CorrectorConfig` (input, action layout, reward target).
-        dtype: ``float32`` or ``float64``.
-    """
+    conditions: str = option("all", "all plant conditions, or only the nominal plant", ("all", "nominal"))
+    starts: Optional[int] = option(None, "random starts per condition (default: the run's train.eval_envs)")
+    start_seed: Optional[int] = option(None, "seed of the random starts (default: the run's evaluation seed)")
 
-    kind: str = "dataset_tracking"
-    database: Optional[str] = None
-    build_n_trajectories: int = 8
-    build_overrides: Dict[str, Any] = field(default_factory=dict)
-    samples_per_episode: int = 100
-    start: str = "random"
-    train_trajectories: Optional[List[int]] = None
-    heldout_trajectories: Optional[List[int]] = field(default_factory=lambda: [-2, -1])
-    workspace: str = "data"
-    workspace_margin: float = 0.05
-    eval_rows_plot: int = 1
-    corrector: CorrectorConfig = field(default_factory=CorrectorConfig)
-    dtype: str = "float32"
+
+@dataclass
+class TrackingEvaluationOptions:
+    """A database task's closed-loop evaluation on the run's robot: the trajectories, the robot, the
+    noise draws, the methods compared and the sampling."""
+
+    trajectories: Optional[Path] = option(
+        None,
+        f"YAML list of {{name, duration, kwargs}} trajectories (default {DEFAULT_TRAJECTORIES.name}: "
+        "the shipped held-out set)",
+    )
+    rows: Optional[str] = option(
+        None, "database rows instead of --trajectories: heldout | train | all | comma-separated rows"
+    )
+    plant: Optional[int] = option(
+        None, "plant seed of the robot (default: the database's robot; another seed: transfer)"
+    )
+    seeds: int = option(1, "tracker-noise draws per trajectory (pooled)")
+    noise_seed: int = option(0, "seed of the tracker noise")
+    methods: Optional[str] = option(None, f"comma-separated subset of {','.join(METHODS)} (default all)")
+    duration: Optional[float] = option(
+        None, "seconds (default: the longest trajectory's; --rows: the database's duration)"
+    )
+    sample_dt: Optional[float] = option(
+        None,
+        f"seconds between set-point queries and error samples (default {QUERY_DT}; a multiple of the "
+        "control period dividing the duration)",
+    )
+
+
+@dataclass
+class ClosedLoopTrackingEvaluationOptions(TrackingEvaluationOptions):
+    """The closed-loop-tracking run's evaluation: :class:`TrackingEvaluationOptions` with its own
+    methods, its sample time and the integrator's gain."""
+
+    methods: Optional[str] = option(
+        None,
+        f"comma-separated subset of {','.join(CLOSED_LOOP_METHODS)} (default {','.join(DEFAULT_CLOSED_LOOP_METHODS)})",
+    )
+    sample_dt: Optional[float] = option(
+        None, "seconds between set-point queries and error samples (default and only value: the run's env.sample_dt)"
+    )
+    integrator_ki: Optional[float] = option(
+        None, "the integrator's gain (1/s) instead of tuning it on training trajectories"
+    )
 
 
 # --------------------------------------------------------------------------- checks
-def validate_online(online, prefix: str = "env.corrector.online") -> None:
-    """Range checks of ``corrector.online`` (a :class:`~snake_rl.errors.ConfigError` naming the field)."""
-    float_range(online, prefix, "sample_dt", 0.0, float("inf"), lo_open=True, hi_open=True)
-    float_range(online, prefix, "feature_scale", 0.0, float("inf"), lo_open=True, hi_open=True)
-    look = list(online["lookahead"])
-    need(
-        bool(look) and all(isinstance(h, int) and not isinstance(h, bool) and h >= 1 for h in look),
-        f"{prefix}.lookahead",
-        "a non-empty list of integers >= 1 (samples ahead)",
-        look,
-    )
-    float_range(online, prefix, "increment_bound", 0.0, float("inf"), lo_open=True, hi_open=True)
-    choice(online, prefix, "action", ONLINE_ACTIONS)
-    choice(online, prefix, "reward", ONLINE_REWARDS)
-    choice(online, prefix, "start", ONLINE_STARTS)
-    choice(online, prefix, "trajectories", TRAJECTORY_SOURCES)
-    pos_int(online, prefix, "n_trajectories")
-    pos_int(online, prefix, "trajectory_seed", 0)
-    pos_int(online, prefix, "eval_envs")
+def validate_database_fields(env_cfg) -> None:
+    """Range checks of the :class:`DatabaseEnvConfig` fields (a :class:`~snake_rl.errors.ConfigError` naming the field)."""
+    pos_int(env_cfg, "env", "samples_per_episode")
+    pos_int(env_cfg, "env", "build_n_trajectories")
+    choice(env_cfg, "env", "dtype", FLOAT_DTYPE_NAMES)
 
 
 class TaskSpec:
     """The config part of a task. Class attributes:
 
     * ``name``: the ``env.kind`` value and the ``conf/env/<name>.yaml`` file;
-    * ``schema``: the :class:`EnvConfig` subclass of ``cfg.env`` (stored as ``env/<name>_schema``).
+    * ``schema``: the :class:`EnvConfig` subclass of ``cfg.env`` (stored as ``env/<name>_schema``);
+    * ``evaluation_options``: the dataclass of its options of ``python -m snake_rl.evaluation``
+      (fields made with :func:`option`; :mod:`snake_rl.cli.evaluate` turns them into flags).
     """
 
     name: ClassVar[str]
     schema: ClassVar[type]
+    evaluation_options: ClassVar[type]
 
     def validate(self, env_cfg) -> None:
         """Range checks of ``cfg.env`` beyond its schema's types; raise :class:`ConfigError` naming the field."""
@@ -242,15 +297,13 @@ class TaskSpec:
             f"config field buffer.augment must be none for env.kind={self.name}: this task declares no reflection symmetry"
         )
 
-    def add_evaluation_arguments(self, group: argparse._ArgumentGroup) -> None:
-        """The task's own options of ``python -m snake_rl.evaluation`` (none by default)."""
-
 
 class SnakeArmSpec(TaskSpec):
     """The model-based task's config: :class:`SnakeArmConfig` itself (:data:`SnakeArmEnvSchema`)."""
 
     name = "snake_arm"
     schema = SnakeArmEnvSchema
+    evaluation_options = SnakeArmEvaluationOptions
 
     def validate(self, env_cfg) -> None:
         choice(env_cfg, "env", "dtype", FLOAT_DTYPE_NAMES)
@@ -282,91 +335,104 @@ class SnakeArmSpec(TaskSpec):
         yaw = [(-1.0 if k % 2 == 0 else 1.0) for k in range(n)]
         return yaw + yaw, yaw
 
-    def add_evaluation_arguments(self, group: argparse._ArgumentGroup) -> None:
-        group.add_argument(
-            "--starts", type=int, default=None, help="random starts per condition (default: the run's train.eval_envs)"
-        )
-        group.add_argument(
-            "--start-seed",
-            type=int,
-            default=None,
-            help="seed of the random starts (default: the run's evaluation seed)",
-        )
-
 
 class DatasetTrackingSpec(TaskSpec):
-    """The data-driven task's config (:class:`DatasetTrackingEnvConfig`)."""
+    """The data-driven task's config (:class:`DatasetTrackingEnvConfig`): a corrector learned from
+    the database's replayed transitions."""
 
     name = "dataset_tracking"
     schema = DatasetTrackingEnvConfig
+    evaluation_options = TrackingEvaluationOptions
 
     def validate(self, env_cfg) -> None:
-        choice(env_cfg.corrector, "env.corrector", "mode", CORRECTOR_MODES)
-        if env_cfg.corrector.get("online") is not None:
-            validate_online(env_cfg.corrector.online)
-        pos_int(env_cfg, "env", "samples_per_episode")
-        pos_int(env_cfg, "env", "build_n_trajectories")
+        validate_database_fields(env_cfg)
         choice(env_cfg, "env", "start", START_MODES)
         choice(env_cfg, "env", "workspace", WORKSPACE_MODES)
         float_range(env_cfg, "env", "workspace_margin", 0.0, float("inf"), hi_open=True)
         pos_int(env_cfg, "env", "eval_rows_plot", 0)
-        choice(env_cfg, "env", "dtype", FLOAT_DTYPE_NAMES)
         choice(env_cfg.corrector, "env.corrector", "input", CORRECTOR_INPUTS)
         choice(env_cfg.corrector, "env.corrector", "action", CORRECTOR_ACTIONS)
         choice(env_cfg.corrector, "env.corrector", "target", TARGET_KEYS)
         float_range(env_cfg.corrector, "env.corrector", "offset_bound", 0.0, float("inf"), lo_open=True, hi_open=True)
         float_range(env_cfg.corrector, "env.corrector", "velocity_scale", 0.0, float("inf"), lo_open=True, hi_open=True)
 
-    def add_evaluation_arguments(self, group: argparse._ArgumentGroup) -> None:
-        group.add_argument(
-            "--trajectories",
-            type=Path,
-            default=None,
-            help=f"YAML list of {{name, duration, kwargs}} trajectories (default {DEFAULT_TRAJECTORIES.name}: "
-            "the shipped held-out set)",
+
+class ClosedLoopTrackingSpec(TaskSpec):
+    """The closed-loop tracking task's config (:class:`ClosedLoopTrackingEnvConfig`): a residual
+    set-point offset learned in closed loop on the database's robot."""
+
+    name = "closed_loop_tracking"
+    schema = ClosedLoopTrackingEnvConfig
+    evaluation_options = ClosedLoopTrackingEvaluationOptions
+
+    def validate(self, env_cfg) -> None:
+        validate_database_fields(env_cfg)
+        float_range(env_cfg, "env", "offset_bound", 0.0, float("inf"), lo_open=True, hi_open=True)
+        float_range(env_cfg, "env", "sample_dt", 0.0, float("inf"), lo_open=True, hi_open=True)
+        float_range(env_cfg, "env", "feature_scale", 0.0, float("inf"), lo_open=True, hi_open=True)
+        look = list(env_cfg["lookahead"])
+        need(
+            bool(look) and all(isinstance(h, int) and not isinstance(h, bool) and h >= 1 for h in look),
+            "env.lookahead",
+            "a non-empty list of integers >= 1 (samples ahead)",
+            look,
         )
-        group.add_argument(
-            "--rows",
-            default=None,
-            help="database rows instead of --trajectories: heldout | train | all | comma-separated rows",
-        )
-        group.add_argument(
-            "--plant",
-            type=int,
-            default=None,
-            help="plant seed of the robot (default: the database's robot; another seed: transfer)",
-        )
-        group.add_argument("--seeds", type=int, default=1, help="tracker-noise draws per trajectory (pooled)")
-        group.add_argument("--noise-seed", type=int, default=0, help="seed of the tracker noise")
-        group.add_argument(
-            "--methods",
-            default=None,
-            help=f"comma-separated subset of {','.join(METHODS)} (default all); online runs: of "
-            f"{','.join(ONLINE_METHODS)} (default {','.join(DEFAULT_ONLINE_METHODS)})",
-        )
-        group.add_argument(
-            "--integrator-ki",
-            type=float,
-            default=None,
-            help="online runs: the integrator's gain (1/s) instead of tuning it on training trajectories",
-        )
-        group.add_argument(
-            "--duration",
-            type=float,
-            default=None,
-            help="seconds (default: the longest trajectory's; --rows: the database's duration)",
-        )
-        group.add_argument(
-            "--sample-dt",
-            type=float,
-            default=None,
-            help=f"seconds between set-point queries and error samples (default {QUERY_DT}; online runs: "
-            "their env.corrector.online.sample_dt; a multiple of the control period dividing the duration)",
-        )
+        float_range(env_cfg, "env", "increment_bound", 0.0, float("inf"), lo_open=True, hi_open=True)
+        choice(env_cfg, "env", "action", CLOSED_LOOP_ACTIONS)
+        choice(env_cfg, "env", "reward", CLOSED_LOOP_REWARDS)
+        choice(env_cfg, "env", "start", CLOSED_LOOP_STARTS)
+        choice(env_cfg, "env", "trajectories", TRAJECTORY_SOURCES)
+        pos_int(env_cfg, "env", "n_trajectories")
+        pos_int(env_cfg, "env", "trajectory_seed", 0)
+        pos_int(env_cfg, "env", "eval_envs")
+
+
+# --------------------------------------------------------------------------- saved configs
+#: The fields an ``env.kind=dataset_tracking`` config shares with ``closed_loop_tracking``
+#: (:class:`~snake_rl.tasks.spec.DatabaseEnvConfig`).
+DATABASE_FIELDS = (
+    "database",
+    "build_n_trajectories",
+    "build_overrides",
+    "samples_per_episode",
+    "train_trajectories",
+    "heldout_trajectories",
+    "dtype",
+)
+#: ``env.corrector.offset_bound``'s default in the configs saved with ``env.corrector.mode``.
+OLD_OFFSET_BOUND = 0.05
+
+
+def upgrade_config(config: dict) -> dict:
+    """A saved run config in today's layout (a new dict). Runs saved while the data-driven task held two
+    tasks behind ``env.corrector.mode`` have ``env.kind: dataset_tracking`` and ``env.corrector.mode``
+    (with ``env.corrector.online``): ``mode: online`` becomes ``env.kind: closed_loop_tracking`` (the
+    database fields, ``offset_bound`` from the corrector, the ``online`` fields at the top of ``env``),
+    ``mode: offline`` loses the two fields. Other configs are returned as they are."""
+    config = dict(config)
+    env = dict(config.get("env") or {})
+    corrector = dict(env.get("corrector") or {})
+    if env.get("kind") != "dataset_tracking" or not ({"mode", "online"} & set(corrector)):
+        return config
+    mode = corrector.pop("mode", "offline")
+    residual = dict(corrector.pop("online", None) or {})
+    if mode == "online":
+        env = {
+            "kind": "closed_loop_tracking",
+            **{k: env[k] for k in DATABASE_FIELDS if k in env},
+            "offset_bound": corrector.get("offset_bound", OLD_OFFSET_BOUND),
+            **residual,
+        }
+    else:
+        env["corrector"] = corrector
+    config["env"] = env
+    return config
 
 
 #: Every task's config part, by ``env.kind`` (:data:`snake_rl.tasks.TASKS` holds the tasks themselves).
-TASK_SPECS: dict[str, TaskSpec] = {t.name: t for t in (SnakeArmSpec(), DatasetTrackingSpec())}
+TASK_SPECS: dict[str, TaskSpec] = {
+    t.name: t for t in (SnakeArmSpec(), DatasetTrackingSpec(), ClosedLoopTrackingSpec())
+}
 
 
 def get_spec(kind: str) -> TaskSpec:

@@ -5,12 +5,13 @@ from __future__ import annotations
 
 from snake_rl.errors import ConfigError
 from snake_rl.tasks.base import Task
+from snake_rl.tasks.closed_loop_tracking import ClosedLoopTrackingTask
 from snake_rl.tasks.dataset_tracking import DatasetTrackingTask
 from snake_rl.tasks.snake_arm import SnakeArmTask
 
 #: Every task, by ``env.kind`` (the same kinds as :data:`snake_rl.tasks.spec.TASK_SPECS`, each task an
 #: instance of its spec's class).
-TASKS: dict[str, Task] = {t.name: t for t in (SnakeArmTask(), DatasetTrackingTask())}
+TASKS: dict[str, Task] = {t.name: t for t in (SnakeArmTask(), DatasetTrackingTask(), ClosedLoopTrackingTask())}
 
 
 def get_task(kind: str) -> Task:

@@ -31,6 +31,7 @@ from tensordict import TensorDict
 
 from snake_rl.agents.networks import linear_widths
 from snake_rl.errors import UserError
+from snake_rl.tasks.spec import upgrade_config
 from snake_rl.training.disk import writing
 
 CHECKPOINT_DIR = "checkpoints"
@@ -220,8 +221,10 @@ def load(path: str, kind: Optional[str] = None) -> dict:
 
 
 def config_of(payload: dict) -> dict:
-    """The run config stored in a checkpoint, as a dict."""
-    return yaml.safe_load(payload["config"])
+    """The run config stored in a checkpoint, as a dict in today's layout
+    (:func:`~snake_rl.tasks.spec.upgrade_config`: a run saved with ``env.corrector.mode`` loads and
+    resumes as its task's run)."""
+    return upgrade_config(yaml.safe_load(payload["config"]))
 
 
 def _same(a, b) -> bool:

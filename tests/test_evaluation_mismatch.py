@@ -5,7 +5,7 @@ import torch
 
 from snake_rl.controllers import PID, closed_loop
 from snake_rl.dynamics import SnakeDynamics, SnakeParams
-from snake_rl.evaluation.closed_loop import Condition, closed_loop_table, compare_closed_loop
+from snake_rl.evaluation.mismatch import Condition, closed_loop_table, compare_closed_loop
 from snake_rl.trajectories import Circle
 
 DT, SAMPLE_DT, DURATION = 0.01, 0.1, 0.4

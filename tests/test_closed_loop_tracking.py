@@ -1,4 +1,4 @@
-"""corrector.mode=online: the closed-loop env (specs, seeding, partial resets, zero action = the
+"""env.kind=closed_loop_tracking: the closed-loop env (specs, seeding, partial resets, zero action = the
 plain controller), its config checks, and a tiny training run with its closed-loop evaluation."""
 
 import json
@@ -13,7 +13,7 @@ from snake_rl.config import ConfigError, compose, validate
 from snake_rl.controllers.plant import Plant, PlantConfig
 from snake_rl.data.build import build_database, default_config, make_arm, make_controller
 from snake_rl.envs.closed_loop_tracking import ClosedLoopTrackingEnv, merge_rows
-from snake_rl.evaluation.closed_loop import compare_methods
+from snake_rl.evaluation.tracking import compare_methods
 from snake_rl.tasks import TASKS
 from snake_rl.trajectories import make_trajectory
 from tests.tiny import TINY_ARM
@@ -157,12 +157,13 @@ def test_zero_action_is_the_plain_controller():
 @pytest.mark.parametrize(
     "override, field",
     [
-        ("env.corrector.mode=replay", "env.corrector.mode"),
-        ("env.corrector.online.lookahead=[0,2]", "env.corrector.online.lookahead"),
-        ("env.corrector.online.reward=x_set", "env.corrector.online.reward"),
-        ("env.corrector.online.feature_scale=0", "env.corrector.online.feature_scale"),
-        ("env.corrector.online.trajectories=heldout", "env.corrector.online.trajectories"),
-        ("env.corrector.online.n_trajectories=0", "env.corrector.online.n_trajectories"),
+        ("env.lookahead=[0,2]", "env.lookahead"),
+        ("env.reward=x_set", "env.reward"),
+        ("env.feature_scale=0", "env.feature_scale"),
+        ("env.trajectories=heldout", "env.trajectories"),
+        ("env.n_trajectories=0", "env.n_trajectories"),
+        ("env.start=aligned", "env.start"),
+        ("env.offset_bound=0", "env.offset_bound"),
     ],
 )
 def test_bad_fields_are_named(override, field):
@@ -181,9 +182,9 @@ def tiny_db(tmp_path_factory):
 TINY_ONLINE = [
     "+experiment=closed_loop_online",
     "env.samples_per_episode=4",
-    "env.corrector.online.lookahead=[1,2]",
-    "env.corrector.online.n_trajectories=3",
-    "env.corrector.online.eval_envs=2",
+    "env.lookahead=[1,2]",
+    "env.n_trajectories=3",
+    "env.eval_envs=2",
     "train.episodes=4",
     "train.num_envs=2",
     "train.updates_per_batch=3",
@@ -201,9 +202,9 @@ def test_samples_per_episode_must_fit(tiny_db):
     cfg = compose([*TINY_ONLINE, f"env.database={tiny_db}", "env.samples_per_episode=40"])
     validate(cfg)
     with pytest.raises(ConfigError, match=r"env\.samples_per_episode"):
-        TASKS["dataset_tracking"].make_env(cfg.env, 2)
+        TASKS["closed_loop_tracking"].make_env(cfg.env, 2)
     with pytest.raises(ConfigError, match=r"train\.offline"):
-        TASKS["dataset_tracking"].offline_data(cfg, "cpu")
+        TASKS["closed_loop_tracking"].offline_data(cfg, "cpu")
 
 
 def test_tiny_training_and_closed_loop_evaluation(tiny_db, tmp_path):

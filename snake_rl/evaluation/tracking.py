@@ -1,181 +1,38 @@
-"""Closed-loop evaluation of a learned position corrector (beyond the paper).
+"""Set-point methods compared on one robot in ONE batched closed loop: the shared closed-loop
+evaluation of the tasks built on a trajectory database (``dataset_tracking``, ``closed_loop_tracking``).
 
-The corrector (the data-driven DDPG actor) maps the measured tip to a corrected position; here
-that position becomes the set-point of the classical controller (PID or FWA-BPNN-PID) inside
-:func:`snake_rl.controllers.closed_loop` (``setpoint_fn``), and the true tip error ``|x_tip -
-x_des|`` is compared with the same controller fed the desired path itself (uncorrected).
-
-Model mismatch: the plant is ``dyn.scaled(length_scale, mass_scale)`` (e.g. masses or lengths
-+-20 %) while the controller keeps the nominal model it was built with. Note that
-``closed_loop``'s inverse kinematics uses the plant it simulates, so a length mismatch there
-is seen by the controller's IK (a calibrated kinematic model); only the dynamic terms (the PID's
-model weighting and gravity compensation) stay nominal. Every condition and trajectory runs as
-one batch row of a single ``closed_loop`` call.
-
-On one (realistic) robot, :func:`compare_methods` runs several set-point methods side by side in
-one batched closed loop: the plain controller, the calibrated one
-(:mod:`snake_rl.controllers.calibration`), the learned corrector deployed on the desired path
-(:func:`corrector_setpoint`: set-point = corrector(x_des), a direct inverse of the closed loop)
-and their combination.
+A set-point method (:data:`SetpointMethod`) gives the classical controller its set-point at every
+sample: the plain controller (``None``: it tracks the desired path), the calibrated one
+(:func:`calibrated_setpoint`, :mod:`snake_rl.controllers.calibration`), a learned corrector
+deployed on the desired path (:func:`corrector_setpoint`: set-point = corrector(x_des), a direct
+inverse of the closed loop), the residual corrector that reads the path ahead and its tracking
+error (:func:`residual_setpoint`), the classical integrator on the measured tip
+(:func:`integral_setpoint`), and their combinations. :func:`compare_methods` runs them side by
+side; :func:`run_methods` does so on a database's robot (its plant, its controller, its nominal
+arm: :func:`robot_factory`, :func:`controller_factory`) on trajectories from a YAML file
+(:func:`load_trajectory_file`) or database rows, with the Markdown table (:func:`methods_table`).
+:func:`run_ilc`: iterative learning control on repeated trials, the repeated-path upper bound.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import Callable, Optional, Sequence
+from pathlib import Path
+from typing import Any, Callable, Optional, Sequence
 
 import torch
+import yaml
 
 from snake_rl.controllers import closed_loop
+from snake_rl.controllers.calibration import calibrate
 from snake_rl.controllers.ilc import ILCConfig, SetpointILC
-from snake_rl.envs.closed_loop_tracking import next_offset, online_observation
+from snake_rl.data.build import make_arm, make_controller, make_plant
+from snake_rl.envs.closed_loop_tracking import next_offset, residual_observation
 from snake_rl.envs.dataset_tracking import CorrectorSpec
+from snake_rl.errors import ConfigError
 from snake_rl.evaluation.dataset import Actor, apply_actor
-from snake_rl.evaluation.metrics import error_stats, tip_errors
-from snake_rl.trajectories import DEFAULT_REACH_MARGIN
+from snake_rl.evaluation.metrics import tip_errors
+from snake_rl.trajectories import make_trajectory
 
-
-@dataclass(frozen=True)
-class Condition:
-    """A plant variant: ``name`` and the factors on every link's length and mass (> 0)."""
-
-    name: str
-    length_scale: float = 1.0
-    mass_scale: float = 1.0
-
-    def __post_init__(self) -> None:
-        for key in ("length_scale", "mass_scale"):
-            v = getattr(self, key)
-            if not (isinstance(v, (int, float)) and v > 0):
-                raise ValueError(f"Condition {self.name!r}: {key} must be a float > 0, got {v!r}")
-
-
-#: Nominal plant and masses / lengths off by +-20 % (the model-based evaluation adds more:
-#: :data:`snake_rl.evaluation.regulation.PLANT_CONDITIONS`).
-MISMATCH_CONDITIONS = (
-    Condition("nominal"),
-    Condition("masses +20 %", mass_scale=1.2),
-    Condition("masses -20 %", mass_scale=0.8),
-    Condition("lengths +20 %", length_scale=1.2),
-    Condition("lengths -20 %", length_scale=0.8),
-)
-
-
-def actor_setpoint_fn(
-    actor: Actor,
-    low: Optional[torch.Tensor] = None,
-    high: Optional[torch.Tensor] = None,
-    actor_dtype: torch.dtype = torch.float32,
-) -> Callable:
-    """``f(t, x_meas, x_des) -> x_set``: the greedy actor's corrected position from the measured tip."""
-
-    def fn(t, x_meas, x_des):
-        return apply_actor(actor, x_meas.to(actor_dtype), low, high).to(x_meas.dtype)
-
-    return fn
-
-
-def compare_closed_loop(
-    actor: Actor,
-    dyn,
-    make_controller: Callable,
-    trajectories: Sequence,
-    duration: float,
-    control_dt: float,
-    sample_dt: float,
-    conditions: Sequence[Condition] = MISMATCH_CONDITIONS,
-    low: Optional[torch.Tensor] = None,
-    high: Optional[torch.Tensor] = None,
-    actor_dtype: torch.dtype = torch.float32,
-    **closed_loop_kw,
-) -> list[dict]:
-    """Tip errors of the controller with and without the corrector, per plant condition.
-
-    Args:
-        actor: the corrector (greedy).
-        dyn: the nominal ``SnakeDynamics`` (what the controller and the data were made with).
-        make_controller: ``make_controller(nominal_dyn) -> Controller`` (its ``dt == control_dt``).
-        trajectories: the Trajectory objects to track (e.g. held-out ones).
-        duration, control_dt, sample_dt: as in :func:`snake_rl.controllers.closed_loop`; the
-            corrector is queried every ``sample_dt`` (the database's sample time).
-        conditions: plant variants (:class:`Condition`).
-        low, high: the corrector's action box (the env's bounds).
-        closed_loop_kw: further keyword arguments of ``closed_loop`` (``sensor_noise``, ``generator``, ...).
-
-    Returns:
-        one dict per condition (a condition whose plant cannot reach a trajectory, checked like
-        ``closed_loop`` does with ``reach_margin``, gets only a ``skipped`` reason):
-        ``condition``, ``length_scale``, ``mass_scale``, then the
-        :func:`~snake_rl.evaluation.metrics.error_stats` of the uncorrected run (``pid_*``) and of
-        the corrected run (``corrected_*``), pooled over trajectories and samples.
-    """
-    trajectories = list(trajectories)
-    if not trajectories or not conditions:
-        raise ValueError("compare_closed_loop needs at least one trajectory and one condition")
-    margin = closed_loop_kw.pop("reach_margin", DEFAULT_REACH_MARGIN)
-    skipped = {}
-    if margin is not None:  # a shorter plant may not reach every trajectory: skip those conditions
-        for c in conditions:
-            try:
-                for tr in trajectories:
-                    tr.check_reachable(dyn.scaled(length_scale=c.length_scale), margin=margin, horizon=duration)
-            except ValueError as exc:
-                skipped[c.name] = str(exc)
-    all_conditions = list(conditions)
-    conditions = [c for c in conditions if c.name not in skipped]
-    if not conditions:
-        return [_skipped_row(c, skipped[c.name]) for c in all_conditions]
-    n_tr = len(trajectories)
-    kw = dict(dtype=dyn.dtype, device=dyn.device)
-    ls = torch.tensor([c.length_scale for c in conditions for _ in trajectories], **kw).unsqueeze(-1)
-    ms = torch.tensor([c.mass_scale for c in conditions for _ in trajectories], **kw).unsqueeze(-1)
-    plant = dyn.scaled(length_scale=ls, mass_scale=ms)
-    rows_tr = [tr for _ in conditions for tr in trajectories]
-    runs = {}
-    for name, fn in (("pid", None), ("corrected", actor_setpoint_fn(actor, low, high, actor_dtype))):
-        td = closed_loop(
-            plant,
-            make_controller(dyn),
-            rows_tr,
-            duration,
-            control_dt=control_dt,
-            sample_dt=sample_dt,
-            setpoint_fn=fn,
-            reach_margin=margin,
-            **closed_loop_kw,
-        )
-        runs[name] = tip_errors(td.get("x_tip"), td.get("x_des")).reshape(len(conditions), n_tr, -1)
-    done = {}
-    for i, c in enumerate(conditions):
-        row = {"condition": c.name, "length_scale": c.length_scale, "mass_scale": c.mass_scale}
-        for name, err in runs.items():
-            row.update({f"{name}_{k}": v for k, v in error_stats(err[i]).items()})
-        done[c.name] = row
-    return [done[c.name] if c.name in done else _skipped_row(c, skipped[c.name]) for c in all_conditions]
-
-
-def _skipped_row(c: Condition, reason: str) -> dict:
-    return {"condition": c.name, "length_scale": c.length_scale, "mass_scale": c.mass_scale, "skipped": reason}
-
-
-def closed_loop_table(rows: Sequence[dict]) -> str:
-    """Markdown table of :func:`compare_closed_loop` rows (errors in mm, variance in 1e-5 m^2)."""
-    head = "| plant | mean error, controller (mm) | mean error, corrected (mm) | change | error variance, controller (1e-5 m²) | error variance, corrected (1e-5 m²) |"
-    lines = [head, "|---|---|---|---|---|---|"]
-    for r in rows:
-        if "skipped" in r:
-            lines.append(f"| {r['condition']} | not run: a trajectory is out of this plant's reach | | | | |")
-            continue
-        a, b = r["pid_mean_error"], r["corrected_mean_error"]
-        change = f"{100 * (b - a) / a:+.1f} %" if a > 0 else "–"
-        lines.append(
-            f"| {r['condition']} | {1e3 * a:.3f} | {1e3 * b:.3f} | {change} | "
-            f"{r['pid_error_var'] / 1e-5:.4f} | {r['corrected_error_var'] / 1e-5:.4f} |"
-        )
-    return "\n".join(lines)
-
-
-# ---------------------------------------------------------------------- methods on one robot
 #: ``f(t, x_meas, x_des, q, rows) -> x_set`` for the batch rows ``rows`` of a method (all (R, 3);
 #: ``q`` the plant's newest joint reading, (R, 2n)); ``None``: the controller tracks ``x_des``.
 SetpointMethod = Optional[Callable]
@@ -217,7 +74,7 @@ def corrector_setpoint(
     return fn
 
 
-def online_setpoint(
+def residual_setpoint(
     actor: Actor,
     trajectories: Sequence,
     lookahead: Sequence[int],
@@ -229,8 +86,8 @@ def online_setpoint(
     action: str = "offset",
     increment_bound: float = 0.0,
 ) -> Callable:
-    """The online (closed-loop residual RL) corrector as a set-point method: at every sample its
-    input is :func:`~snake_rl.envs.closed_loop_tracking.online_observation` of the desired tip,
+    """The residual corrector (``closed_loop_tracking``, learned in closed loop) as a set-point method: at every sample its
+    input is :func:`~snake_rl.envs.closed_loop_tracking.residual_observation` of the desired tip,
     ``trajectories[i]`` at the ``lookahead`` samples ahead, the measured tip and the offset it
     gave at the previous sample (zero at the first), exactly as in
     :class:`~snake_rl.envs.closed_loop_tracking.ClosedLoopTrackingEnv`; set-point = ``x_des`` (or
@@ -243,7 +100,7 @@ def online_setpoint(
     def fn(t, x_meas, x_des, q, rows):
         ahead = torch.stack([trajectories[i].positions(t + ahead_dt) for i in range(len(rows))]).to(x_des)
         offset = prev.get("offset", torch.zeros_like(x_des))
-        obs = online_observation(x_des, ahead, x_meas, offset, feature_scale, offset_bound).to(actor_dtype)
+        obs = residual_observation(x_des, ahead, x_meas, offset, feature_scale, offset_bound).to(actor_dtype)
         a = apply_actor(actor, obs, action_dim=3).to(x_des)
         a = next_offset(a, offset, action, offset_bound, increment_bound)
         prev["offset"] = a
@@ -414,3 +271,130 @@ def run_ilc(
         )
         ilc.update(td.get("x_meas").to(torch.float64), td.get("x_des").to(torch.float64))
     return out
+
+
+def load_trajectory_file(path: Path) -> list[tuple[str, Any, float]]:
+    """``[(name, Trajectory, duration)]`` of a trajectory YAML file (errors name the entry and the field)."""
+    path = Path(path)
+    if not path.is_file():
+        raise ConfigError(f"--trajectories: {path} is not a file")
+    entries = yaml.safe_load(path.read_text())
+    if not isinstance(entries, list) or not entries:
+        raise ConfigError(
+            f"--trajectories: {path} must hold a non-empty YAML list of {{name: ..., duration: ..., ...}}"
+        )
+    out = []
+    for i, e in enumerate(entries):
+        if not isinstance(e, dict) or "name" not in e or "duration" not in e:
+            raise ConfigError(f"--trajectories {path}, entry {i}: needs the keys name and duration, got {e!r}")
+        kw = dict(e)
+        name, duration = kw.pop("name"), kw.pop("duration")
+        if not (isinstance(duration, (int, float)) and duration > 0):
+            raise ConfigError(f"--trajectories {path}, entry {i}: duration must be a number > 0 (s), got {duration!r}")
+        try:
+            tr = make_trajectory(name, **kw)
+        except (TypeError, ValueError) as exc:
+            raise ConfigError(f"--trajectories {path}, entry {i} ({name}): {exc}") from exc
+        out.append((f"{i}:{name}", tr, float(duration)))
+    return out
+
+
+def robot_factory(build: dict, seed: Optional[int] = None):
+    """``n_rows -> Plant``: the database's robot (``build``'s plant) drawn with ``seed`` (None: the
+    database's own ``plant_seed``; another seed: a transfer robot)."""
+    seed = int(build.get("plant_seed", 0)) if seed is None else int(seed)
+    return lambda n: make_plant({**build, "plant_seed": seed})
+
+
+def controller_factory(build: dict):
+    """``nominal dyn -> Controller``: the database's controller (its kind, period and parameters)."""
+    return lambda m: make_controller(build["controller"], m, build["control_dt"], build.get("controller_params"))[0]
+
+
+def run_methods(
+    db,
+    train_rows: list[int],
+    trajectories: list,
+    factories: dict,
+    methods: Optional[str] = None,
+    default: Optional[Sequence[str]] = None,
+    note: str = "",
+    *,
+    plant: Optional[int] = None,
+    seeds: int = 1,
+    noise_seed: int = 0,
+    duration: Optional[float] = None,
+    sample_dt: Optional[float] = None,
+) -> tuple[str, dict]:
+    """The chosen methods in one batched closed loop on the robot of the database ``db``:
+    ``(markdown, result)``, the result :func:`compare_methods`' with ``robot`` (and ``calibration``).
+
+    Args:
+        train_rows: the database rows the calibration is fitted on (the run's train rows).
+        trajectories: ``[(name, Trajectory, duration)]`` (:func:`load_trajectory_file`).
+        factories: ``{name: f(trajectories, duration, calibrated) -> SetpointMethod}`` (one trajectory
+            per batch row of the method; ``calibrated`` the calibrated controller's method, computed
+            when a chosen name contains ``calibrated``).
+        methods: a comma-separated subset of ``factories`` (``--methods``; default ``default`` or all).
+        note: ends the header line.
+        plant: the robot's plant seed (``None``: the database's robot; another seed: transfer).
+        seeds: tracker-noise draws per trajectory (pooled); ``noise_seed`` seeds them.
+        duration: seconds (``None``: the longest trajectory's).
+        sample_dt: seconds between set-point queries and error samples (``None``: the database's).
+    """
+    build = db.meta["config"]
+    dyn = make_arm(build)
+    seed = int(build.get("plant_seed", 0)) if plant is None else int(plant)
+    n_seeds = int(seeds)
+    if n_seeds < 1:
+        raise ConfigError(f"--seeds must be an integer >= 1, got {n_seeds}")
+    names = [n for n, _, _ in trajectories for _ in range(n_seeds)]
+    trs = [t for _, t, _ in trajectories for _ in range(n_seeds)]
+    durs = [d for _, _, d in trajectories for _ in range(n_seeds)]
+    duration = float(duration or max(durs))
+    durs = [min(d, duration) for d in durs]
+    allowed = tuple(factories)
+    chosen = [m.strip() for m in (methods or ",".join(default or allowed)).split(",")]
+    bad = [m for m in chosen if m not in allowed]
+    if bad or not chosen:
+        raise ConfigError(f"--methods must be a comma-separated subset of {allowed}, got {methods!r}")
+    s = db.samples[torch.tensor(train_rows)]
+    model = None
+    if any("calibrated" in m for m in chosen):
+        model = calibrate(dyn, s.get("q"), s.get("x_meas"))
+    cal = calibrated_setpoint(model) if model is not None else None
+    query_dt = float(sample_dt or build["sample_dt"])
+    res = compare_methods(
+        {m: factories[m](trs, duration, cal) for m in chosen},
+        dyn,
+        robot_factory(build, seed),
+        controller_factory(build),
+        trs,
+        duration,
+        build["control_dt"],
+        query_dt,
+        names=names,
+        durations=durs,
+        generator=torch.Generator().manual_seed(int(noise_seed)),
+    )
+    res["robot"] = {
+        "plant": dict(build.get("plant") or {}).get("name", "ideal"),
+        "plant_seed": seed,
+        "database_plant_seed": int(build.get("plant_seed", 0)),
+    }
+    if model is not None:
+        res["calibration"] = model.to_dict()
+    text = (
+        f"Closed loop on robot plant_seed={seed} ({res['robot']['plant']} plant; the database's robot is "
+        f"plant_seed={res['robot']['database_plant_seed']}), {build['controller']}, {duration:g} s, "
+        f"set-points and samples every {query_dt:g} s, {n_seeds} tracker-noise draw(s) per trajectory{note}"
+        + (
+            f"; calibration residual {1e3 * model.rms_before:.3f} -> {1e3 * model.rms_after:.3f} mm RMS per axis"
+            if model is not None
+            else ""
+        )
+        + "\n\n"
+        + methods_table(res)
+        + "\n"
+    )
+    return text, res

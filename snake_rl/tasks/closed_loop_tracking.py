@@ -1,0 +1,310 @@
+"""The closed-loop tracking task (``env.kind=closed_loop_tracking``; the paper's "continuous learning"):
+a residual corrector learned online, in closed loop on the database's robot.
+
+* env: :class:`~snake_rl.envs.closed_loop_tracking.ClosedLoopTrackingEnv` running the database's
+  controller (``controller``, ``controller_params``, ``control_dt`` of its build, on the nominal
+  arm) on the database's robot (``plant`` + ``plant_seed``: :func:`snake_rl.data.build.make_plant`),
+  one row per trajectory, each env step one ``env.sample_dt``; the trajectories are drawn
+  (seeded) from the build's generators with ``env.trajectory_seed`` (``env.trajectories:
+  generated``) or are the database's train rows (``database``), never the held-out set;
+* evaluation during training (:func:`evaluate_residual`): greedy episodes on ``env.eval_envs``
+  rows from a fixed seed, the true tip error against the same episodes with a zero offset (the
+  database's controller alone: the baseline);
+* closed-loop evaluation (``python -m snake_rl.evaluation RUN_DIR``): the methods of
+  :data:`~snake_rl.tasks.spec.CLOSED_LOOP_METHODS` in one batched closed loop
+  (:func:`snake_rl.evaluation.tracking.run_methods`), the integrator's gain tuned on training
+  trajectories (:func:`tune_integrator`) unless ``--integrator-ki`` is given.
+
+No warm start from a dataset-tracking corrector: those read the measured tip (and the desired
+velocity) and output a position or an offset from it, this one reads the desired path ahead, the
+tracking error and its previous offset; the networks' inputs differ in size and meaning.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any, Optional
+
+import torch
+
+from snake_rl.checks import need
+from snake_rl.data.build import make_arm
+from snake_rl.dtypes import float_dtype
+from snake_rl.envs.closed_loop_tracking import ClosedLoopTrackingEnv
+from snake_rl.errors import ConfigError
+from snake_rl.evaluation.rollouts import greedy_rollout
+from snake_rl.evaluation.tracking import (
+    compare_methods,
+    controller_factory,
+    integral_setpoint,
+    residual_setpoint,
+    robot_factory,
+    run_methods,
+)
+from snake_rl.tasks.base import Evaluation
+from snake_rl.tasks.database import DatabaseTask, database, database_trajectories, evaluation_trajectories, rows
+from snake_rl.tasks.spec import DEFAULT_CLOSED_LOOP_METHODS, ClosedLoopTrackingSpec
+from snake_rl.trajectories.sets import TrajectorySetConfig, make_trajectory_set
+
+#: The integrator's gain grid (1/s) and its tuning runs: the first trajectories of the training
+#: pool, from t = 0, on the database's robot (training data only).
+INTEGRATOR_GRID = (0.5, 1.0, 2.0, 4.0, 8.0)
+INTEGRATOR_TUNE_TRAJECTORIES = 4
+INTEGRATOR_TUNE_DURATION = 40.0
+
+
+def generated_trajectories(db, env_cfg) -> list:
+    """The generated training pool: the build's trajectory generators drawn with ``env.trajectory_seed``."""
+    build = db.meta["config"]
+    trs, _, _ = make_trajectory_set(
+        int(env_cfg.n_trajectories),
+        make_arm(build).params.reach,
+        float(build["duration"]),
+        int(env_cfg.trajectory_seed),
+        TrajectorySetConfig.from_dict(build.get("trajectories")),
+    )
+    return trs
+
+
+def training_trajectories(env_cfg, db) -> list:
+    """The env's training trajectories (``env.trajectories``), never the held-out set."""
+    if env_cfg.trajectories == "database":
+        train, _ = rows(env_cfg, db.n_trajectories)
+        return database_trajectories(db, train, make_arm(db.meta["config"]))[0]
+    return generated_trajectories(db, env_cfg)
+
+
+def make_tracking_env(
+    env_cfg,
+    db,
+    pool: list,
+    batch_size: int,
+    device="cpu",
+    seed=None,
+    plant_seed=None,
+) -> ClosedLoopTrackingEnv:
+    """The env of ``env_cfg`` on the database's robot and controller along ``pool`` (errors name the config fields)."""
+    build = db.meta["config"]
+    duration = float(build["duration"])
+    every = float(env_cfg.sample_dt) / float(build["control_dt"])
+    need(
+        every >= 1 and abs(every - round(every)) < 1e-6 * every,
+        "env.sample_dt",
+        f"a positive multiple of the database's control_dt ({build['control_dt']} s)",
+        env_cfg.sample_dt,
+    )
+    lookahead = [int(h) for h in env_cfg.lookahead]
+    n_max = int(round(duration / float(env_cfg.sample_dt))) - max(lookahead)
+    need(
+        int(env_cfg.samples_per_episode) <= n_max,
+        "env.samples_per_episode",
+        f"an integer in [1, {n_max}] (the {duration:g} s trajectories in {env_cfg.sample_dt} s samples, "
+        "less the largest lookahead)",
+        env_cfg.samples_per_episode,
+    )
+    return ClosedLoopTrackingEnv(
+        make_arm(build),
+        robot_factory(build, plant_seed),
+        controller_factory(build),
+        pool,
+        duration,
+        control_dt=float(build["control_dt"]),
+        sample_dt=float(env_cfg.sample_dt),
+        samples_per_episode=int(env_cfg.samples_per_episode),
+        lookahead=lookahead,
+        offset_bound=float(env_cfg.offset_bound),
+        action=str(env_cfg.action),
+        increment_bound=float(env_cfg.increment_bound),
+        feature_scale=float(env_cfg.feature_scale),
+        reward=str(env_cfg.reward),
+        start=str(env_cfg.start),
+        num_envs=int(batch_size),
+        dtype=float_dtype(env_cfg.dtype),
+        device=torch.device(device),
+        seed=seed,
+        backend=str(build.get("backend", "auto")),
+    )
+
+
+def zero_policy(td):
+    """The database's controller alone: a zero offset."""
+    return td.set("action", torch.zeros(*td.batch_size, 3, dtype=td.get("observation").dtype, device=td.device))
+
+
+def episode_errors(env: ClosedLoopTrackingEnv, policy, steps: int) -> dict[str, float]:
+    """Mean true and measured tip error over one greedy episode of every row of ``env``."""
+    td = greedy_rollout(env, policy, steps)
+    nxt = td.get("next")
+    return {"tip": float(nxt.get("tip_error").mean()), "measured": float(nxt.get("error").mean())}
+
+
+_PID_CACHE: dict = {}
+
+
+def pid_errors(make_env, steps: int, key) -> dict[str, float]:
+    """:func:`episode_errors` of the zero offset in ``make_env()``, computed once per ``key`` in a process."""
+    if key not in _PID_CACHE:
+        _PID_CACHE[key] = episode_errors(make_env(), zero_policy, steps)
+    return _PID_CACHE[key]
+
+
+def evaluate_residual(actor, make_env, steps: int, key) -> dict[str, float]:
+    """Greedy episodes of ``actor`` in ``make_env()`` (a fixed seed) and of the zero offset on the
+    same episodes (:func:`pid_errors`): ``mean_error`` (true tip, m), ``measured_error``,
+    ``pid_mean_error``, ``pid_measured_error``, ``ratio`` (mean_error / pid_mean_error)."""
+    pid = pid_errors(make_env, steps, key)
+    got = episode_errors(make_env(), actor, steps)
+    return {
+        "mean_error": got["tip"],
+        "measured_error": got["measured"],
+        "pid_mean_error": pid["tip"],
+        "pid_measured_error": pid["measured"],
+        "ratio": got["tip"] / pid["tip"] if pid["tip"] > 0 else float("nan"),
+    }
+
+
+def tune_integrator(db, pool: list, sample_dt: float, offset_bound: float, grid=INTEGRATOR_GRID) -> dict:
+    """The integrator's gain from ``grid`` with the least mean true tip error on the first
+    :data:`INTEGRATOR_TUNE_TRAJECTORIES` training trajectories, :data:`INTEGRATOR_TUNE_DURATION` s
+    each, on the database's robot. Returns ``{"ki", "errors": {ki: m}, "pid": m, "cpu_s"}``."""
+    build = db.meta["config"]
+    trs = pool[:INTEGRATOR_TUNE_TRAJECTORIES]
+    dt = float(sample_dt)
+    tic = time.process_time()
+    methods = {"pid": None, **{f"{k:g}": integral_setpoint(k, dt, offset_bound) for k in grid}}
+    res = compare_methods(
+        methods,
+        make_arm(build),
+        robot_factory(build),
+        controller_factory(build),
+        trs,
+        min(INTEGRATOR_TUNE_DURATION, float(build["duration"])),
+        build["control_dt"],
+        dt,
+        generator=torch.Generator().manual_seed(0),
+    )
+    errors = {float(k): res["methods"][f"{k:g}"]["mean_error"] for k in grid}
+    best = min(errors, key=errors.get)
+    return {
+        "ki": best,
+        "errors": errors,
+        "pid": res["methods"]["pid"]["mean_error"],
+        "cpu_s": time.process_time() - tic,
+    }
+
+
+def method_factories(actor, env_cfg, ki_fn) -> dict:
+    """``{method: f(trajectories, duration, calibrated) -> SetpointMethod}`` of
+    :data:`~snake_rl.tasks.spec.CLOSED_LOOP_METHODS` (``online``: the learned residual corrector)."""
+    look, scale = [int(h) for h in env_cfg.lookahead], float(env_cfg.feature_scale)
+    dt, bound = float(env_cfg.sample_dt), float(env_cfg.offset_bound)
+
+    def cor(trs, base=None):
+        return residual_setpoint(
+            actor,
+            trs,
+            look,
+            dt,
+            scale,
+            bound,
+            base=base,
+            action=str(env_cfg.action),
+            increment_bound=float(env_cfg.increment_bound),
+        )
+
+    return {
+        "pid": lambda trs, d, cal: None,
+        "calibrated": lambda trs, d, cal: cal,
+        "online": lambda trs, d, cal: cor(trs),
+        "integrator": lambda trs, d, cal: integral_setpoint(ki_fn(), dt, bound),
+        "calibrated+online": lambda trs, d, cal: cor(trs, cal),
+    }
+
+
+class ClosedLoopTrackingTask(ClosedLoopTrackingSpec, DatabaseTask):
+    score_key, higher_is_better = "mean_error", False
+    baseline_name = "pid"
+
+    def make_env(self, env_cfg, batch_size: int, device="cpu", seed: Optional[int] = None) -> ClosedLoopTrackingEnv:
+        db = database(env_cfg)
+        return make_tracking_env(env_cfg, db, training_trajectories(env_cfg, db), batch_size, device, seed)
+
+    def episode_steps(self, env_cfg) -> int:
+        return int(env_cfg.samples_per_episode)
+
+    def sample_time(self, env_cfg) -> Optional[float]:
+        return float(env_cfg.sample_dt)
+
+    def _eval_env(self, cfg, db, device, seed):
+        """``(make_env, key)``: the evaluation's env factory (``env.eval_envs`` rows, fixed ``seed``) and its cache key."""
+        pool = training_trajectories(cfg.env, db)
+        n = int(cfg.env.eval_envs)
+        key = (repr(sorted(dict(cfg.env).items(), key=str)), int(seed), str(device))
+        return (lambda: make_tracking_env(cfg.env, db, pool, n, device, seed)), key
+
+    def evaluate(self, actor, cfg, device, seed, episode=None, run_dir=None) -> Evaluation:
+        """:func:`evaluate_residual` on ``env.eval_envs`` greedy closed-loop episodes drawn with ``seed``; no figures."""
+        make, key = self._eval_env(cfg, database(cfg.env), device, seed)
+        return Evaluation(evaluate_residual(actor, make, self.episode_steps(cfg.env), key))
+
+    def baseline_metrics(self, cfg, device, seed) -> dict[str, float]:
+        """The database's controller alone (a zero offset) on the same episodes as :meth:`evaluate`."""
+        make, key = self._eval_env(cfg, database(cfg.env), device, seed)
+        return {"mean_error": pid_errors(make, self.episode_steps(cfg.env), key)["tip"]}
+
+    def offline_data(self, cfg, device):
+        raise ConfigError(
+            f"config field train.offline must be false for env.kind={self.name}: the corrector collects "
+            "its own transitions in closed loop"
+        )
+
+    def evaluate_closed_loop(self, actor, cfg, env, options, run_dir, checkpoint="last") -> tuple[str, Any]:
+        """The methods of :data:`~snake_rl.tasks.spec.CLOSED_LOOP_METHODS` (``options.methods``, default
+        :data:`~snake_rl.tasks.spec.DEFAULT_CLOSED_LOOP_METHODS`) on the run's robot, set-points every
+        ``env.sample_dt`` (the only ``options.sample_dt`` accepted: the look-ahead and the held offset
+        are counted in those samples); ``options`` a :class:`~snake_rl.tasks.spec.ClosedLoopTrackingEvaluationOptions`."""
+        c = cfg.env
+        if options.sample_dt is not None and abs(float(options.sample_dt) - float(c.sample_dt)) > 1e-9:
+            raise ConfigError(
+                f"--sample-dt must be the run's env.sample_dt ({c.sample_dt} s): its look-ahead and its held "
+                f"offset are counted in those samples, got {options.sample_dt}"
+            )
+        db = database(c)
+        train, _ = rows(c, db.n_trajectories)
+        trajectories = evaluation_trajectories(c, db, options.rows, options.trajectories)
+        head = f"Corrector from `{run_dir}` ({checkpoint} checkpoint). "
+        tuned: dict = {}
+
+        def ki() -> float:
+            if options.integrator_ki is not None:
+                return float(options.integrator_ki)
+            if not tuned:
+                tuned.update(tune_integrator(db, training_trajectories(c, db), c.sample_dt, float(c.offset_bound)))
+            return tuned["ki"]
+
+        note = f", online corrector (offset bound {c.offset_bound:g} m, look-ahead {list(c.lookahead)} samples)"
+        text, res = run_methods(
+            db,
+            train,
+            trajectories,
+            method_factories(actor, c, ki),
+            options.methods,
+            DEFAULT_CLOSED_LOOP_METHODS,
+            note,
+            plant=options.plant,
+            seeds=options.seeds,
+            noise_seed=options.noise_seed,
+            duration=options.duration,
+            sample_dt=float(c.sample_dt),
+        )
+        if tuned:
+            grid = ", ".join(f"ki={k:g}: {1e3 * v:.3f} mm" for k, v in tuned["errors"].items())
+            text += (
+                f"\nIntegrator gain ki={tuned['ki']:g} 1/s, tuned on {INTEGRATOR_TUNE_TRAJECTORIES} "
+                f"training trajectories x {INTEGRATOR_TUNE_DURATION:g} s (PID {1e3 * tuned['pid']:.3f} mm; "
+                f"{grid}; {tuned['cpu_s']:.0f} s CPU)\n"
+            )
+            res["integrator"] = tuned
+        elif options.integrator_ki is not None:
+            res["integrator"] = {"ki": float(options.integrator_ki)}
+        return head + text, res
