@@ -151,9 +151,40 @@ def observation_fields(cfg, env) -> list[dict]:
                 "description": "measured tip position under the classical controller (world frame, y up)",
             }
         ]
+    if kind == "closed_loop_tracking":
+        xyz = ["x", "y", "z"]
+        scale, bound = float(cfg.env.feature_scale), float(cfg.env.offset_bound)
+        ahead = [
+            {
+                "name": f"tip_desired_ahead_{int(h)}",
+                "size": 3,
+                "unit": f"{scale:g} m",
+                "components": xyz,
+                "description": f"desired tip {int(h)} samples ahead minus the desired tip now, / env.feature_scale",
+            }
+            for h in cfg.env.lookahead
+        ]
+        return [
+            {"name": "tip_desired", "size": 3, "unit": "m", "components": xyz, "description": "desired tip now"},
+            *ahead,
+            {
+                "name": "tracking_error",
+                "size": 3,
+                "unit": f"{scale:g} m",
+                "components": xyz,
+                "description": "measured tip minus desired tip, / env.feature_scale",
+            },
+            {
+                "name": "previous_offset",
+                "size": 3,
+                "unit": f"{bound:g} m",
+                "components": xyz,
+                "description": "the set-point offset held since the previous sample, / env.offset_bound",
+            },
+        ]
     raise ExportError(
-        f"env.kind {kind!r}: export knows the observation layout of 'snake_arm' and "
-        f"'dataset_tracking'; add it to snake_rl.export.observation_fields"
+        f"env.kind {kind!r}: export knows the observation layout of 'snake_arm', 'dataset_tracking' and "
+        f"'closed_loop_tracking'; add it to snake_rl.export.observation_fields"
     )
 
 
@@ -167,6 +198,17 @@ def action_field(cfg, env, module: DeployableActor) -> dict:
             "unit": "N m",
             "description": "joint torques, in q's order",
             "components": _joint_names(int(env.config.n_links)),
+            "low": low,
+            "high": high,
+        }
+    if cfg.env.kind == "closed_loop_tracking":
+        return {
+            "name": "setpoint_offset",
+            "size": len(low),
+            "unit": f"{float(cfg.env.offset_bound):g} m",
+            "components": ["x", "y", "z"],
+            "description": "the set-point offset added to the desired tip, / env.offset_bound (env.action=offset), "
+            "or its change per sample, / env.increment_bound (env.action=increment)",
             "low": low,
             "high": high,
         }

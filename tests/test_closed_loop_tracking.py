@@ -2,10 +2,12 @@
 plain controller), its config checks, and a tiny training run with its closed-loop evaluation."""
 
 import json
+import shutil
 from collections import deque
 
 import pytest
 import torch
+import yaml
 from tensordict import TensorDict
 from torchrl.envs.utils import check_env_specs
 
@@ -15,6 +17,7 @@ from snake_rl.data.build import build_database, default_config, make_arm, make_c
 from snake_rl.envs.closed_loop_tracking import ClosedLoopTrackingEnv, merge_rows
 from snake_rl.evaluation.tracking import compare_methods
 from snake_rl.tasks import TASKS
+from snake_rl.tasks.spec import DATABASE_FIELDS
 from snake_rl.trajectories import make_trajectory
 from tests.tiny import TINY_ARM
 
@@ -225,6 +228,30 @@ def test_tiny_training_and_closed_loop_evaluation(tiny_db, tmp_path):
     assert "Integrator gain" in out.read_text()
     with pytest.raises(SystemExit):
         main([str(run_dir), "--rows", "train", "--duration", "2", "--sample-dt", "0.2"])
+    with pytest.raises(SystemExit):  # a dataset-tracking option
+        main([str(run_dir), "--conditions", "nominal"])
+    # a run saved while this task was env.corrector.mode=online of dataset_tracking evaluates the same
+    old = tmp_path / "old"
+    shutil.copytree(run_dir, old)
+    path = old / "checkpoints" / "last.pt"
+    payload = torch.load(path, weights_only=True)
+    env = yaml.safe_load(payload["config"])["env"]
+    online = {k: env.pop(k) for k in list(env) if k not in DATABASE_FIELDS and k != "kind"}
+    bound = online.pop("offset_bound")
+    env.update(
+        kind="dataset_tracking",
+        start="random",
+        workspace="data",
+        workspace_margin=0.05,
+        eval_rows_plot=1,
+        corrector={"mode": "online", "input": "paper", "action": "position", "offset_bound": bound, "online": online},
+    )
+    payload["config"] = yaml.safe_dump({**yaml.safe_load(payload["config"]), "env": env}, sort_keys=False)
+    torch.save(payload, path)
+    args = ["--rows", "train", "--duration", "2", "--integrator-ki", "1"]
+    got = json.loads(main([str(old), *args]).with_suffix(".json").read_text())
+    want = json.loads(main([str(run_dir), *args]).with_suffix(".json").read_text())
+    assert got == want and set(got["methods"]) == {"pid", "calibrated", "online", "integrator"}
 
 
 def test_the_compiled_and_torch_backends_give_the_same_transitions():
