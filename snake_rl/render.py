@@ -41,8 +41,8 @@ from snake_rl.data.build import make_arm
 from snake_rl.envs.render import ArmRenderer, RenderConfig
 from snake_rl.errors import UserError
 from snake_rl.evaluation.mismatch import actor_setpoint_fn
-from snake_rl.tasks import eval_seed
 from snake_rl.evaluation.tracking import controller_factory, robot_factory
+from snake_rl.tasks import eval_seed
 from snake_rl.tasks.database import database, database_trajectories, rows
 from snake_rl.training.logging import group_name, init_wandb
 

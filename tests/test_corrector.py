@@ -10,8 +10,8 @@ from snake_rl.controllers import PID
 from snake_rl.controllers.plant import Plant
 from snake_rl.dynamics import SnakeDynamics, SnakeParams
 from snake_rl.envs.dataset_tracking import CorrectorSpec, DatasetTrackingEnv, desired_velocity
-from snake_rl.evaluation.tracking import compare_methods, corrector_setpoint, methods_table
 from snake_rl.evaluation.dataset import evaluate_dataset
+from snake_rl.evaluation.tracking import compare_methods, corrector_setpoint, methods_table
 from snake_rl.tasks import TASKS
 from snake_rl.trajectories import Circle
 from tests.dataset_db import write_synthetic_database

@@ -177,3 +177,26 @@ def test_evaluation_options_become_flags_and_belong_to_their_task():
     with pytest.raises(UserError, match="--conditions"):
         task_options("dataset_tracking", p.parse_args(["RUN", "--conditions", "nominal"]))
     assert task_options("snake_arm", p.parse_args(["RUN"])).conditions == "all"
+
+
+def test_an_old_online_run_resumes_under_the_online_experiment():
+    """``check_resume`` compares the checkpoint's config (read through ``upgrade_config``) with the
+    composed one: an old online run's config, rewritten into the old layout, shows no change."""
+    from snake_rl.config import to_container
+    from snake_rl.tasks.spec import DATABASE_FIELDS
+    from snake_rl.training.checkpoint import config_changes
+
+    new = to_container(compose(["+experiment=closed_loop_online"]))
+    env = dict(new["env"])
+    residual = {k: env.pop(k) for k in list(env) if k not in DATABASE_FIELDS and k != "kind"}
+    bound = residual.pop("offset_bound")
+    old_env = {
+        **env,
+        "kind": "dataset_tracking",
+        "start": "random",
+        "workspace": "data",
+        "workspace_margin": 0.05,
+        "eval_rows_plot": 1,
+        "corrector": {"mode": "online", "input": "paper", "offset_bound": bound, "online": residual},
+    }
+    assert config_changes(upgrade_config({**new, "env": old_env}), new) == []

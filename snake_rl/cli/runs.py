@@ -24,6 +24,7 @@ if TYPE_CHECKING:
 
 CHECKPOINTS = ("last", "best")
 
+
 @dataclass
 class Run:
     """``actor`` (the trained greedy policy), ``cfg`` (the run's config), ``task``, ``env`` (a

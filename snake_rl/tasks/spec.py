@@ -430,9 +430,7 @@ def upgrade_config(config: dict) -> dict:
 
 
 #: Every task's config part, by ``env.kind`` (:data:`snake_rl.tasks.TASKS` holds the tasks themselves).
-TASK_SPECS: dict[str, TaskSpec] = {
-    t.name: t for t in (SnakeArmSpec(), DatasetTrackingSpec(), ClosedLoopTrackingSpec())
-}
+TASK_SPECS: dict[str, TaskSpec] = {t.name: t for t in (SnakeArmSpec(), DatasetTrackingSpec(), ClosedLoopTrackingSpec())}
 
 
 def get_spec(kind: str) -> TaskSpec:
