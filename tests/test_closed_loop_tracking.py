@@ -1,11 +1,13 @@
-"""corrector.mode=online: the closed-loop env (specs, seeding, partial resets, zero action = the
+"""env.kind=closed_loop_tracking: the closed-loop env (specs, seeding, partial resets, zero action = the
 plain controller), its config checks, and a tiny training run with its closed-loop evaluation."""
 
 import json
+import shutil
 from collections import deque
 
 import pytest
 import torch
+import yaml
 from tensordict import TensorDict
 from torchrl.envs.utils import check_env_specs
 
@@ -13,8 +15,9 @@ from snake_rl.config import ConfigError, compose, validate
 from snake_rl.controllers.plant import Plant, PlantConfig
 from snake_rl.data.build import build_database, default_config, make_arm, make_controller
 from snake_rl.envs.closed_loop_tracking import ClosedLoopTrackingEnv, merge_rows
-from snake_rl.evaluation.closed_loop import compare_methods
+from snake_rl.evaluation.tracking import compare_methods
 from snake_rl.tasks import TASKS
+from snake_rl.tasks.spec import DATABASE_FIELDS
 from snake_rl.trajectories import make_trajectory
 from tests.tiny import TINY_ARM
 
@@ -157,12 +160,13 @@ def test_zero_action_is_the_plain_controller():
 @pytest.mark.parametrize(
     "override, field",
     [
-        ("env.corrector.mode=replay", "env.corrector.mode"),
-        ("env.corrector.online.lookahead=[0,2]", "env.corrector.online.lookahead"),
-        ("env.corrector.online.reward=x_set", "env.corrector.online.reward"),
-        ("env.corrector.online.feature_scale=0", "env.corrector.online.feature_scale"),
-        ("env.corrector.online.trajectories=heldout", "env.corrector.online.trajectories"),
-        ("env.corrector.online.n_trajectories=0", "env.corrector.online.n_trajectories"),
+        ("env.lookahead=[0,2]", "env.lookahead"),
+        ("env.reward=x_set", "env.reward"),
+        ("env.feature_scale=0", "env.feature_scale"),
+        ("env.trajectories=heldout", "env.trajectories"),
+        ("env.n_trajectories=0", "env.n_trajectories"),
+        ("env.start=aligned", "env.start"),
+        ("env.offset_bound=0", "env.offset_bound"),
     ],
 )
 def test_bad_fields_are_named(override, field):
@@ -181,9 +185,9 @@ def tiny_db(tmp_path_factory):
 TINY_ONLINE = [
     "+experiment=closed_loop_online",
     "env.samples_per_episode=4",
-    "env.corrector.online.lookahead=[1,2]",
-    "env.corrector.online.n_trajectories=3",
-    "env.corrector.online.eval_envs=2",
+    "env.lookahead=[1,2]",
+    "env.n_trajectories=3",
+    "env.eval_envs=2",
     "train.episodes=4",
     "train.num_envs=2",
     "train.updates_per_batch=3",
@@ -201,9 +205,9 @@ def test_samples_per_episode_must_fit(tiny_db):
     cfg = compose([*TINY_ONLINE, f"env.database={tiny_db}", "env.samples_per_episode=40"])
     validate(cfg)
     with pytest.raises(ConfigError, match=r"env\.samples_per_episode"):
-        TASKS["dataset_tracking"].make_env(cfg.env, 2)
+        TASKS["closed_loop_tracking"].make_env(cfg.env, 2)
     with pytest.raises(ConfigError, match=r"train\.offline"):
-        TASKS["dataset_tracking"].offline_data(cfg, "cpu")
+        TASKS["closed_loop_tracking"].offline_data(cfg, "cpu")
 
 
 def test_tiny_training_and_closed_loop_evaluation(tiny_db, tmp_path):
@@ -224,6 +228,30 @@ def test_tiny_training_and_closed_loop_evaluation(tiny_db, tmp_path):
     assert "Integrator gain" in out.read_text()
     with pytest.raises(SystemExit):
         main([str(run_dir), "--rows", "train", "--duration", "2", "--sample-dt", "0.2"])
+    with pytest.raises(SystemExit):  # a dataset-tracking option
+        main([str(run_dir), "--conditions", "nominal"])
+    # a run saved while this task was env.corrector.mode=online of dataset_tracking evaluates the same
+    old = tmp_path / "old"
+    shutil.copytree(run_dir, old)
+    path = old / "checkpoints" / "last.pt"
+    payload = torch.load(path, weights_only=True)
+    env = yaml.safe_load(payload["config"])["env"]
+    online = {k: env.pop(k) for k in list(env) if k not in DATABASE_FIELDS and k != "kind"}
+    bound = online.pop("offset_bound")
+    env.update(
+        kind="dataset_tracking",
+        start="random",
+        workspace="data",
+        workspace_margin=0.05,
+        eval_rows_plot=1,
+        corrector={"mode": "online", "input": "paper", "action": "position", "offset_bound": bound, "online": online},
+    )
+    payload["config"] = yaml.safe_dump({**yaml.safe_load(payload["config"]), "env": env}, sort_keys=False)
+    torch.save(payload, path)
+    args = ["--rows", "train", "--duration", "2", "--integrator-ki", "1"]
+    got = json.loads(main([str(old), *args]).with_suffix(".json").read_text())
+    want = json.loads(main([str(run_dir), *args]).with_suffix(".json").read_text())
+    assert got == want and set(got["methods"]) == {"pid", "calibrated", "online", "integrator"}
 
 
 def test_the_compiled_and_torch_backends_give_the_same_transitions():
