@@ -32,7 +32,7 @@ pytestmark = [
     pytest.mark.skipif(not AVAILABLE, reason="the compiled backend needs numba"),
     pytest.mark.usefixtures("one_torch_thread"),
 ]
-KERNELS = Path(__file__).resolve().parents[1] / "snake_rl" / "controllers" / "loop_kernels.py"
+KERNELS = Path(__file__).resolve().parents[1] / "snake_rl" / "dynamics" / "kernels.py"
 REFERENCE = Path(__file__).resolve().parent / "data" / "closed_loop_reference.npz"
 TOL = 1e-9
 
@@ -246,7 +246,7 @@ def test_rows_split_over_threads_give_the_same_bits():
 def test_kernel_dynamics_against_the_torch_model():
     """The kernels' articulated-body and Cholesky forward dynamics, H and the gravity against
     ``SnakeDynamics`` at random states of an arm with unequal links (independent implementations)."""
-    from snake_rl.controllers import loop_kernels as K
+    from snake_rl.dynamics import kernels as K
     from snake_rl.dynamics import SnakeParams
 
     g = torch.Generator().manual_seed(0)

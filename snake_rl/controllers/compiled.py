@@ -1,11 +1,11 @@
-"""The compiled closed loop: the state of the torch objects run through :mod:`.loop_kernels`.
+"""The compiled closed loop: the state of the torch objects run through :mod:`snake_rl.dynamics.kernels`.
 
 :func:`~snake_rl.controllers.simulate.closed_loop` and
 :class:`~snake_rl.envs.closed_loop_tracking.ClosedLoopTrackingEnv` keep their torch objects (a
 :class:`~snake_rl.controllers.plant.Plant`, a :class:`~snake_rl.kinematics.ReferenceTracker`, a
 controller) as the state of record. With ``backend="compiled"`` a :class:`CompiledLoop` copies
 that state into NumPy arrays (:meth:`CompiledLoop.pull`), runs whole stretches of control periods
-of every row inside one Numba kernel (:func:`~snake_rl.controllers.loop_kernels.loop_segment`),
+of every row inside one Numba kernel (:func:`~snake_rl.dynamics.kernels.loop_segment`),
 and writes the state back (:meth:`CompiledLoop.push`), so partial resets, checkpoints of the
 objects and every caller of ``plant.reading()`` see the same state as on the torch path.
 
@@ -34,6 +34,7 @@ from snake_rl.controllers.computed_torque import ComputedTorque
 from snake_rl.controllers.pid import ANTI_WINDUP, PID
 from snake_rl.controllers.plant import GuardedDynamics, Plant
 from snake_rl.dynamics import SnakeDynamics
+from snake_rl.dynamics.rows import run_blocks
 from snake_rl.kinematics import NULL_EPS
 
 #: The closed loop's backends: ``auto`` picks ``compiled`` where it is supported (module docstring).
@@ -45,9 +46,9 @@ _F64 = torch.float64
 
 
 def _kernels():
-    from snake_rl.controllers import loop_kernels
+    from snake_rl.dynamics import kernels
 
-    return loop_kernels
+    return kernels
 
 
 def check_backend(backend: str) -> str:
@@ -398,23 +399,12 @@ class CompiledLoop:
         """Run ``X.shape[1]`` control periods (the plant steps in the first ``n_steps``); returns
         (q_ref, tau) of the first period and the first non-finite period per row (-1: none).
 
-        With :func:`threads` > 1 (torch's thread count) the rows are split into that many blocks, each run by the kernel
+        With :func:`~snake_rl.dynamics.rows.threads` > 1 (torch's thread count) the rows are split into that many blocks, each run by the kernel
         (which releases the GIL) on its own thread; rows are independent, so the result is the same."""
         B, nd = self.B, self.nd
         out_qref, out_tau = np.empty((B, nd)), np.empty((B, nd))
         bad_at = np.empty(B, dtype=np.int64)
-        blocks = _row_blocks(B, threads())
-        if len(blocks) == 1:
-            self._run_rows(slice(0, B), X, XD, held, hold, dist, n_steps, out_qref, out_tau, bad_at)
-        else:
-            jobs = [
-                _pool(len(blocks)).submit(
-                    self._run_rows, sl, X, XD, held, hold, dist, n_steps, out_qref, out_tau, bad_at
-                )
-                for sl in blocks
-            ]
-            for job in jobs:
-                job.result()
+        run_blocks(lambda r: self._run_rows(r, X, XD, held, hold, dist, n_steps, out_qref, out_tau, bad_at), B)
         self.n_hist = min(self.hist_r.shape[0], self.n_hist + n_steps)
         if self.latency_on:
             self.n_tips = min(self.tips.shape[0], self.n_tips + n_steps)
@@ -453,33 +443,6 @@ class CompiledLoop:
             out_qref[r], out_tau[r], bad_at[r],
         )  # fmt: skip
         self.hist_r[:, r], self.hist_v[:, r], self.tips[:, r] = hist_r, hist_v, tips
-
-
-_POOLS: dict = {}
-
-
-def threads() -> int:
-    """Threads the compiled closed loop splits its rows over: torch's intra-op thread count
-    (``torch.set_num_threads``, the tools' ``num_threads``), so one setting governs both."""
-    return torch.get_num_threads()
-
-
-def _pool(n: int):
-    from concurrent.futures import ThreadPoolExecutor
-
-    if n not in _POOLS:
-        _POOLS[n] = ThreadPoolExecutor(max_workers=n, thread_name_prefix="snake_rl-loop")
-    return _POOLS[n]
-
-
-#: fewest rows a thread's block gets (smaller blocks cost more in hand-offs than they save)
-MIN_ROWS_PER_THREAD = 4
-
-
-def _row_blocks(B: int, n: int) -> list:
-    n = max(1, min(n, B // MIN_ROWS_PER_THREAD))
-    edges = [round(i * B / n) for i in range(n + 1)]
-    return [slice(edges[i], edges[i + 1]) for i in range(n)]
 
 
 def _advance_time(t: float, dt: float, steps: int) -> float:

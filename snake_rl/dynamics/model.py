@@ -28,11 +28,13 @@ from __future__ import annotations
 import math
 from typing import Callable, NamedTuple, Optional
 
+import numpy as np
 import torch
 
 from snake_rl.dynamics import numba_arm, numpy_arm
 from snake_rl.dynamics.fast import RigidFastPath
 from snake_rl.dynamics.params import ALGORITHMS, INTEGRATORS, SnakeParams
+from snake_rl.dynamics.rows import run_blocks
 
 
 class ChainState(NamedTuple):
@@ -79,7 +81,11 @@ class SnakeDynamics:
             ``compile=True``, else Cholesky), or ``"closed_form"`` (opt-in, :meth:`step` only, 2 links, no
             autograd: :mod:`snake_rl.dynamics.numpy_arm`'s loop-free float64 H / bias / LDL^T, the
             whole step in Python floats row by row for small batches, in NumPy beyond; the result
-            is cast back to ``dtype``, so float32 runs get float64-accurate steps).
+            is cast back to ``dtype``, so float32 runs get float64-accurate steps), or
+            ``"compiled"`` (opt-in, rigid model, CPU: :meth:`step` runs the Numba articulated-body
+            RK4 of :func:`snake_rl.dynamics.kernels.batch_integrate` in float64 row by row, the
+            rows split over torch's thread count, cast back to ``dtype``; :meth:`forward_dynamics`
+            stays the torch ABA; needs Numba).
         aba_min_batch: the batch size from which ``"auto"`` picks ABA (measured crossover on
             2 cores: ``python scripts/bench_algorithms.py``, see ``docs/benchmarks.md``).
     """
@@ -99,8 +105,8 @@ class SnakeDynamics:
             raise ValueError(f"algorithm must be one of {ALGORITHMS}, got {algorithm!r}")
         if isinstance(aba_min_batch, bool) or not isinstance(aba_min_batch, int) or aba_min_batch < 0:
             raise ValueError(f"aba_min_batch must be an integer >= 0, got {aba_min_batch!r}")
-        if algorithm == "aba" and params.kinematics != "rigid":
-            raise ValueError('algorithm="aba" needs kinematics="rigid" (the paper model is no rigid chain)')
+        if algorithm in ("aba", "compiled") and params.kinematics != "rigid":
+            raise ValueError(f'algorithm="{algorithm}" needs kinematics="rigid" (the paper model is no rigid chain)')
         if algorithm == "closed_form" and params.n_links != numpy_arm.N_LINKS:
             raise ValueError(f'algorithm="closed_form" needs n_links={numpy_arm.N_LINKS}, got {params.n_links}')
         self.algorithm = algorithm
@@ -149,10 +155,34 @@ class SnakeDynamics:
         out = lambda x: torch.from_numpy(x).reshape(*batch, self.n_dof).to(self.device, q.dtype)  # noqa: E731
         return out(q1), out(qd1)
 
+    def _compiled_step(self, q, qd, tau, batch, h):
+        """:meth:`step` through the Numba kernel (float64, CPU), rows split over torch's threads."""
+        if self.device.type != "cpu":
+            raise ValueError('algorithm="compiled" runs on the CPU; use "aba" or "auto" on CUDA')
+        try:
+            from snake_rl.dynamics import kernels
+        except ImportError as exc:  # numba is optional
+            raise RuntimeError('algorithm="compiled" needs numba: pip install "snake_rl[fast]"') from exc
+        nd, n = self.n_dof, self.n_links
+        f64 = lambda x, k: np.ascontiguousarray(  # noqa: E731
+            x.detach().to("cpu", torch.float64).expand(*batch, k).reshape(-1, k).numpy()
+        )
+        qn, qdn = f64(q, nd).copy(), f64(qd, nd).copy()
+        tn, L, m = f64(tau, nd), f64(self.lengths, n), f64(self.masses, n)
+        arm, damp = f64(self.armature, nd), f64(self.damping, nd)
+        rk4, g, sub = self.integrator == "rk4", self.g, self.substeps
+
+        def rows(r):
+            kernels.batch_integrate(qn[r], qdn[r], tn[r], L[r], m[r], arm[r], damp[r], g, h, sub, rk4)
+
+        run_blocks(rows, qn.shape[0])
+        out = lambda x: torch.from_numpy(x).reshape(*batch, nd).to(self.device, q.dtype)  # noqa: E731
+        return out(qn), out(qdn)
+
     def _use_aba(self, batch: torch.Size) -> bool:
         if self.params.kinematics != "rigid" or self.algorithm in ("cholesky", "closed_form"):
             return False
-        return self.algorithm == "aba" or self.compile or math.prod(batch) >= self.aba_min_batch
+        return self.algorithm in ("aba", "compiled") or self.compile or math.prod(batch) >= self.aba_min_batch
 
     # ------------------------------------------------------------------ parameters
     def scaled(self, length_scale: torch.Tensor | float = 1.0, mass_scale: torch.Tensor | float = 1.0) -> SnakeDynamics:
@@ -330,6 +360,8 @@ class SnakeDynamics:
         batch = torch.broadcast_shapes(q.shape[:-1], qd.shape[:-1], tau.shape[:-1])
         if self.algorithm == "closed_form":
             return self._closed_form_step(q, qd, tau, batch, h)
+        if self.algorithm == "compiled":
+            return self._compiled_step(q, qd, tau, batch, h)
         if self._use_aba(batch):
             return self._fast.step(self, q, qd, tau, h, self.substeps, self.integrator)
 

@@ -14,7 +14,7 @@ KINEMATICS = ("rigid", "paper")
 #: Integrators of ``SnakeDynamics.step`` (and of the NumPy closed form).
 INTEGRATORS = ("rk4", "semi_implicit_euler")
 #: ``SnakeDynamics(algorithm=...)`` (:mod:`snake_rl.dynamics.model`): the forward dynamics' solver.
-ALGORITHMS = ("auto", "aba", "cholesky", "closed_form")
+ALGORITHMS = ("auto", "aba", "cholesky", "closed_form", "compiled")
 
 FloatOrSeq = Union[float, Sequence[float]]
 

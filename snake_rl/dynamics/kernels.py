@@ -1,7 +1,10 @@
-"""Numba kernels of the whole closed loop: plant, controllers, IK tracker and rigid-chain dynamics.
+"""Numba kernels of the rigid chain and of the whole closed loop: dynamics, IK tracker, controllers, plant.
 
-This module imports Numba and is imported only by :mod:`snake_rl.controllers.compiled` when the
-compiled backend runs (Numba is optional: ``pip install 'snake_rl[fast]'``). Every kernel lives in
+This module imports Numba and is imported only when a compiled path runs (Numba is optional:
+``pip install 'snake_rl[fast]'``): :mod:`snake_rl.controllers.compiled` (the closed loop) and
+``SnakeDynamics(algorithm="compiled")`` (:func:`batch_integrate`). It sits in the physics layer
+because it imports nothing of the package; the closed loop's laws here mirror the torch
+controllers and plant of :mod:`snake_rl.controllers`. Every kernel lives in
 this one file on purpose: Numba's on-disk cache (``cache=True``) is invalidated by a change of the
 source file of the compiled function, so with callers and callees in one file an edit of any
 kernel recompiles every kernel that inlines it (no stale machine code). The module imports
@@ -17,7 +20,9 @@ The arithmetic is the one of the torch path, written per row with scalar loops:
   as ``axis_k x (point - p_l)`` (l the link of coordinate k);
 * :func:`mass_matrix`, :func:`bias_terms`, :func:`gravity_terms`: H(q) = sum m J^T J + diag(armature),
   C(q, qd) qd + G(q), G(q), the point-mass Newton-Euler terms of ``SnakeDynamics``;
-* :func:`forward_dynamics`: H^-1 (tau - bias - D qd) by Cholesky; :func:`rk4_step`;
+* :func:`aba_forward_dynamics`: qdd by the articulated-body algorithm, O(n); :func:`forward_dynamics`:
+  the same by H and Cholesky (its check); :func:`integrate` (RK4 / semi-implicit Euler) and
+  :func:`batch_integrate` (rows of a batch);
 * :func:`loop_segment`: the control periods of ``closed_loop`` / ``ClosedLoopTrackingEnv``:
   set-point, tracker (``ReferenceTracker.update``), controller (``PID``, ``ComputedTorque``,
   ``BPNNPID``), plant (``Plant.step``: torque limit, payload, dry friction by projected
@@ -451,6 +456,17 @@ def integrate(q, qd, tau, L, m, arm, damp, g, n, h, substeps, rk4, W, S):
             for k in range(nd):
                 qd[k] = qd[k] + h * k1a[k]
                 q[k] = q[k] + h * qd[k]
+
+
+@_jit
+def batch_integrate(q, qd, tau, L, m, arm, damp, g, h, substeps, rk4):
+    """Every row b of ``q``, ``qd`` (B, 2n) in place after ``substeps`` steps of ``h`` under ``tau[b]``,
+    with the row's link lengths ``L[b]``, masses ``m[b]``, armature ``arm[b]`` and damping ``damp[b]``."""
+    n = L.shape[1]
+    W = alloc_work(n)
+    S = np.empty((10, 2 * n))
+    for b in range(q.shape[0]):
+        integrate(q[b], qd[b], tau[b], L[b], m[b], arm[b], damp[b], g, n, h, substeps, rk4, W, S)
 
 
 # ---------------------------------------------------------------------------------------------- 3x3 solve
