@@ -55,6 +55,11 @@ def parse_args(argv=None) -> argparse.Namespace:
     ap.add_argument("--dtype", choices=sorted(DTYPES), nargs="+", default=["float32", "float64"])
     ap.add_argument("--dt", type=float, default=0.005, help="time step in s (default 0.005)")
     ap.add_argument("--integrator", choices=["rk4", "semi_implicit_euler"], default="rk4")
+    ap.add_argument(
+        "--algorithm",
+        default="auto",
+        help="SnakeDynamics(algorithm=...) of the step and env columns (compiled: the Numba kernel)",
+    )
     ap.add_argument("--threads", type=int, default=2, help="torch and MuJoCo threads (default 2)")
     ap.add_argument("--repeats", type=int, default=5, help="best of this many interleaved tries (default 5)")
     ap.add_argument("--env-steps", type=int, default=20000, help="batch x steps per timed try (default 20000)")
@@ -115,9 +120,13 @@ def _state(n: int, batch: int, seed: int = 0):
     return q, tau
 
 
-def ours_fn(params, batch, dtype, dt, integrator, steps, compile_) -> tuple[Callable[[], None], float]:
+def ours_fn(
+    params, batch, dtype, dt, integrator, steps, compile_, algorithm="auto"
+) -> tuple[Callable[[], None], float]:
     """A callable stepping ``steps`` times, and its warm-up time in s (the first call)."""
     extra = dict(compile=True) if compile_ else {}  # (so the script also runs against older versions)
+    if algorithm != "auto":
+        extra["algorithm"] = algorithm
     dyn = SnakeDynamics(params, dtype=dtype, integrator=integrator, **extra)
     q0, tau = (torch.as_tensor(x, dtype=dtype) for x in _state(params.n_links, batch))
     qd0 = torch.zeros_like(q0)
@@ -134,7 +143,7 @@ def ours_fn(params, batch, dtype, dt, integrator, steps, compile_) -> tuple[Call
     return run, time.perf_counter() - t
 
 
-def env_fns(n, batch, dtype, dt, integrator, steps, compile_=False):
+def env_fns(n, batch, dtype, dt, integrator, steps, compile_=False, algorithm="auto"):
     from snake_rl.envs import SnakeEnv
 
     env = SnakeEnv(
@@ -146,6 +155,7 @@ def env_fns(n, batch, dtype, dt, integrator, steps, compile_=False):
         integrator=integrator,
         seed=0,
         compile_dynamics=compile_,
+        dynamics_algorithm=algorithm,
     )
     td0 = env.reset()
     action = env.full_action_spec["action"].rand() * 0.01
@@ -345,7 +355,7 @@ def main(argv=None) -> int:
         params = SnakeParams(n_links=n, link_length=0.1, link_mass=0.1)
         steps = max(3, min(200, args.env_steps // batch))
         fns = {}
-        fns["step"], _ = ours_fn(params, batch, dtype, args.dt, args.integrator, steps, False)
+        fns["step"], _ = ours_fn(params, batch, dtype, args.dt, args.integrator, steps, False, args.algorithm)
         compiled = (
             args.compile
             and not args.no_compile
@@ -356,7 +366,9 @@ def main(argv=None) -> int:
             fns["step+c"], warm = ours_fn(params, batch, dtype, args.dt, args.integrator, steps, True)
             warmups.append((n, batch, dname, warm))
         if use_env:
-            fns["env.step"], fns["env.rollout"] = env_fns(n, batch, dtype, args.dt, args.integrator, steps)
+            fns["env.step"], fns["env.rollout"] = env_fns(
+                n, batch, dtype, args.dt, args.integrator, steps, algorithm=args.algorithm
+            )
             if args.env_compile and compiled:
                 fns["env.step+c"], _ = env_fns(n, batch, dtype, args.dt, args.integrator, steps, compile_=True)
         if not args.no_mujoco and args.integrator == "rk4":
