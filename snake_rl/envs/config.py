@@ -137,8 +137,10 @@ class SnakeArmConfig:
         link_length (0.3 m), link_mass (0.5 kg), gravity (9.81), kinematics (``"rigid"`` |
         ``"paper"``), integrator (``"rk4"`` | ``"semi_implicit_euler"``), compile_dynamics (False:
         ``SnakeDynamics(compile=...)``, torch.compile of the rigid model's forward dynamics),
-        dynamics_algorithm (``SnakeDynamics(algorithm=...)``: ``"auto"``, ``"aba"``, ``"cholesky"`` or
-        ``"closed_form"``, the 2-link float64 small-batch step, opt-in: ``docs/benchmarks.md``).
+        dynamics_algorithm (``SnakeDynamics(algorithm=...)``: ``"auto"``, ``"aba"``, ``"cholesky"``,
+        ``"closed_form"``, the 2-link float64 small-batch step, or ``"compiled"``, the Numba
+        articulated-body step of the rigid chain, rows over torch's threads; both opt-in:
+        ``docs/benchmarks.md``).
     Joints:
         joints: ``"geared"`` (default) | ``"light"``, a preset (:data:`JOINT_PRESETS`) of the three
             options below, each of which, when given, replaces the preset's value. ``"geared"``
