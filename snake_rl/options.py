@@ -41,6 +41,11 @@ LOGGERS = ("csv", "wandb", "tensorboard")
 #: The float dtypes by config name (``snake_rl.dtypes.FLOAT_DTYPES`` maps them to torch's).
 FLOAT_DTYPE_NAMES = ("float32", "float64")
 
+# ------------------------------------------------------ closed loop (snake_rl.controllers.compiled)
+#: The closed loop's backends (``backend`` of the database build, ``snake_rl.controllers.compiled.BACKENDS``):
+#: ``auto`` picks ``compiled`` where it is supported, else ``torch``.
+LOOP_BACKENDS = ("auto", "torch", "compiled")
+
 # ---------------------------------------------------------------- data-driven env (snake_rl.envs.dataset_tracking)
 #: ``env.start``.
 START_MODES = ("random", "aligned")

@@ -36,9 +36,8 @@ from snake_rl.controllers.plant import GuardedDynamics, Plant
 from snake_rl.dynamics import SnakeDynamics
 from snake_rl.dynamics.rows import run_blocks
 from snake_rl.kinematics import NULL_EPS
+from snake_rl.options import LOOP_BACKENDS as BACKENDS  # auto picks compiled where it is supported (docstring)
 
-#: The closed loop's backends: ``auto`` picks ``compiled`` where it is supported (module docstring).
-BACKENDS = ("auto", "torch", "compiled")
 #: Whether Numba is installed (the compiled backend needs it: ``pip install 'snake_rl[fast]'``).
 AVAILABLE = importlib.util.find_spec("numba") is not None
 

@@ -28,6 +28,8 @@ order), the tip at ``q_link``; the encoders never see ``b`` or ``delta``.
 
 Defaults of :class:`PlantConfig` are the realistic robot (``docs/plant.md``, "Sources");
 :meth:`PlantConfig.ideal` switches every effect off, which reproduces the closed loop on the nominal model bit for bit.
+The options (:class:`PlantConfig`, :data:`EFFECTS`, :data:`IDEAL_VALUES`, :func:`without`, :func:`only`)
+are defined in the torch-free :mod:`snake_rl.controllers.plant_config` and re-exported here.
 """
 
 from __future__ import annotations
@@ -35,179 +37,23 @@ from __future__ import annotations
 import dataclasses
 import math
 from collections import deque
-from dataclasses import dataclass
 from typing import Optional
 
 import torch
 
+from snake_rl.controllers.plant_config import (
+    ARCMIN,
+    DEGREE,
+    EFFECTS,
+    IDEAL_VALUES,
+    VELOCITY_SOURCES,
+    PlantConfig,
+    only,
+    without,
+)
 from snake_rl.dynamics import SnakeDynamics, SnakeParams
 from snake_rl.dynamics.friction import friction_impulse, mass_matrix_and_tip_jacobian
 from snake_rl.dynamics.model import step_isolating_failures
-
-ARCMIN = math.pi / (180.0 * 60.0)
-DEGREE = math.pi / 180.0
-VELOCITY_SOURCES = ("true", "finite_difference")
-
-
-@dataclass
-class PlantConfig:
-    """Every effect of the realistic plant; defaults are the sourced ones (``docs/plant.md``).
-
-    Attributes (units; default and source, numbers as in ``docs/plant.md``, "Sources"):
-        name: a label stored with the database (``ideal``, ``realistic``, ...).
-        encoder_offset: rad, half-width of the i.i.d. uniform zero offset of every axis' encoder;
-            0.5 deg, a magnetic sensor's specified error after zeroing [1, 2].
-        link_length_error: m, half-width of the uniform error of every link length; 0.3 mm, ISO 2768-1
-            class m for 30-120 mm [3].
-        link_mass_error: relative half-width of the uniform error of every link mass; 0.1 (+-10 %),
-            engineering estimate: cables, connectors and fasteners a CAD mass leaves out.
-        payload_mass: kg, an unknown point mass at the tip; 0.02, engineering estimate: a tracker
-            marker cluster on its mount.
-        joint_stiffness: N m/rad per axis (quasi-static series spring); 5e3 (harmonic drive size 11-14,
-            K2 3.4-6.1e3) [4, 5]; null: rigid.
-        backlash: rad, total dead band of every axis; 10 arcmin (servo / planetary gears 6-20) [6, 7, 8].
-        coulomb_friction: N m per axis; 0.3 (3 % of the 10 N m actuator's peak torque) [10, 7, 5].
-        viscous_friction: N m s/rad per axis; 0.05 [10].
-        load_friction: Coulomb friction growing with |tau| (fraction, >= 0); 0 (the sources' optional 0.15) [10].
-        tau_max: N m, the actuator's torque limit per axis; 10 (the 10 N m servo / size-14 class the
-            4.9 N m gravity load needs); null: unlimited.
-        control_delay: control periods between an encoder read and the torque it yields (>= 0); 1
-            (10 ms; polled buses 6-50 ms) [11, 12, 13].
-        encoder_resolution: rad per count of the joint reading; 2 pi / 409600 (4096 counts per
-            motor turn x 100 gear ratio) [6, 7]; 0: exact.
-        velocity: the controller's joint velocity: ``finite_difference`` of consecutive readings, as
-            a drive computes it, or ``true`` (the ideal plant).
-        tracker_noise: m, std per axis of the tip tracker's noise; 1e-4 (motion capture) [14, 15].
-        tracker_latency: control periods of tracker latency (>= 0); 1 (motion capture 6-7 ms) [16].
-        friction_sweeps: Gauss-Seidel sweeps of the dry-friction solve per step (numerical, >= 1).
-    """
-
-    name: str = "realistic"
-    encoder_offset: float = 0.5 * DEGREE
-    link_length_error: float = 0.3e-3
-    link_mass_error: float = 0.1
-    payload_mass: float = 0.02
-    joint_stiffness: Optional[float] = 5.0e3
-    backlash: float = 10.0 * ARCMIN
-    coulomb_friction: float = 0.3
-    viscous_friction: float = 0.05
-    load_friction: float = 0.0
-    tau_max: Optional[float] = 10.0
-    control_delay: int = 1
-    encoder_resolution: float = 2.0 * math.pi / 409600.0
-    velocity: str = "finite_difference"
-    tracker_noise: float = 1.0e-4
-    tracker_latency: int = 1
-    friction_sweeps: int = 4
-
-    def __post_init__(self) -> None:
-        self.validate()
-
-    @classmethod
-    def ideal(cls, name: str = "ideal") -> PlantConfig:
-        """Every effect off: the plant is the nominal model, read exactly and without delay."""
-        return cls(name=name, **IDEAL_VALUES)
-
-    def validate(self, prefix: str = "") -> PlantConfig:
-        """Check every range; a ``ValueError`` names the field (``prefix`` + name) and its allowed range."""
-
-        def need(ok: bool, key: str, allowed: str) -> None:
-            if not ok:
-                raise ValueError(f"{prefix}{key} must be {allowed}, got {getattr(self, key)!r}")
-
-        def real(key: str, optional: bool = False, positive: bool = False) -> None:
-            v = getattr(self, key)
-            if optional and v is None:
-                return
-            ok = (
-                isinstance(v, (int, float))
-                and not isinstance(v, bool)
-                and math.isfinite(v)
-                and (v > 0 if positive else v >= 0)
-            )
-            need(
-                ok,
-                key,
-                ("null or " if optional else "") + ("a finite number > 0" if positive else "a finite number >= 0"),
-            )
-
-        need(isinstance(self.name, str) and bool(self.name), "name", "a non-empty string")
-        for key in (
-            "encoder_offset",
-            "link_length_error",
-            "payload_mass",
-            "backlash",
-            "coulomb_friction",
-            "viscous_friction",
-            "load_friction",
-            "encoder_resolution",
-            "tracker_noise",
-        ):
-            real(key)
-        real("link_mass_error")
-        need(self.link_mass_error < 1, "link_mass_error", "in [0, 1) (a relative error; masses stay > 0)")
-        real("joint_stiffness", optional=True, positive=True)
-        real("tau_max", optional=True, positive=True)
-        for key, lo in (("control_delay", 0), ("tracker_latency", 0), ("friction_sweeps", 1)):
-            v = getattr(self, key)
-            need(isinstance(v, int) and not isinstance(v, bool) and v >= lo, key, f"an integer >= {lo}")
-        need(self.velocity in VELOCITY_SOURCES, "velocity", f"one of {VELOCITY_SOURCES}")
-        return self
-
-    def replace(self, **changes) -> PlantConfig:
-        return dataclasses.replace(self, **changes)
-
-    def to_dict(self) -> dict:
-        return dataclasses.asdict(self)
-
-
-#: The values that switch each effect off (PlantConfig.ideal).
-IDEAL_VALUES = dict(
-    encoder_offset=0.0,
-    link_length_error=0.0,
-    link_mass_error=0.0,
-    payload_mass=0.0,
-    joint_stiffness=None,
-    backlash=0.0,
-    coulomb_friction=0.0,
-    viscous_friction=0.0,
-    load_friction=0.0,
-    tau_max=None,
-    control_delay=0,
-    encoder_resolution=0.0,
-    velocity="true",
-    tracker_noise=0.0,
-    tracker_latency=0,
-)
-
-#: The plant's effects, each as the fields that carry it (switched off with IDEAL_VALUES); the error budget's rows.
-EFFECTS = {
-    "encoder offsets": ("encoder_offset",),
-    "link lengths": ("link_length_error",),
-    "link masses": ("link_mass_error",),
-    "payload": ("payload_mass",),
-    "compliance": ("joint_stiffness",),
-    "backlash": ("backlash",),
-    "friction": ("coulomb_friction", "viscous_friction", "load_friction"),
-    "torque limit": ("tau_max",),
-    "control delay": ("control_delay",),
-    "quantisation": ("encoder_resolution",),
-    "velocity estimate": ("velocity",),
-    "tracker": ("tracker_noise", "tracker_latency"),
-}
-
-
-def without(config: PlantConfig, *effects: str) -> PlantConfig:
-    """``config`` with the named :data:`EFFECTS` switched off."""
-    bad = [e for e in effects if e not in EFFECTS]
-    if bad:
-        raise ValueError(f"unknown plant effects {bad}; allowed {list(EFFECTS)}")
-    return config.replace(**{f: IDEAL_VALUES[f] for e in effects for f in EFFECTS[e]})
-
-
-def only(config: PlantConfig, *effects: str) -> PlantConfig:
-    """``config`` with every effect but the named ones switched off."""
-    return without(config, *[e for e in EFFECTS if e not in effects])
 
 
 def _per_row(configs, key: str, off=0.0) -> list:

@@ -6,6 +6,11 @@ composed, naming the full key. The ``plant`` group (``conf/plant/<name>.yaml``, 
 :class:`~snake_rl.controllers.plant.PlantConfig`) picks the robot. Ranges, choices and cross-field
 rules are checked in one place, :func:`validate`, which also accepts a plain dict (a stored
 database's config): it is merged onto the schema first.
+
+Torch-free (``tests/test_layers.py``, ``TORCH_FREE``): the options it checks come from
+:mod:`snake_rl.controllers.plant_config`, :mod:`snake_rl.trajectories.set_config`,
+:mod:`snake_rl.data.sample_keys`, :mod:`snake_rl.dynamics.params` and :mod:`snake_rl.options`, so
+a refused build config imports no torch (``docs/benchmarks.md``, "Start-up time of the command-line tools").
 """
 
 from __future__ import annotations
@@ -18,16 +23,16 @@ from hydra.core.config_store import ConfigStore
 from omegaconf import MISSING, DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
-from snake_rl.controllers.compiled import BACKENDS
-from snake_rl.controllers.plant import PlantConfig
-from snake_rl.data import schema
-from snake_rl.dtypes import FLOAT_DTYPES
-from snake_rl.dynamics import INTEGRATORS, KINEMATICS, SnakeParams
+from snake_rl.controllers.plant_config import PlantConfig
+from snake_rl.data import sample_keys
+from snake_rl.dynamics.params import INTEGRATORS, KINEMATICS, SnakeParams
 from snake_rl.errors import ConfigError
-from snake_rl.trajectories.sets import TrajectorySetConfig
+from snake_rl.options import FLOAT_DTYPE_NAMES
+from snake_rl.options import LOOP_BACKENDS as BACKENDS
+from snake_rl.trajectories.set_config import TrajectorySetConfig
 
 CONTROLLERS = ("fwa_bpnn_pid", "pid", "computed_torque")
-DTYPES = tuple(FLOAT_DTYPES)
+DTYPES = FLOAT_DTYPE_NAMES
 FAILURE_POLICIES = ("drop", "error")
 SETPOINT_HOLDS = ("offset", "value")
 
@@ -185,7 +190,7 @@ def validate(cfg) -> dict:
     _need(steps is not None, "duration", f"a positive integer multiple of sample_dt ({c['sample_dt']})", c["duration"])
     if c["samples_per_episode"] is None:
         c["samples_per_episode"] = steps
-    schema.check_samples_per_episode(c["samples_per_episode"], steps + 1)
+    sample_keys.check_samples_per_episode(c["samples_per_episode"], steps + 1)
     _need(
         c["num_threads"] is None or c["num_threads"] >= 1,
         "num_threads",
@@ -196,7 +201,9 @@ def validate(cfg) -> dict:
     _need(c.get("backend", "auto") in BACKENDS, "backend", f"one of {BACKENDS}", c.get("backend"))
     _need(c["integrator"] in INTEGRATORS, "integrator", f"one of {INTEGRATORS}", c["integrator"])
     _need(c["dtype"] in DTYPES, "dtype", f"one of {DTYPES}", c["dtype"])
-    _need(c["action_key"] in schema.ACTION_KEYS, "action_key", f"one of {schema.ACTION_KEYS}", c["action_key"])
+    _need(
+        c["action_key"] in sample_keys.ACTION_KEYS, "action_key", f"one of {sample_keys.ACTION_KEYS}", c["action_key"]
+    )
     _number(c, "setpoint.noise", 0.0)
     _number(c, "setpoint.correlation", 0.0, 1.0)
     _number(c, "setpoint.fraction", 0.0, 1.0, hi_open=False)

@@ -26,6 +26,10 @@ An episode is ``samples_per_episode`` consecutive transitions of one trajectory:
 belongs to episode ``k // samples_per_episode`` of its trajectory (the last episode of a trajectory
 is shorter when ``T - 1`` is not a multiple). The global ``episode_id`` is
 ``trajectory_id * episodes_per_trajectory + k // samples_per_episode``.
+
+The key tables (:data:`SAMPLE_VECTORS`, :data:`SAMPLE_SCALARS`, :data:`SAMPLE_INDICES`,
+:data:`ACTION_KEYS`, :data:`DONE_KEYS`) and :func:`check_samples_per_episode` are defined in the
+torch-free :mod:`snake_rl.data.sample_keys` and re-exported here.
 """
 
 from __future__ import annotations
@@ -36,25 +40,14 @@ from typing import Sequence
 import torch
 from tensordict import TensorDict, TensorDictBase
 
-#: Per-sample vector keys of ``samples`` and their trailing size: "3" (a tip position) or "dof" (2N).
-SAMPLE_VECTORS = {
-    "x_des": "3",
-    "x_meas": "3",
-    "x_set": "3",
-    "x_tip": "3",
-    "q": "dof",
-    "qd": "dof",
-    "q_ref": "dof",
-    "torque": "dof",
-}
-#: Per-sample scalar keys of ``samples`` (no trailing dimension).
-SAMPLE_SCALARS = ("t",)
-#: Integer keys of ``samples`` (int64, no trailing dimension).
-SAMPLE_INDICES = ("trajectory_id", "episode_id", "sample_index")
-#: Keys a transition action may be taken from.
-ACTION_KEYS = ("x_set", "x_des")
-#: Episode-end flags of a transition (under ``"next"``), each ``(1,)`` bool.
-DONE_KEYS = ("done", "truncated", "terminated")
+from snake_rl.data.sample_keys import (
+    ACTION_KEYS,
+    DONE_KEYS,
+    SAMPLE_INDICES,
+    SAMPLE_SCALARS,
+    SAMPLE_VECTORS,
+    check_samples_per_episode,
+)
 
 
 def sample_layout(n_trajectories: int, n_samples: int, n_dof: int, dtype: torch.dtype) -> dict:
@@ -86,18 +79,6 @@ def transition_layout(n_transitions: int, dtype: torch.dtype) -> dict:
     for key in SAMPLE_INDICES:
         out[key] = (n, torch.int64)
     return out
-
-
-def check_samples_per_episode(samples_per_episode: int, n_samples: int) -> int:
-    """``samples_per_episode`` must be an integer in [1, T - 1] (T samples give T - 1 transitions)."""
-    if isinstance(samples_per_episode, bool) or not isinstance(samples_per_episode, int):
-        raise ValueError(f"samples_per_episode must be an integer, got {samples_per_episode!r}")
-    if not 1 <= samples_per_episode <= n_samples - 1:
-        raise ValueError(
-            f"samples_per_episode must be in [1, {n_samples - 1}] (T - 1 transitions per trajectory, "
-            f"T = {n_samples} samples), got {samples_per_episode}"
-        )
-    return samples_per_episode
 
 
 def episodes_per_trajectory(n_samples: int, samples_per_episode: int) -> int:
