@@ -373,10 +373,10 @@ def test_build_refuses_to_overwrite_what_is_not_a_database(kind, tmp_path, capfd
 def test_build_refused_at_write_time_is_one_line_too(tmp_path, capfd, monkeypatch):
     """``out`` turns into a non-database while the build simulates (here: as the early check passes):
     the writer's own refusal, a ``FileExistsError``, is reported the same way."""
-    import snake_rl.data.build as build_mod
+    import snake_rl.data.builder as builder_mod  # build_database's early check
 
     appeared = tmp_path / "results"
-    monkeypatch.setattr(build_mod, "check_out", lambda out, overwrite: _not_a_database(tmp_path, "directory"))
+    monkeypatch.setattr(builder_mod, "check_out", lambda out, overwrite: _not_a_database(tmp_path, "directory"))
     out = run_build(
         [f"out={appeared}", "overwrite=true", *BUILD_SMALL, "n_trajectories=0", f"hydra.run.dir={tmp_path / 'h'}"],
         tmp_path,

@@ -24,6 +24,7 @@ from tensordict import TensorDict
 from snake_rl.controllers.plant import Plant
 from snake_rl.data import build as build_mod
 from snake_rl.data import build_config, load_database, make_replay_buffer
+from snake_rl.data import builder as builder_mod  # the simulation: build_database calls its functions
 from snake_rl.data import storage as storage_mod
 from snake_rl.data.database_report import write_report
 from snake_rl.dynamics import SnakeDynamics, SnakeParams
@@ -169,7 +170,7 @@ def test_interrupted_build_leaves_no_target(small_db, tmp_path, monkeypatch):
     path, cfg = small_db
     db = load_database(path)
     samples = db.samples.select(*build_mod.RECORDED).clone()
-    monkeypatch.setattr(build_mod, "simulate", lambda c: (samples, db.trajectory_names, [{}] * 3, {}))
+    monkeypatch.setattr(builder_mod, "simulate", lambda c: (samples, db.trajectory_names, [{}] * 3, {}))
 
     def boom(p):
         raise RuntimeError("injected mid-build failure")
@@ -292,7 +293,7 @@ class _RaisingDynamics(SnakeDynamics):
 
 
 def test_a_raising_row_is_isolated(tmp_path, monkeypatch):
-    monkeypatch.setattr(build_mod, "make_plant", lambda c: Plant.around(_RaisingDynamics(SnakeParams(**c["arm"]))))
+    monkeypatch.setattr(builder_mod, "make_plant", lambda c: Plant.around(_RaisingDynamics(SnakeParams(**c["arm"]))))
     with pytest.warns(UserWarning, match="dropped 1 failed closed loop"):
         path = build_mod.build_database(
             compose_cfg(SMALL + ["n_trajectories=2", "duration=2", f"out={tmp_path / 'db'}"])
@@ -303,7 +304,7 @@ def test_a_raising_row_is_isolated(tmp_path, monkeypatch):
 
 
 def test_failed_rows_are_dropped_and_listed(tmp_path, monkeypatch):
-    monkeypatch.setattr(build_mod, "make_plant", lambda c: Plant.around(_FlakyDynamics(SnakeParams(**c["arm"]))))
+    monkeypatch.setattr(builder_mod, "make_plant", lambda c: Plant.around(_FlakyDynamics(SnakeParams(**c["arm"]))))
     base = SMALL + ["n_trajectories=2", "duration=2"]
     with pytest.raises(FloatingPointError, match="failures.policy=error"):
         build_mod.build_database(compose_cfg(base + [f"out={tmp_path / 'a'}", "failures.policy=error"]))

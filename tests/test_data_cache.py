@@ -16,6 +16,7 @@ from omegaconf import OmegaConf
 from snake_rl.config import compose
 from snake_rl.data import DatabaseError, cache, load_database
 from snake_rl.data import build as build_mod
+from snake_rl.data import builder as builder_mod
 from snake_rl.tasks import TASKS
 from snake_rl.training import train
 from tests.dataset_db import write_synthetic_database
@@ -96,13 +97,13 @@ def test_no_module_of_the_library_layers_starts_a_subprocess():
 
 def test_ensure_database_builds_in_process_through_the_build_tools_writer(cache_root, no_subprocess, monkeypatch):
     written = []
-    write = build_mod.write_database
+    write = builder_mod.write_database
 
     def spy_write(samples, path, **kw):
         written.append(Path(path))
         return write(samples, path, **kw)
 
-    monkeypatch.setattr(build_mod, "write_database", spy_write)
+    monkeypatch.setattr(builder_mod, "write_database", spy_write)  # the writer build_database calls
     p = cache.ensure_database(1, TINY_BUILD, progress=False)
     assert p == cache.database_dir(1, TINY_BUILD) and written == [p]
     db = load_database(p)

@@ -41,8 +41,10 @@ LAYERS = [
     ("snake_rl.data.report", 7),
     ("snake_rl.data.database_report", 7),
     ("snake_rl.data.build", 3),
+    ("snake_rl.data.builder", 3),
 ]
-# The torch-free layer: what validates a training config and builds the tools' argument parsers.
+# The torch-free layer: what validates a training or database-build config and builds the tools'
+# argument parsers.
 # These modules import (at module level) no torch, TorchRL or TensorDict and no snake_rl module
 # outside this list, so a refused config or a --help starts without them (docs/benchmarks.md,
 # "Start-up time of the command-line tools"; tests/test_startup.py checks the processes).
@@ -64,6 +66,11 @@ TORCH_FREE = [
     "snake_rl.cli.runs",
     "snake_rl.cli.evaluate",
     "snake_rl.evaluation.__main__",
+    "snake_rl.controllers.plant_config",
+    "snake_rl.trajectories.set_config",
+    "snake_rl.data.sample_keys",
+    "snake_rl.data.build_config",
+    "snake_rl.data.build",
 ]
 HEAVY = ("torch", "torchrl", "tensordict")
 

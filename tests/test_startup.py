@@ -1,5 +1,5 @@
 """The command-line tools start without torch, TorchRL or TensorDict until a run starts: a refused
-training config, ``--help`` and config validation import none of them (``docs/benchmarks.md``,
+training or database-build config, ``--help`` and config validation import none of them (``docs/benchmarks.md``,
 "Start-up time of the command-line tools"). Checked on the modules a real process imports
 (``python -X importtime`` lists every one), not on timings. Also: the lazy package ``__init__``s
 (:mod:`snake_rl.lazy`) export every name they list, and the torch-free option tables agree with the
@@ -72,6 +72,38 @@ def test_help_imports_no_torch(module):
     assert heavy(out.stderr) == []
     if module == "snake_rl.evaluation":  # the tasks' own options come from their torch-free specs
         assert "--start-seed" in out.stdout and "--integrator-ki" in out.stdout
+
+
+def test_build_help_imports_no_torch():
+    out = run(["-m", "snake_rl.data.build", "--help"])
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert "Traceback" not in out.stderr and "plant: ideal, realistic" in out.stdout
+    assert heavy(out.stderr) == []
+
+
+@pytest.mark.parametrize(
+    "override, message",
+    [
+        (
+            "n_trajectories=-1",
+            "snake_rl.data.build: n_trajectories must be an integer >= 0 (varied trajectories besides the circle), "
+            "got -1",
+        ),
+        ("backend=fast", "snake_rl.data.build: backend must be one of ('auto', 'torch', 'compiled'), got 'fast'"),
+        ("plant.backlash=-1", "snake_rl.data.build: plant.backlash must be a finite number >= 0, got -1.0"),
+        ("plant=bogus", "snake_rl.data.build: In 'data_build': Could not find 'plant/bogus'"),
+    ],
+)
+def test_a_refused_build_config_imports_no_torch(tmp_path, override, message):
+    """The database build's config (:mod:`snake_rl.data.build_config`) is checked before the simulation
+    (:mod:`snake_rl.data.builder`, torch) is imported; nothing is written."""
+    out = run(["-m", "snake_rl.data.build", f"out={tmp_path / 'db'}", override, f"hydra.run.dir={tmp_path / 'run'}"])
+    assert out.returncode == 2, out.stderr[-2000:]
+    lines = messages(out.stderr)
+    assert len(lines) == 1 and lines[0].startswith(message), lines
+    assert "snake_rl.controllers.plant_config" in imported(out.stderr)  # the schema's (build_config's) import
+    assert heavy(out.stderr) == []
+    assert not (tmp_path / "db").exists()
 
 
 def test_validation_of_every_task_and_option_imports_no_torch():
@@ -164,6 +196,38 @@ def test_the_implementations_follow_the_option_tables():
     assert tuple(FAST_UPDATES) == FAST_UPDATE_AGENTS
     assert tuple(VALUE_TRANSFORMS) == VALUE_TRANSFORM_NAMES
     assert tuple(FLOAT_DTYPES) == FLOAT_DTYPE_NAMES
+
+
+def test_the_database_build_options_are_defined_once():
+    """The torch-free option modules of the database build are the ones the torch modules re-export."""
+    from snake_rl import options
+    from snake_rl.controllers import compiled, plant, plant_config
+    from snake_rl.data import build_config, sample_keys, schema
+    from snake_rl.trajectories import set_config, sets
+
+    for name in plant_config.__all__:
+        assert getattr(plant, name) is getattr(plant_config, name), name
+    for name in set_config.__all__:
+        assert getattr(sets, name) is getattr(set_config, name), name
+    for name in ("SAMPLE_VECTORS", "SAMPLE_SCALARS", "SAMPLE_INDICES", "ACTION_KEYS", "DONE_KEYS"):
+        assert getattr(schema, name) is getattr(sample_keys, name), name
+    assert schema.check_samples_per_episode is sample_keys.check_samples_per_episode
+    assert compiled.BACKENDS is options.LOOP_BACKENDS is build_config.BACKENDS
+    assert build_config.DTYPES is FLOAT_DTYPE_NAMES
+
+
+def test_the_build_tool_names_import_as_before():
+    """``snake_rl.data.build`` is the torch-free command line; the simulation's names come from
+    :mod:`snake_rl.data.builder` at first use (PEP 562)."""
+    from snake_rl.data import build, builder
+    from snake_rl.data.build import RECORDED, GuardedDynamics, build_database, default_config, make_arm
+
+    for name in builder.__all__:
+        assert getattr(build, name) is getattr(builder, name), name
+    assert build_database is builder.build_database and make_arm is builder.make_arm and RECORDED and GuardedDynamics
+    assert default_config.__module__ == "snake_rl.data.build" and "make_plant" in dir(build)
+    with pytest.raises(AttributeError):
+        build.no_such_name  # noqa: B018
 
 
 def test_the_closed_loop_env_takes_its_options_from_the_table():

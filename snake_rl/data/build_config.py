@@ -56,7 +56,7 @@ class ArmConfig:
 
 @dataclass
 class SetpointConfig:
-    """Exploratory set-point perturbations (:class:`~snake_rl.data.build.SetpointPerturbation`)."""
+    """Exploratory set-point perturbations (:class:`~snake_rl.data.builder.SetpointPerturbation`)."""
 
     noise: float = 0.0
     correlation: float = 0.9
