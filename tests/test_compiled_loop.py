@@ -246,8 +246,8 @@ def test_rows_split_over_threads_give_the_same_bits():
 def test_kernel_dynamics_against_the_torch_model():
     """The kernels' articulated-body and Cholesky forward dynamics, H and the gravity against
     ``SnakeDynamics`` at random states of an arm with unequal links (independent implementations)."""
-    from snake_rl.dynamics import kernels as K
     from snake_rl.dynamics import SnakeParams
+    from snake_rl.dynamics import kernels as K
 
     g = torch.Generator().manual_seed(0)
     params = SnakeParams(
