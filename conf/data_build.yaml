@@ -39,7 +39,7 @@ failures:                  # rows whose closed loop failed (a non-finite state, 
 action_key: x_set          # the transitions' action: x_set (set-point) | x_des (desired tip)
 dtype: float32             # stored float dtype: float32 | float64 (the simulation runs in float64)
 progress: true             # tqdm bar over the control steps
-num_threads: 1             # torch CPU threads (null: torch's default); small batches run fastest on one
+num_threads: null          # threads of the simulation: torch's and the compiled kernel's rows (the same database for any count); null: torch's default (the machine's cores)
 backend: auto              # closed-loop simulation: auto (the compiled kernel on the CPU where it supports the loop) | compiled | torch
 trajectories:              # snake_rl.trajectories.sets.TrajectorySetConfig
   include_circle: true

@@ -121,7 +121,7 @@ class BuildConfig:
     action_key: str = "x_set"
     dtype: str = "float32"
     progress: bool = True
-    num_threads: Optional[int] = 1
+    num_threads: Optional[int] = None
     backend: str = "auto"
     trajectories: TrajectoriesConfig = field(default_factory=TrajectoriesConfig)
 
