@@ -50,10 +50,8 @@ network:
   # the untrained actor outputs ~0: the first episodes explore around the plain controller
   actor_out_init: 3.0e-3
 train:
-  # 64 rows: the batched closed loop costs ~0.42 s CPU per env step at 64 rows against ~0.31 s at 4
-  # (one core; per-call overhead dominates), ~150 transitions/s. One iteration = 64 episodes = 6400
-  # transitions (~42 s of simulation) + 3200 updates (~25 s); 8 iterations + the final evaluation
-  # ~ 10 min on one core.
+  # 64 rows (one per trajectory row of the batched closed loop); one iteration = 64 episodes =
+  # 6400 transitions + 3200 updates. Wall time: docs/benchmarks.md, "End-to-end wall times".
   episodes: 512
   num_envs: 64
   updates_per_batch: 3200
