@@ -1,6 +1,7 @@
 """The report's tables on hand-made run directories (eval.csv + .hydra/config.yaml)."""
 
 import csv
+import json
 
 import pytest
 import yaml
@@ -107,3 +108,18 @@ def test_errors(tmp_path):
     (tmp_path / "eval.csv").write_text("step,x\n1,2\n")
     with pytest.raises(ValueError, match="episode"):
         report.find_runs(tmp_path)
+
+
+def test_the_controller_label_is_never_a_guess(tmp_path):
+    """A run without its config, or whose database is gone, is labelled unknown (it used to read
+    fwa_bpnn_pid); a run naming its database reads the database's controller."""
+    run = make_run(tmp_path, "a", 0, 100, [], [(12, 0.02)])
+    (run / ".hydra" / "config.yaml").unlink()
+    assert report.find_runs(tmp_path)[0].controller == "unknown (no run config)"
+    db = tmp_path / "db"
+    db.mkdir()
+    (db / "database.json").write_text(json.dumps({"config": {"controller": "pid"}}))
+    (run / ".hydra" / "config.yaml").write_text(yaml.safe_dump({"env": {"database": str(db)}}))
+    assert report.find_runs(tmp_path)[0].controller == "pid"
+    (run / ".hydra" / "config.yaml").write_text(yaml.safe_dump({"env": {"database": str(tmp_path / "gone")}}))
+    assert report.find_runs(tmp_path)[0].controller.startswith("unknown (no database at")

@@ -32,6 +32,7 @@ import wandb
 import yaml
 
 from snake_rl import atomic
+from snake_rl.data.build import default_config
 from snake_rl.errors import UserError, cli
 from snake_rl.training.logging import group_name, init_wandb
 
@@ -93,12 +94,19 @@ class Run:
 
     @property
     def controller(self) -> str:
-        """The database's controller (its ``database.json`` build config, or the automatic build's overrides)."""
+        """The database's controller: its ``database.json`` build config, else the automatic build's
+        (the overrides over ``conf/data_build.yaml``'s default); ``unknown`` for a run whose config
+        or database is not found (rather than a guess)."""
+        if not self.config:
+            return "unknown (no run config)"
         db = self.env.get("database")
         meta = Path(str(db)).expanduser() / "database.json" if db else None
         if meta is not None and meta.is_file():
             return str(json.loads(meta.read_text()).get("config", {}).get("controller", "unknown"))
-        return str((self.env.get("build_overrides") or {}).get("controller", "fwa_bpnn_pid"))
+        if db:
+            return f"unknown (no database at {db})"
+        overrides = self.env.get("build_overrides") or {}
+        return str(overrides.get("controller") or default_config()["controller"])
 
     @property
     def group(self) -> Optional[str]:
