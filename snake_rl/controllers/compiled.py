@@ -22,7 +22,6 @@ torch otherwise, e.g. on CUDA).
 from __future__ import annotations
 
 import importlib.util
-import math
 from typing import Optional
 
 import numpy as np
@@ -420,7 +419,7 @@ class CompiledLoop:
         bs = {k: v[br] for k, v in s.items()}
         bb = {k: v[br] for k, v in b.items()}
         K.loop_segment(
-            self.n, X.shape[1], n_steps, self.dt, hold, 0, True,
+            self.n, X.shape[1], n_steps, self.dt, hold,
             X[r], XD[r], held[r], dist[r],
             self.ik_L[r], self.tracker.iters, self.tracker.damping, self.tracker.null_rate, self.tracker.max_step,
             self.t_haslim, self.t_lo[r], self.t_hi[r], NULL_EPS, self.tq[r], self.tqd[r], self.t_hasqd[r],
@@ -469,4 +468,3 @@ __all__ = [
     "check_backend",
     "nan_rows",
 ]
-_ = math

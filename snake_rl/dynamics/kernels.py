@@ -143,13 +143,6 @@ def com_accelerations(n, L, qd, ax, d, acc):
 
 
 @_jit
-def tip_position(q, L, n, ax, pj, d, out):
-    frames(q, L, n, ax, pj, d)
-    out[0], out[1], out[2] = pj[n, 0], pj[n, 1], pj[n, 2]
-
-
-# ---------------------------------------------------------------------------------------------- dynamics terms
-@_jit
 def mass_matrix(n, m, arm, CJ, H):
     nd = 2 * n
     for k in range(nd):
@@ -831,7 +824,7 @@ def link_angles(q, tau_s, bk, half_bl, comp, on_bl, on_st, has_ts, out, nd):
 @_jit
 def loop_segment(
     # sizes and settings
-    n, n_per, n_steps, dt, hold, every_rec, rec_first,
+    n, n_per, n_steps, dt, hold,
     # desired path per row and period, held set-point (B, 3), disturbance (B, 2n)
     X, XD, held, dist,
     # tracker
@@ -929,7 +922,7 @@ def loop_segment(
                     b_e1[b], b_e2[b], b_v[b], b_v1[b], b_y1[b], hp, b_x[b], b_o2[b], b_net3[b], b_dk[b],
                     b_gains[b], W, Hm, tau,
                 )  # fmt: skip
-            if j == 0 and rec_first:
+            if j == 0:
                 for k in range(nd):
                     out_qref[b, k] = qr[k]
                     out_tau[b, k] = tau[k]
@@ -951,11 +944,10 @@ def loop_segment(
                     tip_jacobian(n, W[0], W[1], W[10])
                     for k in range(nd):
                         total[k] += -p_payload[b] * p_g * W[10][1, k]
-            if guard:
+            if guard:  # GuardedDynamics: nan_to_num(nan=0, posinf=0, neginf=0) of the torque it steps with
                 for k in range(nd):
-                    t = total[k]
-                    if not math.isfinite(t):
-                        total[k] = 0.0 if math.isnan(t) else 0.0
+                    if not math.isfinite(total[k]):
+                        total[k] = 0.0
                 gt += dt
             qb, qdb = q[b], qd[b]
             frozen = guard and failed[b]
@@ -1039,7 +1031,6 @@ def loop_segment(
             if not ok and bad_at[b] < 0 and not guard:
                 bad_at[b] = j
         t_hasqd[b] = hasqd
-        _ = every_rec
 
 
 @_jit
