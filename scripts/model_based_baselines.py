@@ -33,6 +33,7 @@ gap to the bound ``(R_bound - R) / |R_bound|`` on the bound's starts.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import importlib
 import itertools
 import json
@@ -113,8 +114,28 @@ def rollout_torques(policy, cfg, set_name: str, n: int) -> np.ndarray:
 
 
 # ----------------------------------------------------------------------------- the nominal model
+def plant_params(env_config):
+    """The :class:`~snake_rl.dynamics.SnakeParams` of the plant ``env_config`` simulates: its own
+    params with a fixed mass and length scale applied (a payload the controllers do not know); a
+    scale drawn per episode (a range lo < hi) has no per-start model, so it is refused."""
+    for key in ("mass_scale_range", "length_scale_range"):
+        lo, hi = (np.broadcast_to(np.asarray(v, dtype=float), (env_config.n_links,)) for v in getattr(env_config, key))
+        if not np.array_equal(lo, hi):
+            raise ValueError(f"the bound needs a fixed plant: env.{key} must have low == high, got {[lo, hi]}")
+    p = env_config.params()
+    ms = np.broadcast_to(np.asarray(env_config.mass_scale_range[0], dtype=float), (p.n_links,))
+    ls = np.broadcast_to(np.asarray(env_config.length_scale_range[0], dtype=float), (p.n_links,))
+    return dataclasses.replace(
+        p,
+        link_mass=[float(m * s) for m, s in zip(p.masses, ms)],
+        link_length=[float(a * s) for a, s in zip(p.lengths, ls)],
+    )
+
+
 class Nominal:
-    """The controllers' nominal model of ``cfg.env``: dynamics, target, torque bound, exact step."""
+    """The controllers' nominal model of ``cfg.env`` (dynamics, target, torque bound, exact step)
+    and the plant's exact step (``plant_rollout``: the bound's model; the nominal one unless the
+    variant scales masses or lengths, e.g. a payload)."""
 
     def __init__(self, cfg) -> None:
         env = TASK.make_env(PlantCondition("nominal").apply(cfg).env, 1, seed=0)
@@ -124,6 +145,11 @@ class Nominal:
         conf = env.config
         self.n_links, self.w_q, self.w_qd = conf.n_links, conf.w_q, conf.w_qd
         self.rollout = ArmRollout(conf.params(), conf.dt, conf.substeps)
+        plant = TASK.make_env(cfg.env, 1, seed=0).config
+        self.plant_is_nominal = not plant.randomizes_model
+        self.plant_rollout = (
+            self.rollout if self.plant_is_nominal else ArmRollout(plant_params(plant), conf.dt, conf.substeps)
+        )
 
     def module(self, m, keys=("q", "qd")) -> TensorDictModule:
         return TensorDictModule(m, in_keys=list(keys), out_keys=["action"])
@@ -352,6 +378,8 @@ def markdown(result: dict) -> str:
         "|---|---|---|---|---|---|---|---|",
     ]
     for name, row in result["methods"].items():
+        if name == MPC and not result.get("plant_is_nominal", True):
+            name = "mpc (the nominal model: the plant differs)"
         sel = row.get("selection") or row.get("selection_bound_starts")
         test = row.get("test") or row.get("test_bound_starts")
         size = {k: v[1] for k, v in result["sets"].items()}
@@ -441,6 +469,7 @@ def main(argv=None) -> dict:
         gains = load_preset(preset)
     sets = {k: tuple(start_set_spec(k))[1:] for k in ("selection", "test")}
     result: dict = {"overrides": a.overrides, "sets": sets, "gains": gains, "command": command, "methods": {}}
+    result["plant_is_nominal"] = nominal.plant_is_nominal  # else MPC's model is the nominal one, not the plant
     policies = peer_policies(cfg, nominal, gains)
     nb = {"selection": a.bound_selection, "test": a.bound_test}
     old = json.loads((a.out / "baselines.json").read_text()) if a.reuse else {"methods": {}, "bound": {}}
@@ -453,10 +482,11 @@ def main(argv=None) -> dict:
         score_mpc(result, nominal, gains, cfg, nb, a)
     if not any(k in result["bound"] for k in ("selection", "test")):
         run_bound(result, policies, nominal, cfg, nb, a.bound_iterations)
-    if a.runs:
-        score_runs(result, a.runs, nb)
+    groups = load_groups(a.runs)
+    if groups:
+        score_runs(result, groups, cfg, nb)
     if a.robustness > 0:
-        result["robustness"] = robustness(policies, a.runs, cfg, a.robustness, old.get("robustness"))
+        result["robustness"] = robustness(policies, groups, cfg, a.robustness, old.get("robustness"))
     elif "robustness" in old:  # --reuse: keep the earlier table (its learners: the runs it was given)
         result["robustness"] = old["robustness"]
     for name, row in result["methods"].items():
@@ -472,7 +502,8 @@ def main(argv=None) -> dict:
         n = next(iter(next(iter(result["robustness"].values())).values()))["n"]
         text += (
             f"\nRobustness: the first {n} test starts, every controller on the nominal model (the learner trained "
-            "on the nominal arm); mean episode reward (final abs(q)).\n\n" + robustness_table(result["robustness"])
+            "on the nominal arm unless its name says otherwise); mean episode reward (final abs(q)).\n\n"
+            + robustness_table(result["robustness"])
         )
     atomic.write_text(a.out / "baselines.md", text)
     print(text)
@@ -516,7 +547,8 @@ def score_mpc(result: dict, nominal: Nominal, gains: dict, cfg, nb: dict, a) -> 
 
 
 def run_bound(result: dict, policies: dict, nominal: Nominal, cfg, nb: dict, iterations: int) -> None:
-    """The bound: per start, L-BFGS from the LQR's torques (the best cheap peer), replayed through the env."""
+    """The bound: per start, L-BFGS on the plant's exact step (``nominal.plant_rollout``) from the
+    LQR's torques (the best cheap peer), replayed through the env."""
     bound: dict = {"n_selection": nb["selection"], "n_test": nb["test"], "iterations": iterations}
     for s in ("selection", "test"):
         n = nb[s]
@@ -528,7 +560,7 @@ def run_bound(result: dict, policies: dict, nominal: Nominal, cfg, nb: dict, ite
         for b in tqdm(range(n), desc=f"bound, {s} starts", unit="start"):
             x0 = np.concatenate([q0[b].numpy(), qd0[b].numpy()])
             taus[b], _, _ = optimise_torques(
-                nominal.rollout,
+                nominal.plant_rollout,
                 x0,
                 init[b],
                 nominal.tau_max.double().numpy(),
@@ -586,24 +618,28 @@ class NoisyEncoders(TensorDictModuleBase):
         return td
 
 
-def robustness(policies: dict, runs, cfg, n: int, done: Optional[dict] = None) -> dict:
-    """``{condition: {method: metrics}}`` on the first ``n`` test starts; learners: mean and std over
-    runs. Conditions in ``done`` (an earlier table, ``--reuse``) are kept, not run again."""
-    loaded = [load_run(r, "last") for r in runs]
-    out: dict = dict(done or {})
+def robustness(policies: dict, groups: dict, cfg, n: int, done: Optional[dict] = None) -> dict:
+    """``{condition: {method: metrics}}`` on the first ``n`` test starts; learners (one per
+    experiment, on the task's plant under the condition): mean and std over runs. Cells in ``done``
+    (an earlier table, ``--reuse``) are kept, not run again."""
+    keep = (lambda m: not m.startswith("learner")) if groups else (lambda m: True)  # runs given: score them anew
+    out: dict = {k: {m: v for m, v in row.items() if keep(m)} for k, row in (done or {}).items()}
     noisy = lambda pol, c, std: NoisyEncoders(pol, std, c.env.obs_q_scale) if std > 0 else pol  # noqa: E731
     for name_c, cond, std in tqdm(ROBUSTNESS, desc="robustness, test starts"):
-        if name_c in out:
-            continue
         row = out.setdefault(name_c, {})
         for name, pol in policies.items():
-            row[name] = score(noisy(pol, cfg, std), cond.apply(cfg), "test", n)
-        if loaded:
-            ms = [score(noisy(run.actor, run.cfg, std), cond.apply(run.cfg), "test", n) for run in loaded]
-            agg = {k: float(np.mean([m[k] for m in ms])) for k in ms[0]}
-            agg["eval_reward_seed_std"] = float(np.std([m["eval_reward"] for m in ms]))
+            if name not in row:
+                row[name] = score(noisy(pol, cfg, std), cond.apply(cfg), "test", n)
+        for name, members in groups.items():
+            if name in row:
+                continue
+            ms = [
+                score(noisy(run.actor, run.cfg, std), cond.apply(on_task(run.cfg, cfg)), "test", n)
+                for _, run in members
+            ]
+            agg = aggregate(ms)
             agg["n_seeds"] = len(ms)
-            row["learner (+experiment=model_based)"] = agg
+            row[name] = agg
     return out
 
 
@@ -620,24 +656,58 @@ def robustness_table(rob: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
-def score_runs(result: dict, runs, nb: dict) -> None:
-    """Trained runs' last actors on both sets and the bound's starts: mean and std over the runs."""
-    per: dict = {s: [] for s in ("selection", "test", "selection_bound_starts", "test_bound_starts")}
-    for run_dir in tqdm(runs, desc="scoring the runs"):
-        run = load_run(run_dir, "last")
-        for s in ("selection", "test"):
-            per[s].append(score(run.actor, run.cfg, s))
-            if nb[s] > 0:
-                per[f"{s}_bound_starts"].append(score(run.actor, run.cfg, s, nb[s]))
-    row: dict = {"how": f"TD3 as trained, {len(runs)} seeds: {', '.join(Path(r).name for r in runs)}"}
-    for s, ms in per.items():
-        if not ms:
-            continue
-        agg = {k: float(np.mean([m[k] for m in ms])) for k in ms[0]}
-        agg["eval_reward_seed_std"] = float(np.std([m["eval_reward"] for m in ms]))
-        agg["seeds"] = [m["eval_reward"] for m in ms]
-        row[s] = agg
-    result["methods"]["learner (+experiment=model_based)"] = row
+#: The env options a trained run keeps when it is scored on the task: how it reads its state.
+OBS_OPTIONS = ("extra_obs", "obs_q_scale", "obs_qd_scale")
+
+
+def on_task(run_cfg, cfg):
+    """``run_cfg`` with the task's plant: ``cfg.env`` (the evaluated task, a variant's overrides
+    included) but the run's own observation options. A run trained with domain randomisation is
+    scored on the task's arm, not on the randomised ones it was trained on."""
+    c = OmegaConf.create(OmegaConf.to_container(run_cfg, resolve=True))
+    env = OmegaConf.create(OmegaConf.to_container(cfg.env, resolve=True))
+    for key in OBS_OPTIONS:
+        env[key] = run_cfg.env[key]
+    c.env = env
+    return c
+
+
+def learner_name(run_cfg) -> str:
+    return f"learner ({run_cfg.run_name})"
+
+
+def load_groups(runs) -> dict:
+    """The runs grouped by their ``run_name`` (the experiment), in the order given: one learner row each."""
+    groups: dict = {}
+    for r in runs:
+        run = load_run(r, "last")
+        groups.setdefault(learner_name(run.cfg), []).append((Path(r).name, run))
+    return groups
+
+
+def aggregate(ms: list) -> dict:
+    agg = {k: float(np.mean([m[k] for m in ms])) for k in ms[0]}
+    agg["eval_reward_seed_std"] = float(np.std([m["eval_reward"] for m in ms]))
+    agg["seeds"] = [m["eval_reward"] for m in ms]
+    return agg
+
+
+def score_runs(result: dict, groups: dict, cfg, nb: dict) -> None:
+    """Trained runs' last actors on both sets and the bound's starts, on the task's plant
+    (:func:`on_task`): one row per experiment, mean and std over its runs."""
+    for name, members in groups.items():
+        per: dict = {s: [] for s in ("selection", "test", "selection_bound_starts", "test_bound_starts")}
+        for _, run in tqdm(members, desc=f"scoring {name}"):
+            c = on_task(run.cfg, cfg)
+            for s in ("selection", "test"):
+                per[s].append(score(run.actor, c, s))
+                if nb[s] > 0:
+                    per[f"{s}_bound_starts"].append(score(run.actor, c, s, nb[s]))
+        row: dict = {
+            "how": f"{run.cfg.agent.name.upper()} as trained, {len(members)} seeds: {', '.join(d for d, _ in members)}"
+        }
+        row.update({s: aggregate(ms) for s, ms in per.items() if ms})
+        result["methods"][name] = row
 
 
 if __name__ == "__main__":

@@ -203,3 +203,48 @@ def test_noisy_encoders_perturb_only_what_the_policy_sees():
     assert seen["q"].std().item() == pytest.approx(1e-3, rel=0.05)
     assert torch.equal(seen["obs"][:, :4], seen["q"] / 2.0) and torch.equal(seen["obs"][:, 4:], torch.zeros(2000, 4))
     assert torch.equal(out["action"], -seen["q"])
+
+
+# ----------------------------------------------------------------------------- variants
+PAYLOAD = ["+experiment=model_based_payload", "env.max_steps=20"]
+
+
+def test_the_bound_models_the_loaded_plant_and_the_controllers_the_nominal_arm():
+    """A payload the controllers do not know: the peers' model stays nominal, the bound's step is the
+    simulated (loaded) arm's, checked against the env's own rollout under the same torques."""
+    mb = load_script("model_based_baselines")
+    cfg = compose(PAYLOAD)
+    nominal = mb.Nominal(cfg)
+    assert not nominal.plant_is_nominal
+    assert nominal.rollout.params.masses == (0.5, 0.5)
+    assert nominal.plant_rollout.params.masses == pytest.approx((0.5, 0.8))
+    env = TASKS["snake_arm"].make_env(cfg.env, 1, seed=7)
+    td = env.reset()
+    x0 = torch.cat([td["q"][0], td["qd"][0]]).double().numpy()
+    taus = np.random.default_rng(0).uniform(-2.0, 2.0, (20, 4))
+    qs = []
+    for tau in taus:
+        td["action"] = torch.as_tensor(tau, dtype=td["q"].dtype)[None]
+        td = env.step(td)["next"]
+        qs.append(td["q"][0].double().numpy())
+    X_plant = nominal.plant_rollout(x0, taus)[0]
+    X_nominal = nominal.rollout(x0, taus)[0]
+    wrap = lambda a: np.angle(np.exp(1j * a))  # noqa: E731
+    assert np.abs(wrap(X_plant[1:, :4] - np.array(qs))).max() < 1e-4
+    assert np.abs(wrap(X_nominal[1:, :4] - np.array(qs))).max() > 1e-2  # the check can tell them apart
+
+
+def test_the_bound_refuses_a_plant_drawn_per_episode():
+    mb = load_script("model_based_baselines")
+    env = TASKS["snake_arm"].make_env(compose(["+experiment=model_based_robust"]).env, 1, seed=0).config
+    with pytest.raises(ValueError, match="env.mass_scale_range must have low == high"):
+        mb.plant_params(env)
+
+
+def test_a_randomised_run_is_scored_on_the_tasks_plant_with_its_own_observation():
+    mb = load_script("model_based_baselines")
+    run_cfg = compose(["+experiment=model_based_robust", "env.obs_q_scale=2.0"])
+    c = mb.on_task(run_cfg, compose(["+experiment=model_based"]))
+    assert list(c.env.mass_scale_range) == [1.0, 1.0] and c.env.disturbance == "none"
+    assert c.env.obs_q_scale == 2.0 and c.run_name == "model_based_robust"
+    assert mb.learner_name(c) == "learner (model_based_robust)"
