@@ -139,6 +139,16 @@ def training_pool(build: Mapping, n_trajectories: int, trajectory_seed: int) -> 
     return trs
 
 
+def n_rows(log: "ResidualLog") -> int:
+    """The rows (trajectories, ``trajectory_id`` in ``[0, n)``) a log's transitions may lie on: its
+    ``row_names`` when it has them (an imported log: one per run), else its generated training pool
+    (:func:`training_pool`, the circle included when the build's generators include it)."""
+    if "row_names" in log.meta:
+        return len(log.meta["row_names"])
+    cfg = log.config
+    return len(training_pool(log.meta["database_config"], cfg["n_trajectories"], cfg["trajectory_seed"]))
+
+
 def make_env(build: Mapping, cfg: Mapping, batch: int, seed: int) -> ClosedLoopTrackingEnv:
     """The closed-loop env of the log config ``cfg`` on the robot and controller of the build config ``build``."""
     dyn = make_arm(build)
@@ -425,6 +435,7 @@ __all__ = [
     "Excitation",
     "layout",
     "training_pool",
+    "n_rows",
     "make_env",
     "record",
     "build_residual_log",

@@ -14,9 +14,15 @@ Every report carries :data:`~snake_rl.evaluation.logged.CLOSED_LOOP_NOTE`: a rep
 closed-loop number; that needs the robot. Writes ``RUN_DIR/offline.md`` and ``offline.json`` (or
 ``--out FILE`` and the JSON beside it). Errors a user can fix print one line and exit 2.
 
-A residual corrector learned from a log of residual transitions adds its replay metrics (the
-distance of its offsets from the logged ones, the error reduction a learned response model
-predicts) as one entry of :data:`SCORERS` for its ``env.kind``: ``f(run, db, train, held) -> dict``.
+* ``closed_loop_tracking`` (a residual corrector: ``+experiment=offline_residual``, or any run of the
+  residual MDP with ``--log DIR``): on the held-out rows of its residual log (the log's trajectories,
+  split by the same ``env.train_trajectories`` / ``env.heldout_trajectories`` as a database's rows),
+  the distance of its offsets from the logged ones and the next error an ARX response model of the
+  train rows predicts under each (:func:`~snake_rl.evaluation.logged.residual_replay`, which states
+  that these are replay numbers).
+
+A scorer is ``SCORERS[env.kind] = f(run, db, train, held) -> dict`` (``train``, ``held``: the
+database's row split).
 """
 
 from __future__ import annotations
@@ -28,10 +34,13 @@ from pathlib import Path
 from typing import Callable, Optional, Sequence
 
 from snake_rl import atomic
+from snake_rl.agents.mpc import MPC_DEFAULTS
 from snake_rl.cli.runs import CHECKPOINTS, load_run
 from snake_rl.data.importing import has_robot_model
+from snake_rl.data.residual_log import n_rows
+from snake_rl.dtypes import float_dtype
 from snake_rl.errors import cli
-from snake_rl.evaluation.logged import CLOSED_LOOP_NOTE, calibration_replay
+from snake_rl.evaluation.logged import CLOSED_LOOP_NOTE, calibration_replay, residual_replay
 from snake_rl.tasks.database import database, rows
 
 PROG = "snake_rl.evaluation.offline"
@@ -42,8 +51,90 @@ def dataset_scores(run, db, train, held) -> dict:
     return dict(run.task.evaluate(run.actor, run.cfg, "cpu", 0))
 
 
+def residual_scores(run, db, train, held) -> dict:
+    """``closed_loop_tracking``: :func:`~snake_rl.evaluation.logged.residual_replay` on the run's
+    residual log (``env.log``, or the cache's log of its ``env.log_build``), its rows split by
+    :func:`~snake_rl.tasks.database.rows` over the log's rows (:func:`~snake_rl.data.residual_log.n_rows`)."""
+    c = run.cfg.env
+    log = run.task.residual_log(c)
+    n = n_rows(log)
+    log_train, log_held = rows(c, n)
+    ridge = float(dict(run.cfg.agent.get("mpc") or {}).get("ridge", MPC_DEFAULTS["ridge"]))
+    learner = (
+        "every transition of this log (Task.offline_data), the held-out rows included"
+        if run.cfg.train.offline
+        else "online, in closed loop on the simulator (not this log)"
+    )
+    out = residual_replay(
+        log.transitions,
+        run.actor,
+        log_train,
+        log_held,
+        offset_bound=float(c.offset_bound),
+        feature_scale=float(c.feature_scale),
+        ridge=ridge,
+        dtype=float_dtype(c.dtype),
+    )
+    return {
+        "log": str(log.path),
+        "log_rows": n,
+        "rows_are": "the log's trajectories (trajectory_id)",
+        "learner_data": learner,
+        **out,
+    }
+
+
 #: ``{env.kind: f(run, db, train_rows, heldout_rows) -> metrics}``: a run's replay metrics.
-SCORERS: dict[str, Callable] = {"dataset_tracking": dataset_scores}
+SCORERS: dict[str, Callable] = {"dataset_tracking": dataset_scores, "closed_loop_tracking": residual_scores}
+
+
+def residual_lines(m: dict) -> list[str]:
+    """The Markdown of :func:`residual_scores`' result."""
+    if "skipped" in m:
+        return [f"Residual replay skipped: {m['skipped']}", ""]
+    r, p = m["response_model"], m["predicted_next_error"]
+    lines = [
+        f"Residual replay on the held-out rows {m['heldout_rows']} of the log `{m['log']}` "
+        f"({m['heldout_transitions']} transitions; the response model fitted on the {m['train_transitions']} "
+        f"transitions of its train rows; the corrector learned from {m['learner_data']}).",
+        "",
+        f"**{m['statement']}**",
+        "",
+        "| held-out rows | transitions | learned - logged offset, mean (mm) | max (mm) | logged offset RMS (mm) | "
+        "predicted next error, logged offset (mm) | learned offset (mm) | ratio | logged next error (mm) |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|---:|",
+    ]
+    for name, b in [("all", _pooled(m)), *m["per_row"].items()]:
+        lines.append(
+            f"| {name} | {b['transitions']} | {1e3 * b['distance_mean_m']:.3f} | {1e3 * b['distance_max_m']:.3f} | "
+            f"{1e3 * b['logged_offset_rms_m']:.3f} | {1e3 * b['predicted_next_error_logged_m']:.3f} | "
+            f"{1e3 * b['predicted_next_error_learned_m']:.3f} | {b['predicted_ratio']:.3f} | "
+            f"{1e3 * b['logged_next_error_m']:.3f} |"
+        )
+    lines += [
+        "",
+        f"Response model (ARX, least squares, ridge {r['ridge']:g}) one-step error on the held-out rows: mean "
+        f"{1e3 * r['heldout_one_step_error_mean_m']:.3f} mm, RMS {1e3 * r['heldout_one_step_error_rms_m']:.3f} mm "
+        f"(persistence, next error = this error: {1e3 * r['heldout_persistence_error_mean_m']:.3f} mm; the logged "
+        f"next error itself: {1e3 * r['heldout_logged_next_error_mean_m']:.3f} mm). Predicted next error ratio "
+        f"learned / logged offset: {p['ratio']:.3f}.",
+        "",
+    ]
+    return lines
+
+
+def _pooled(m: dict) -> dict:
+    o, p = m["offsets"], m["predicted_next_error"]
+    return {
+        "transitions": m["heldout_transitions"],
+        "distance_mean_m": o["distance_mean_m"],
+        "distance_max_m": o["distance_max_m"],
+        "logged_offset_rms_m": o["logged_rms_m"],
+        "predicted_next_error_logged_m": p["logged_offset_m"],
+        "predicted_next_error_learned_m": p["learned_offset_m"],
+        "predicted_ratio": p["ratio"],
+        "logged_next_error_m": m["response_model"]["heldout_logged_next_error_mean_m"],
+    }
 
 
 def offline_report(run, run_dir: Path, checkpoint: str) -> tuple[str, dict]:
@@ -63,6 +154,7 @@ def offline_report(run, run_dir: Path, checkpoint: str) -> tuple[str, dict]:
         "calibration": calibration_replay(db, train, held),
         "note": CLOSED_LOOP_NOTE,
     }
+    m = result["method"]
     lines = [
         f"Offline evaluation of `{run_dir}` ({checkpoint} checkpoint) on the logged rows of `{db.path}` "
         f"({'simulated robot' if result['robot_model'] else 'no robot model: imported logs'}); "
@@ -70,10 +162,10 @@ def offline_report(run, run_dir: Path, checkpoint: str) -> tuple[str, dict]:
         "",
         f"**{CLOSED_LOOP_NOTE}**",
         "",
+        *(residual_lines(m) if kind == "closed_loop_tracking" else []),
         "| rows | method | mean error (mm) | logged controller (mm) |",
         "|---|---|---:|---:|",
     ]
-    m = result["method"]
     if "mean_error" in m:
         for tag, prefix in (("train", ""), ("held-out", "heldout_")):
             lines.append(
@@ -98,6 +190,13 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--out", type=Path, default=None, help="Markdown file (default RUN_DIR/offline.md; the JSON beside it)"
     )
+    p.add_argument(
+        "--log",
+        type=Path,
+        default=None,
+        help="a residual run (env.kind=closed_loop_tracking): score it on this residual log (default: the run's env.log, "
+        "or the cache's log of its env.log_build)",
+    )
     p.add_argument("--debug", action="store_true", help="show the traceback of an expected error")
     return p
 
@@ -106,6 +205,8 @@ def parser() -> argparse.ArgumentParser:
 def main(argv: Optional[Sequence[str]] = None) -> Path:
     args = parser().parse_args(argv)
     run = load_run(args.run_dir, args.checkpoint)
+    if args.log is not None:
+        run.cfg.env.log = str(args.log)
     text, result = offline_report(run, args.run_dir, args.checkpoint)
     out = args.out or args.run_dir / "offline.md"
     atomic.write_text(out.with_suffix(".json"), json.dumps(result, indent=2))
