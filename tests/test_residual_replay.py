@@ -96,9 +96,12 @@ def test_the_model_sees_only_the_train_rows():
     td.set(("next", "observation"), nxt)
     got = replay(td, lambda o: torch.zeros(o.shape[0], 3))
     assert got["response_model"]["heldout_one_step_error_mean_m"] == pytest.approx(3**0.5 * SCALE, rel=1e-6)
-    assert replay(td, lambda o: torch.zeros(o.shape[0], 3), train=(0, 1, 2, 3))["response_model"][
-        "heldout_one_step_error_mean_m"
-    ] > 1e-3  # fitted on all rows it no longer fits either part exactly
+    assert (
+        replay(td, lambda o: torch.zeros(o.shape[0], 3), train=(0, 1, 2, 3))["response_model"][
+            "heldout_one_step_error_mean_m"
+        ]
+        > 1e-3
+    )  # fitted on all rows it no longer fits either part exactly
 
 
 def test_rows_without_transitions_are_skipped_with_the_reason():

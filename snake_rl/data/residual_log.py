@@ -139,7 +139,7 @@ def training_pool(build: Mapping, n_trajectories: int, trajectory_seed: int) -> 
     return trs
 
 
-def n_rows(log: "ResidualLog") -> int:
+def n_rows(log: ResidualLog) -> int:
     """The rows (trajectories, ``trajectory_id`` in ``[0, n)``) a log's transitions may lie on: its
     ``row_names`` when it has them (an imported log: one per run), else its generated training pool
     (:func:`training_pool`, the circle included when the build's generators include it)."""
