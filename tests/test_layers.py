@@ -75,6 +75,7 @@ TORCH_FREE = [
     "snake_rl.data.build",
     "snake_rl.data.importing",
     "snake_rl.data.import",
+    "snake_rl.data.residual_import",
     "snake_rl.data.residual_config",
     "snake_rl.data.build_residual",
     "snake_rl.agents.offline_config",

@@ -46,3 +46,29 @@ validation:
   reach_margin: 0.05
   # a run whose desired tip stays within this fraction of the reach of the base is refused (metres logged as mm)
   min_extent: 0.01
+# --residual: a log of the residual MDP (set-point offsets applied on top of the controller;
+# snake_rl.data.residual_import, docs/data.md "Importing a residual log"), read into a residual log
+# (the layout of python -m snake_rl.data.build_residual). Positions and offsets in units.position.
+residual:
+  # the row (path) a run follows: integer ids are kept, names are numbered in order of first
+  # appearance; null or absent: each run is its own row
+  trajectory: trajectory
+  # the offset applied from this sample to the next (x_set - x_des); null or absent: x_set - x_des
+  # from columns.x_set (one of the two is needed); a run's last value is not used
+  offset: [offset_x, offset_y, offset_z]
+  # the desired tip h samples ahead ({h} each of lookahead, {axis} x, y, z); null or absent: the
+  # desired column shifted by h samples (a run's last max(lookahead) samples then start no transition)
+  ahead: "ahead_{h}_{axis}"
+  # the behaviour policy's part of the offset (a mix excitation); null or absent: zeros
+  behaviour: [behaviour_x, behaviour_y, behaviour_z]
+  # the true tip error |x_tip - x_des| (m; simulations only); null or absent: the measured error
+  tip_error: tip_error
+  # the MDP the log is read into (the closed-loop env's fields of the same names)
+  lookahead: [1, 5, 10]
+  feature_scale: 0.01
+  offset_bound: 0.03
+  samples_per_episode: 100
+  reward: x_meas
+  # what chose the offsets (stored as the log's excitation) and its amplitude in metres (null: unknown)
+  excitation: unknown
+  excitation_amplitude: null

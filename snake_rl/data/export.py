@@ -32,6 +32,7 @@ from typing import Optional
 
 import gymnasium as gym
 import numpy as np
+import torch
 
 from snake_rl.data.replay import transitions_view
 from snake_rl.data.schema import episode_slices
@@ -147,14 +148,19 @@ def export_table(db: TrajectoryDatabase, path: str | os.PathLike) -> Path:
     enough digits to read back the stored value exactly), ``.parquet`` / ``.pq`` (pyarrow) or
     ``.h5`` / ``.hdf5`` (h5py, one 1-d dataset per column); written atomically. The import
     (``python -m snake_rl.data.import``) reads it back into the same arrays."""
+    digits = 9 if db.dtype == np.float32 or str(db.dtype).endswith("float32") else 17
+    return write_columns(table_columns(db), path, digits)
+
+
+def write_columns(cols: dict, path: str | os.PathLike, digits: int = 17) -> Path:
+    """Write flat columns ``{name: (n,) array}`` as a log table to ``path`` (``.csv`` with floats of
+    ``digits`` significant digits, ``.parquet`` / ``.pq`` or ``.h5`` / ``.hdf5``), atomically."""
     from snake_rl.atomic import replacing
 
     path = Path(path)
     suffix = path.suffix.lower()
     if suffix not in TABLE_SUFFIXES:
         raise ValueError(f"table export path must end in one of {TABLE_SUFFIXES}, got {path.name!r}")
-    cols = table_columns(db)
-    digits = 9 if db.dtype == np.float32 or str(db.dtype).endswith("float32") else 17
     with replacing(path) as tmp:
         if suffix == ".csv":
             import csv
@@ -182,6 +188,84 @@ def export_table(db: TrajectoryDatabase, path: str | os.PathLike) -> Path:
                 for k, v in cols.items():
                     f.create_dataset(k, data=v.astype("S") if v.dtype.kind == "O" else v)
     return path
+
+
+def residual_table_columns(log) -> dict[str, np.ndarray]:
+    """A residual log (:class:`~snake_rl.data.residual_log.ResidualLog`) as flat columns, one run per
+    episode (the simulator restarts the robot at each): ``run`` (the episode), ``trajectory`` (its
+    row), ``t``, ``x_des_*``, ``x_meas_*``, ``offset_*``, ``behaviour_*``, ``tip_error`` and
+    ``ahead_{h}_*`` at each of the episode's ``samples_per_episode + 1`` samples (the last one the
+    final next observation; its offset, never applied in the log, repeats the previous one; the first
+    sample's ``tip_error``, never part of a transition, is its measured error), named as the import's
+    default mapping reads them (``conf/import/default.yaml``, section ``residual``)."""
+    td, meta = log.transitions, log.meta
+    cfg = log.config
+    L, T, E = list(cfg["lookahead"]), int(meta["samples_per_episode"]), int(meta["n_episodes"])
+    scale, bound, dt = float(cfg["feature_scale"]), float(cfg["offset_bound"]), float(meta["sample_dt"])
+
+    def per_episode(key, width=None):
+        v = td.get(key).to(torch.float64).numpy()
+        return v.reshape(E, T, -1) if width is None else v.reshape(E, T, width)
+
+    obs = np.concatenate([per_episode("observation"), per_episode(("next", "observation"))[:, -1:]], 1)
+    x_des = obs[..., :3]
+    ahead = x_des[..., None, :] + scale * obs[..., 3 : 3 + 3 * len(L)].reshape(E, T + 1, len(L), 3)
+    x_meas = x_des + scale * obs[..., 3 + 3 * len(L) : 6 + 3 * len(L)]
+
+    def held_last(v):  # (E, T, 3) -> (E, T + 1, 3), the last sample repeating the previous one
+        return np.concatenate([v, v[:, -1:]], 1)
+
+    offset = held_last(per_episode("action") * bound)
+    behaviour = held_last(per_episode("behaviour_action") * bound)
+    tip = np.concatenate(
+        [np.linalg.norm(x_meas[:, :1] - x_des[:, :1], axis=-1), per_episode(("next", "tip_error"))[..., 0]], 1
+    )
+    t = per_episode("t")[..., 0]
+    t = np.concatenate([t, t[:, -1:] + dt], 1)
+    n = E * (T + 1)
+    out: dict[str, np.ndarray] = {
+        "run": np.repeat(td.get("episode_id").numpy().reshape(E, T)[:, 0], T + 1),
+        "trajectory": np.repeat(td.get("trajectory_id").numpy().reshape(E, T)[:, 0], T + 1),
+        "t": t.reshape(n),
+    }
+    for key, v in (("x_des", x_des), ("x_meas", x_meas), ("offset", offset), ("behaviour", behaviour)):
+        for j, axis in enumerate("xyz"):
+            out[f"{key}_{axis}"] = v[..., j].reshape(n)
+    out["tip_error"] = tip.reshape(n)
+    for i, h in enumerate(L):
+        for j, axis in enumerate("xyz"):
+            out[f"ahead_{h}_{axis}"] = ahead[:, :, i, j].reshape(n)
+    return out
+
+
+def residual_mapping(log) -> dict:
+    """The import mapping (``--mapping``, over ``conf/import/default.yaml``) that reads
+    :func:`export_residual_table`'s table back into ``log``: its arm, MDP and excitation."""
+    cfg, ex = log.config, log.meta["excitation"]
+    arm = log.meta["database_config"].get("arm") or {}
+    desc = ex.get("description") or ", ".join(f"{k} {ex[k]}" for k in ("kind", "behaviour", "amplitude_is") if k in ex)
+    return {
+        "arm": {k: arm[k] for k in ("n_links", "link_length", "link_mass") if k in arm},
+        "dtype": log.meta["dtype"],
+        "residual": {
+            "lookahead": [int(h) for h in cfg["lookahead"]],
+            "feature_scale": float(cfg["feature_scale"]),
+            "offset_bound": float(cfg["offset_bound"]),
+            "samples_per_episode": int(log.meta["samples_per_episode"]),
+            "reward": str(cfg["reward"]),
+            "excitation": desc,
+            "excitation_amplitude": ex.get("amplitude_m"),
+        },
+    }
+
+
+def export_residual_table(log_path: str | os.PathLike, path: str | os.PathLike) -> Path:
+    """Write the residual log at ``log_path`` as a log table (:func:`residual_table_columns`; CSV
+    with 17 significant digits, Parquet or HDF5) that ``python -m snake_rl.data.import --residual``
+    (with :func:`residual_mapping`) reads back into the same arrays."""
+    from snake_rl.data.residual_log import load_residual_log
+
+    return write_columns(residual_table_columns(load_residual_log(log_path)), path, 17)
 
 
 def _box(low: np.ndarray, high: np.ndarray, dtype):

@@ -136,6 +136,49 @@ class Validation:
     min_extent: float = checked(0.01, nonnegative_real())
 
 
+def _int_list(v: Any) -> bool:
+    return (
+        isinstance(v, (list, tuple))
+        and bool(v)
+        and all(isinstance(h, int) and not isinstance(h, bool) and h >= 1 for h in v)
+        and len(set(v)) == len(v)
+    )
+
+
+@dataclass
+class Residual:
+    """The residual layout (``--residual``: :mod:`snake_rl.data.residual_import`): its extra columns
+    and the MDP the log is read into (docs/data.md, "Importing a residual log")."""
+
+    trajectory: Optional[str] = checked("trajectory", NAME.or_none())
+    offset: Optional[list] = checked(default_factory=lambda: ["offset_x", "offset_y", "offset_z"], rule=XYZ.or_none())
+    ahead: Optional[str] = checked(
+        "ahead_{h}_{axis}",
+        Rule(
+            "a column template with {h} and {axis}", lambda v: isinstance(v, str) and "{h}" in v and "{axis}" in v
+        ).or_none(),
+    )
+    behaviour: Optional[list] = checked(
+        default_factory=lambda: ["behaviour_x", "behaviour_y", "behaviour_z"], rule=XYZ.or_none()
+    )
+    tip_error: Optional[str] = checked("tip_error", NAME.or_none())
+    lookahead: list = checked(default_factory=lambda: [1, 5, 10], rule=Rule("distinct integers >= 1", _int_list))
+    feature_scale: float = checked(0.01, positive_real())
+    offset_bound: float = checked(0.03, positive_real())
+    samples_per_episode: int = checked(100, positive_int())
+    reward: str = checked("x_meas", one_of(("x_meas", "x_tip")))
+    excitation: str = checked("unknown", NAME)
+    excitation_amplitude: Optional[float] = checked(None, positive_real().or_none())
+
+    def cross_checks(self, prefix: str) -> None:
+        amp = self.excitation_amplitude
+        if amp is not None and amp > self.offset_bound:
+            raise ConfigError(
+                f"config field {prefix}.excitation_amplitude must be a number in (0, {self.offset_bound:g}] m "
+                f"(the excitation stays within {prefix}.offset_bound), got {amp!r}"
+            )
+
+
 @dataclass
 class ImportMapping:
     """The YAML mapping of :mod:`snake_rl.data.importing` (``conf/import/default.yaml`` documents every field)."""
@@ -146,6 +189,7 @@ class ImportMapping:
     controller: str = checked("unknown", NAME)
     dtype: str = checked("float32", one_of(("float32", "float64")))
     validation: Validation = field(default_factory=Validation)
+    residual: Residual = field(default_factory=Residual)
 
     @property
     def n_dof(self) -> int:
@@ -167,7 +211,7 @@ class ImportMapping:
         return dataclasses.asdict(self)
 
 
-_SECTIONS = {"columns": Columns, "units": Units, "arm": Arm, "validation": Validation}
+_SECTIONS = {"columns": Columns, "units": Units, "arm": Arm, "validation": Validation, "residual": Residual}
 
 
 def load_mapping(path: Optional[Path] = None) -> ImportMapping:
@@ -845,6 +889,20 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--sample-dt", type=float, default=None, help="sample time (s) of a Minari dataset without infos['t']"
     )
+    p.add_argument(
+        "--residual",
+        action="store_true",
+        help="the logs hold the residual MDP (offsets applied on top of the controller): write a residual log "
+        "(mapping section residual; docs/data.md, 'Importing a residual log')",
+    )
+    p.add_argument(
+        "--database",
+        type=Path,
+        default=None,
+        metavar="DB",
+        help="--residual: the trajectory database of the robot and controller that logged (its config is stored "
+        "in the log, so that +experiment=offline_residual env.database=DB env.log=OUT accepts it)",
+    )
     p.add_argument("--overwrite", action="store_true", help="replace an existing database at --out")
     p.add_argument("--debug", action="store_true", help="show the traceback of an error")
     return p
@@ -852,6 +910,8 @@ def parser() -> argparse.ArgumentParser:
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
     args = parser().parse_args(argv)
+    if args.residual or args.database is not None:
+        return _main_residual(args)
     try:
         path = import_logs(
             args.logs,
@@ -874,6 +934,42 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     print(
         f"wrote {path}: {meta['n_trajectories']} run(s) x {meta['n_samples']} samples every {meta['sample_dt']:g} s; "
         f"absent from the logs: {absent}"
+    )
+    return 0
+
+
+def _main_residual(args) -> int:
+    from snake_rl.data.residual_import import import_residual_logs
+
+    try:
+        if not args.residual:
+            raise ConfigError("--database goes with --residual (the robot a residual log was recorded on)")
+        for flag, value in (("--minari", args.minari), ("--segment", args.segment), ("--sample-dt", args.sample_dt)):
+            if value is not None:
+                raise ConfigError(
+                    f"{flag} does not apply to --residual (a residual log is read from files; its episodes are "
+                    "residual.samples_per_episode transitions)"
+                )
+        path = import_residual_logs(
+            args.logs,
+            args.out,
+            load_mapping(args.mapping),
+            database=args.database,
+            resample=args.resample,
+            samples_per_episode=args.samples_per_episode,
+            overwrite=args.overwrite,
+        )
+    except UserError as err:
+        if args.debug or debug_requested():
+            raise
+        report_and_exit(PROG, err)
+    meta = json.loads((path / "database.json").read_text())
+    info = meta["extra"]["import"]
+    print(
+        f"wrote {path}: residual log of {meta['n_transitions']} transitions ({meta['n_episodes']} episodes of "
+        f"{meta['samples_per_episode']} samples every {meta['sample_dt']:g} s, {meta['robot_time_s'] / 60:.3g} min "
+        f"of robot time) on {len(meta['row_names'])} row(s); path ahead: {info['ahead']}; absent from the logs: "
+        f"{', '.join(info['absent']) or 'none'}"
     )
     return 0
 

@@ -57,6 +57,8 @@ MDP_FIELDS = (
     "n_trajectories",
     "trajectory_seed",
 )
+#: The MDP fields that say how the simulator draws a log's episodes (absent from an imported log).
+POOL_FIELDS = ("start", "n_trajectories", "trajectory_seed")
 
 
 @dataclass
@@ -186,6 +188,7 @@ __all__ = [
     "BEHAVIOURS",
     "BUDGETS_MINUTES",
     "MDP_FIELDS",
+    "POOL_FIELDS",
     "ExcitationConfig",
     "ResidualLogConfig",
     "log_config",
