@@ -40,18 +40,9 @@ def synthetic_log(n_rows=4, per_row=60, seed=0):
     )
 
 
-class Actor:
-    """An actor writing ``action = f(observation)``."""
-
-    def __init__(self, f):
-        self.f = f
-
-    def __call__(self, td):
-        return td.set("action", self.f(td.get("observation")))
-
-
-def replay(td, f, train=(0, 1, 2), held=(3,)):
-    return residual_replay(td, Actor(f), train, held, offset_bound=BOUND, feature_scale=SCALE, ridge=0.0)
+def replay(td, actor, train=(0, 1, 2), held=(3,)):
+    """:func:`residual_replay` of ``actor`` (observation -> action) on ``td``."""
+    return residual_replay(td, actor, train, held, offset_bound=BOUND, feature_scale=SCALE, ridge=0.0)
 
 
 def test_a_zero_corrector_is_as_far_as_the_logged_offsets_and_the_model_is_exact():
@@ -118,11 +109,12 @@ def replay_log(tiny_db, tmp_path_factory):  # noqa: F811
     )
 
 
-def test_an_offline_run_is_scored_on_its_logs_held_out_rows(tiny_db, replay_log, tmp_path):  # noqa: F811
+@pytest.mark.parametrize("agent", [["agent=mpc"], ["agent=iql", "agent.batch_size=8"]], ids=["mpc", "iql"])
+def test_an_offline_run_is_scored_on_its_logs_held_out_rows(tiny_db, replay_log, tmp_path, agent):  # noqa: F811
     from snake_rl.evaluation.offline import main as offline_main
     from snake_rl.training import train
 
-    cfg = _offline(tiny_db, replay_log, "agent=mpc", "env.heldout_trajectories=[-1]")
+    cfg = _offline(tiny_db, replay_log, *agent, "env.heldout_trajectories=[-1]")
     train(cfg, str(tmp_path / "run"))
     out = offline_main([str(tmp_path / "run")])
     res = json.loads(out.with_suffix(".json").read_text())
@@ -140,4 +132,6 @@ def test_an_offline_run_is_scored_on_its_logs_held_out_rows(tiny_db, replay_log,
     assert "Replay numbers" in text and "needs the robot" in text and "| all |" in text
     # the score of another log of the same MDP (--log)
     other = offline_main([str(tmp_path / "run"), "--log", str(replay_log), "--out", str(tmp_path / "o.md")])
-    assert json.loads(other.with_suffix(".json").read_text())["method"]["log"] == str(replay_log)
+    again = json.loads(other.with_suffix(".json").read_text())["method"]
+    assert again["log"] == str(replay_log)
+    assert again["offsets"] == m["offsets"]  # the greedy action: the same offsets each time (IQL's mode, not a draw)

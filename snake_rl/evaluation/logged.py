@@ -22,12 +22,13 @@ from __future__ import annotations
 from typing import Sequence
 
 import torch
-from tensordict import TensorDict, TensorDictBase
+from tensordict import TensorDictBase
 
 from snake_rl.agents.mpc import ErrorModel, fit_arx
 from snake_rl.controllers.calibration import calibrate
 from snake_rl.data.build import make_arm
 from snake_rl.envs.closed_loop_tracking import next_offset
+from snake_rl.evaluation.dataset import apply_actor
 
 CLOSED_LOOP_NOTE = (
     "Scored on logged rows without a simulator: a replay of the log, not a closed loop. A corrector's "
@@ -104,8 +105,8 @@ def residual_replay(
     Rows are the log's trajectories (``trajectory_id``): the response model is fitted on the
     transitions of ``train_rows``, every score is taken on those of ``held_rows``:
 
-    * ``offsets``: ``|u_learned - u_logged|`` (m; ``u_learned`` the actor's action on the logged
-      observation, applied as the env applies it: clipped to the bound) and the logged offsets' own
+    * ``offsets``: ``|u_learned - u_logged|`` (m; ``u_learned`` the actor's greedy action
+      (:func:`~snake_rl.evaluation.dataset.apply_actor`) on the logged observation, applied as the env applies it: clipped to the bound) and the logged offsets' own
       norm, pooled and ``per_row``;
     * ``response_model``: the ARX error model (:func:`~snake_rl.agents.mpc.fit_arx`, ``ridge``) of
       the train rows; its one-step error on the held-out rows against the logged next error;
@@ -125,8 +126,7 @@ def residual_replay(
         }
     train, held = transitions[train_mask], transitions[held_mask]
     obs = held.get("observation")
-    with torch.no_grad():
-        act = actor(TensorDict({"observation": obs.to(dtype)}, batch_size=obs.shape[:1])).get("action")
+    act = apply_actor(actor, obs.to(dtype), action_dim=3)  # greedy: exploration off, as in closed loop
     zero = torch.zeros(obs.shape[0], 3, dtype=torch.float64)
     u_learned = next_offset(act.to(torch.float64), zero, "offset", offset_bound, 0.0) / offset_bound
     u_logged = held.get("action").to(torch.float64)
