@@ -134,4 +134,4 @@ def test_an_offline_run_is_scored_on_its_logs_held_out_rows(tiny_db, replay_log,
     other = offline_main([str(tmp_path / "run"), "--log", str(replay_log), "--out", str(tmp_path / "o.md")])
     again = json.loads(other.with_suffix(".json").read_text())["method"]
     assert again["log"] == str(replay_log)
-    assert again["offsets"] == m["offsets"]  # the greedy action: the same offsets each time (IQL's mode, not a draw)
+    assert again["offsets"] == m["offsets"]  # the same offsets each time
