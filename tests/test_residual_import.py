@@ -61,9 +61,16 @@ def test_an_offline_residual_run_trains_on_the_imported_log(tiny_db, replay_log,
     imported = import_residual_logs([table], tmp_path / "imported", mapping, database=tiny_db)
     summary = train(_offline(tiny_db, imported, "agent=mpc", "env.heldout_trajectories=[-1]"), str(tmp_path / "run"))
     assert summary["updates"] == 1
-    res = json.loads(offline_main([str(tmp_path / "run")]).with_suffix(".json").read_text())
-    assert res["method"]["log"] == str(imported) and res["method"]["heldout_rows"] == [3]
-    assert res["method"]["heldout_transitions"] > 0
+    res = json.loads(offline_main([str(tmp_path / "run")]).with_suffix(".json").read_text())["method"]
+    assert res["log"] == str(imported) and res["heldout_rows"] == [3] and res["heldout_transitions"] > 0
+    assert res["learner_data"].startswith("every transition of this log")
+    # the simulated log it came from: another log to the run, the same replay numbers
+    out = offline_main([str(tmp_path / "run"), "--log", str(replay_log), "--out", str(tmp_path / "sim.md")])
+    sim = json.loads(out.with_suffix(".json").read_text())["method"]
+    assert sim["learner_data"].startswith("another log") and sim["heldout_transitions"] == res["heldout_transitions"]
+    for block in ("offsets", "predicted_next_error"):
+        for key, value in res[block].items():
+            assert sim[block][key] == pytest.approx(value, rel=1e-4, abs=1e-7), (block, key)
 
 
 def _write(path, data):

@@ -21,8 +21,8 @@ closed-loop number; that needs the robot. Writes ``RUN_DIR/offline.md`` and ``of
   train rows predicts under each (:func:`~snake_rl.evaluation.logged.residual_replay`, which states
   that these are replay numbers).
 
-A scorer is ``SCORERS[env.kind] = f(run, db, train, held) -> dict`` (``train``, ``held``: the
-database's row split).
+A scorer is ``SCORERS[env.kind] = f(run, db, train, held, log=None) -> dict`` (``train``,
+``held``: the database's row split; ``log``: ``--log``).
 """
 
 from __future__ import annotations
@@ -39,34 +39,41 @@ from snake_rl.cli.runs import CHECKPOINTS, load_run
 from snake_rl.data.importing import has_robot_model
 from snake_rl.data.residual_log import n_rows
 from snake_rl.dtypes import float_dtype
-from snake_rl.errors import cli
+from snake_rl.errors import ConfigError, cli
 from snake_rl.evaluation.logged import CLOSED_LOOP_NOTE, calibration_replay, residual_replay
 from snake_rl.tasks.database import database, rows
 
 PROG = "snake_rl.evaluation.offline"
 
 
-def dataset_scores(run, db, train, held) -> dict:
+def dataset_scores(run, db, train, held, **_) -> dict:
     """``dataset_tracking``: the task's data-set evaluation (train rows; ``heldout_*`` the held-out rows)."""
     return dict(run.task.evaluate(run.actor, run.cfg, "cpu", 0))
 
 
-def residual_scores(run, db, train, held) -> dict:
+def residual_scores(run, db, train, held, log: Optional[Path] = None) -> dict:
     """``closed_loop_tracking``: :func:`~snake_rl.evaluation.logged.residual_replay` on the run's
-    residual log (``env.log``, or the cache's log of its ``env.log_build``), its rows split by
-    :func:`~snake_rl.tasks.database.rows` over the log's rows (:func:`~snake_rl.data.residual_log.n_rows`)."""
+    residual log (``env.log``, or the cache's log of its ``env.log_build``; ``log``: another log of
+    the same MDP and robot), its rows split by :func:`~snake_rl.tasks.database.rows` over the log's
+    rows (:func:`~snake_rl.data.residual_log.n_rows`)."""
     c = run.cfg.env
-    log = run.task.residual_log(c)
-    n = n_rows(log)
+    trained_on = run.task.residual_log_path(c) if run.cfg.train.offline else None
+    scored = c
+    if log is not None:
+        scored = c.copy()
+        scored.log = str(log)
+    res = run.task.residual_log(scored)
+    n = n_rows(res)
     log_train, log_held = rows(c, n)
     ridge = float(dict(run.cfg.agent.get("mpc") or {}).get("ridge", MPC_DEFAULTS["ridge"]))
-    learner = (
-        "every transition of this log (Task.offline_data), the held-out rows included"
-        if run.cfg.train.offline
-        else "online, in closed loop on the simulator (not this log)"
-    )
+    if trained_on is None:
+        learner = "online, in closed loop on the simulator (not this log)"
+    elif Path(trained_on).absolute() == Path(res.path).absolute():
+        learner = "every transition of this log (Task.offline_data), the held-out rows included"
+    else:
+        learner = f"another log, {trained_on} (Task.offline_data)"
     out = residual_replay(
-        log.transitions,
+        res.transitions,
         run.actor,
         log_train,
         log_held,
@@ -76,7 +83,7 @@ def residual_scores(run, db, train, held) -> dict:
         dtype=float_dtype(c.dtype),
     )
     return {
-        "log": str(log.path),
+        "log": str(res.path),
         "log_rows": n,
         "rows_are": "the log's trajectories (trajectory_id)",
         "learner_data": learner,
@@ -84,7 +91,8 @@ def residual_scores(run, db, train, held) -> dict:
     }
 
 
-#: ``{env.kind: f(run, db, train_rows, heldout_rows) -> metrics}``: a run's replay metrics.
+#: ``{env.kind: f(run, db, train_rows, heldout_rows, log=None) -> metrics}``: a run's replay metrics
+#: (``log``: ``--log``, the residual log to score a closed-loop run on).
 SCORERS: dict[str, Callable] = {"dataset_tracking": dataset_scores, "closed_loop_tracking": residual_scores}
 
 
@@ -137,7 +145,7 @@ def _pooled(m: dict) -> dict:
     }
 
 
-def offline_report(run, run_dir: Path, checkpoint: str) -> tuple[str, dict]:
+def offline_report(run, run_dir: Path, checkpoint: str, log: Optional[Path] = None) -> tuple[str, dict]:
     """``(markdown, result)`` of a run (see the module docstring)."""
     db = database(run.cfg.env)
     train, held = rows(run.cfg.env, db.n_trajectories)
@@ -150,7 +158,9 @@ def offline_report(run, run_dir: Path, checkpoint: str) -> tuple[str, dict]:
         "robot_model": has_robot_model(db.meta),
         "train_rows": train,
         "heldout_rows": held,
-        "method": scorer(run, db, train, held) if scorer else {"skipped": f"no replay metric for env.kind={kind}"},
+        "method": scorer(run, db, train, held, log=log)
+        if scorer
+        else {"skipped": f"no replay metric for env.kind={kind}"},
         "calibration": calibration_replay(db, train, held),
         "note": CLOSED_LOOP_NOTE,
     }
@@ -205,9 +215,11 @@ def parser() -> argparse.ArgumentParser:
 def main(argv: Optional[Sequence[str]] = None) -> Path:
     args = parser().parse_args(argv)
     run = load_run(args.run_dir, args.checkpoint)
-    if args.log is not None:
-        run.cfg.env.log = str(args.log)
-    text, result = offline_report(run, args.run_dir, args.checkpoint)
+    if args.log is not None and run.cfg.env.kind != "closed_loop_tracking":
+        raise ConfigError(
+            f"--log scores a residual corrector (env.kind=closed_loop_tracking); this run is {run.cfg.env.kind}"
+        )
+    text, result = offline_report(run, args.run_dir, args.checkpoint, args.log)
     out = args.out or args.run_dir / "offline.md"
     atomic.write_text(out.with_suffix(".json"), json.dumps(result, indent=2))
     atomic.write_text(out, text)

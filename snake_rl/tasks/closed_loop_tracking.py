@@ -301,10 +301,14 @@ class ClosedLoopTrackingTask(ClosedLoopTrackingSpec, DatabaseTask):
     def _database_dir(env_cfg) -> Path:
         return database_path(env_cfg.database, int(env_cfg.build_n_trajectories), env_cfg.build_overrides)
 
+    def residual_log_path(self, env_cfg) -> Path:
+        """The directory of the run's residual log: ``env.log``, or the cache's log of the env."""
+        return Path(env_cfg.log or log_dir(self._database_dir(env_cfg), residual_log_config(env_cfg)))
+
     def residual_log(self, env_cfg):
-        """The run's residual log (``env.log``, or the cache's log of the env), checked against the env's MDP."""
+        """The run's residual log (:meth:`residual_log_path`), checked against the env's MDP."""
         check_offline(env_cfg)
-        path = env_cfg.log or log_dir(self._database_dir(env_cfg), residual_log_config(env_cfg))
+        path = self.residual_log_path(env_cfg)
         if not is_database_dir(Path(path)):
             raise ConfigError(
                 f"config field env.log: no residual log at {path} (python -m snake_rl.train builds the cache's "
