@@ -6,6 +6,9 @@ evaluation, the path ahead shifted from the desired column, and the refusals (on
 exit 2, naming the row and the column)."""
 
 import json
+import subprocess
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -208,3 +211,18 @@ def test_the_mapping_and_options_are_checked(tmp_path, capsys):
     assert "residual.excitation_amplitude" in err and "offset_bound" in err
     assert "--segment" in refused(capsys, tmp_path, robot_log(), "--segment", "10")
     assert "--database" in refused(capsys, tmp_path, robot_log(), "--database", str(tmp_path))
+
+
+def test_the_command_line_refuses_without_torch(tmp_path):
+    cols = robot_log()
+    cols["offset_x"][3] = 0.2
+    log = write_columns(cols, tmp_path / "log.csv")
+    code = (
+        "import sys, runpy; sys.argv = ['x', {!r}, '--residual', '--out', {!r}, '--mapping', {!r}]\n"
+        "try:\n    runpy.run_module('snake_rl.data.import', run_name='__main__')\n"
+        "except SystemExit as e:\n    print('torch' in sys.modules, file=sys.stdout); raise\n"
+    ).format(str(log), str(tmp_path / "out"), str(robot_mapping(tmp_path)))
+    root = Path(__file__).resolve().parents[1]
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=root)
+    assert p.returncode == 2 and p.stdout.strip() == "False", p.stderr
+    assert len(p.stderr.strip().splitlines()) == 1 and "row 3, column offset_x" in p.stderr
