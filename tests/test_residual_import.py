@@ -29,10 +29,9 @@ def leaves(td) -> dict:
     return {k: td.get(k) for k in td.keys(include_nested=True, leaves_only=True)}
 
 
-@pytest.mark.parametrize("suffix", [".csv", ".parquet"])
+@pytest.mark.parametrize("suffix", [".csv", ".parquet", ".h5"])
 def test_round_trip_gives_the_same_log(tiny_db, replay_log, tmp_path, suffix):  # noqa: F811
-    if suffix == ".parquet":
-        pytest.importorskip("pyarrow")
+    pytest.importorskip({".csv": "csv", ".parquet": "pyarrow", ".h5": "h5py"}[suffix])
     table = export_residual_table(replay_log, tmp_path / f"log{suffix}")
     mapping = tmp_path / "mapping.yaml"
     mapping.write_text(yaml.safe_dump(residual_mapping(load_residual_log(replay_log))))
