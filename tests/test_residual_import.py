@@ -15,10 +15,12 @@ import pytest
 import torch
 import yaml
 
+from snake_rl.config import ConfigError
 from snake_rl.data.export import export_residual_table, residual_mapping, write_columns
 from snake_rl.data.importing import load_mapping, main
 from snake_rl.data.residual_import import import_residual_logs
 from snake_rl.data.residual_log import load_residual_log
+from snake_rl.tasks import TASKS
 from tests.test_residual_log import _offline
 from tests.test_residual_replay import replay_log, tiny_db  # noqa: F401  (fixtures)
 
@@ -61,11 +63,20 @@ def test_an_offline_residual_run_trains_on_the_imported_log(tiny_db, replay_log,
     table = export_residual_table(replay_log, tmp_path / "log.csv")
     mapping = load_mapping(_write(tmp_path / "m.yaml", residual_mapping(load_residual_log(replay_log))))
     imported = import_residual_logs([table], tmp_path / "imported", mapping, database=tiny_db)
-    summary = train(_offline(tiny_db, imported, "agent=mpc", "env.heldout_trajectories=[-1]"), str(tmp_path / "run"))
+    cfg = _offline(tiny_db, imported, "agent=mpc", "env.heldout_trajectories=[-1]")
+    # an imported log's held-out rows are kept from the learner (the replay on them is its evaluation)
+    whole = load_residual_log(imported).transitions.get("trajectory_id")
+    data = TASKS["closed_loop_tracking"].offline_data(cfg, "cpu")
+    assert data.shape[0] == int((whole != 3).sum()) < whole.shape[0] and not (data.get("trajectory_id") == 3).any()
+    with pytest.raises(ConfigError, match=r"env\.heldout_trajectories"):  # rows 0, 1, 3 are the visited ones
+        TASKS["closed_loop_tracking"].offline_data(
+            _offline(tiny_db, imported, "env.heldout_trajectories=[0,1,3]"), "cpu"
+        )
+    summary = train(cfg, str(tmp_path / "run"))
     assert summary["updates"] == 1
     res = json.loads(offline_main([str(tmp_path / "run")]).with_suffix(".json").read_text())["method"]
     assert res["log"] == str(imported) and res["heldout_rows"] == [3] and res["heldout_transitions"] > 0
-    assert res["learner_data"].startswith("every transition of this log")
+    assert res["learner_data"].startswith("the train rows of this log")
     # the simulated log it came from: another log to the run, the same replay numbers
     out = offline_main([str(tmp_path / "run"), "--log", str(replay_log), "--out", str(tmp_path / "sim.md")])
     sim = json.loads(out.with_suffix(".json").read_text())["method"]

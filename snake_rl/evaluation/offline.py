@@ -33,6 +33,8 @@ import sys
 from pathlib import Path
 from typing import Callable, Optional, Sequence
 
+import torch
+
 from snake_rl import atomic
 from snake_rl.agents.mpc import MPC_DEFAULTS
 from snake_rl.cli.runs import CHECKPOINTS, load_run
@@ -69,7 +71,11 @@ def residual_scores(run, db, train, held, log: Optional[Path] = None) -> dict:
     if trained_on is None:
         learner = "online, in closed loop on the simulator (not this log)"
     elif Path(trained_on).absolute() == Path(res.path).absolute():
-        learner = "every transition of this log (Task.offline_data), the held-out rows included"
+        seen = run.task.offline_data(run.cfg, "cpu").get("trajectory_id")
+        if bool(torch.isin(seen, torch.as_tensor(log_held, dtype=seen.dtype)).any()):
+            learner = "every transition of this log (Task.offline_data), the held-out rows included"
+        else:
+            learner = "the train rows of this log (Task.offline_data), the held-out rows kept from it"
     else:
         learner = f"another log, {trained_on} (Task.offline_data)"
     out = residual_replay(

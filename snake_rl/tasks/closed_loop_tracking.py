@@ -39,7 +39,7 @@ from snake_rl.checks import need
 from snake_rl.data.build import make_arm
 from snake_rl.data.cache import database_path
 from snake_rl.data.importing import refuse_without_robot
-from snake_rl.data.residual_log import check_matches, ensure_residual_log, load_residual_log, log_dir
+from snake_rl.data.residual_log import check_matches, ensure_residual_log, load_residual_log, log_dir, n_rows
 from snake_rl.data.storage import is_database_dir
 from snake_rl.dtypes import float_dtype
 from snake_rl.envs.closed_loop_tracking import ClosedLoopTrackingEnv
@@ -320,8 +320,25 @@ class ClosedLoopTrackingTask(ClosedLoopTrackingSpec, DatabaseTask):
 
     def offline_data(self, cfg, device):
         """``train.offline=true``: the residual log's transitions (the env's layout; the logged offsets
-        as actions), in the env's dtype on ``device``. No closed loop runs to learn."""
-        td = self.residual_log(cfg.env).transitions
+        as actions), in the env's dtype on ``device``. No closed loop runs to learn.
+
+        An imported log (``source: import``, a robot's: :mod:`snake_rl.data.residual_import`) keeps its
+        held-out rows (``env.heldout_trajectories`` of its rows, :func:`rows`) from the learner, since
+        the replay on them (``python -m snake_rl.evaluation.offline``) is its only evaluation; a
+        simulated log is learned whole (its evaluation is the closed loop on held-out paths)."""
+        log = self.residual_log(cfg.env)
+        td = log.transitions
+        if log.meta.get("source") == "import":
+            _, held = rows(cfg.env, n_rows(log))
+            keep = ~torch.isin(td.get("trajectory_id"), torch.as_tensor(held, dtype=torch.int64))
+            need(
+                bool(keep.any()),
+                "env.heldout_trajectories",
+                f"rows leaving transitions to learn from (the log {log.path} holds rows "
+                f"{sorted(int(r) for r in td.get('trajectory_id').unique())})",
+                list(cfg.env.heldout_trajectories or []),
+            )
+            td = td[keep]
         dtype = float_dtype(cfg.env.dtype)
         return td.to(device).apply(lambda x: x.to(dtype) if x.is_floating_point() else x)
 
