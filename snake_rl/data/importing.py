@@ -35,7 +35,16 @@ from typing import Any, Optional, Sequence
 import numpy as np
 import yaml
 
-from snake_rl.checks import Rule, check_fields, checked, nonnegative_real, one_of, positive_int, positive_real
+from snake_rl.checks import (
+    Rule,
+    check_fields,
+    checked,
+    int_list,
+    nonnegative_real,
+    one_of,
+    positive_int,
+    positive_real,
+)
 from snake_rl.errors import ConfigError, UserError, debug_requested, report_and_exit
 
 PROG = "snake_rl.data.import"
@@ -136,15 +145,6 @@ class Validation:
     min_extent: float = checked(0.01, nonnegative_real())
 
 
-def _int_list(v: Any) -> bool:
-    return (
-        isinstance(v, (list, tuple))
-        and bool(v)
-        and all(isinstance(h, int) and not isinstance(h, bool) and h >= 1 for h in v)
-        and len(set(v)) == len(v)
-    )
-
-
 @dataclass
 class Residual:
     """The residual layout (``--residual``: :mod:`snake_rl.data.residual_import`): its extra columns
@@ -162,7 +162,7 @@ class Residual:
         default_factory=lambda: ["behaviour_x", "behaviour_y", "behaviour_z"], rule=XYZ.or_none()
     )
     tip_error: Optional[str] = checked("tip_error", NAME.or_none())
-    lookahead: list = checked(default_factory=lambda: [1, 5, 10], rule=Rule("distinct integers >= 1", _int_list))
+    lookahead: list = checked(default_factory=lambda: [1, 5, 10], rule=int_list())
     feature_scale: float = checked(0.01, positive_real())
     offset_bound: float = checked(0.03, positive_real())
     samples_per_episode: int = checked(100, positive_int())

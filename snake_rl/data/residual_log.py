@@ -411,7 +411,8 @@ def _flat(cfg: Mapping, prefix: str = "") -> dict:
 
 def check_matches(log: ResidualLog, env_cfg: Any, database_config: Mapping, prefix: str = "env") -> None:
     """Refuse a log whose MDP differs from the env's (:data:`~snake_rl.data.residual_config.MDP_FIELDS`;
-    an imported log, ``source: import``, has no :data:`~snake_rl.data.residual_config.POOL_FIELDS`) or whose robot and controller differ from the env database's, naming the field."""
+    an imported log, ``source: import``, has no :data:`~snake_rl.data.residual_config.POOL_FIELDS`)
+    or whose robot and controller differ from the env database's, naming the field."""
     cfg = log.config
     imported = log.meta.get("source") == "import"
     for key in rc.MDP_FIELDS:
