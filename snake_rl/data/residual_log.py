@@ -139,6 +139,16 @@ def training_pool(build: Mapping, n_trajectories: int, trajectory_seed: int) -> 
     return trs
 
 
+def n_rows(log: ResidualLog) -> int:
+    """The rows (trajectories, ``trajectory_id`` in ``[0, n)``) a log's transitions may lie on: its
+    ``row_names`` when it has them (an imported log: one per run), else its generated training pool
+    (:func:`training_pool`, the circle included when the build's generators include it)."""
+    if "row_names" in log.meta:
+        return len(log.meta["row_names"])
+    cfg = log.config
+    return len(training_pool(log.meta["database_config"], cfg["n_trajectories"], cfg["trajectory_seed"]))
+
+
 def make_env(build: Mapping, cfg: Mapping, batch: int, seed: int) -> ClosedLoopTrackingEnv:
     """The closed-loop env of the log config ``cfg`` on the robot and controller of the build config ``build``."""
     dyn = make_arm(build)
@@ -400,10 +410,14 @@ def _flat(cfg: Mapping, prefix: str = "") -> dict:
 
 
 def check_matches(log: ResidualLog, env_cfg: Any, database_config: Mapping, prefix: str = "env") -> None:
-    """Refuse a log whose MDP differs from the env's (:data:`~snake_rl.data.residual_config.MDP_FIELDS`)
+    """Refuse a log whose MDP differs from the env's (:data:`~snake_rl.data.residual_config.MDP_FIELDS`;
+    an imported log, ``source: import``, has no :data:`~snake_rl.data.residual_config.POOL_FIELDS`)
     or whose robot and controller differ from the env database's, naming the field."""
     cfg = log.config
+    imported = log.meta.get("source") == "import"
     for key in rc.MDP_FIELDS:
+        if imported and key in rc.POOL_FIELDS:
+            continue  # how the simulator draws its episodes: an imported log's are the robot's runs
         want = env_cfg[key] if isinstance(env_cfg, Mapping) else getattr(env_cfg, key)
         want = list(want) if key == "lookahead" else want
         got = cfg.get(key)
@@ -425,6 +439,7 @@ __all__ = [
     "Excitation",
     "layout",
     "training_pool",
+    "n_rows",
     "make_env",
     "record",
     "build_residual_log",
