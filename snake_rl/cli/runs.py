@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Optional
 
 from omegaconf import DictConfig, OmegaConf
 
@@ -28,12 +28,14 @@ CHECKPOINTS = ("last", "best")
 @dataclass
 class Run:
     """``actor`` (the trained greedy policy), ``cfg`` (the run's config), ``task``, ``env`` (a
-    one-row base env of the run's config) and ``checkpoint`` (the file the actor came from)."""
+    one-row base env of the run's config; None for a run with no simulator, learned from the logs of
+    a robot with no model: :meth:`~snake_rl.tasks.base.Task.simulated`) and ``checkpoint`` (the file
+    the actor came from)."""
 
     actor: object
     cfg: DictConfig
     task: Task
-    env: EnvBase
+    env: Optional[EnvBase]
     checkpoint: Path
 
 
@@ -61,8 +63,8 @@ def load_run(run_dir: Path, which: str = "last") -> Run:
     payload = ckpt.load(str(path), kind=which)
     cfg = OmegaConf.create(ckpt.config_of(payload))
     task = tasks.get_task(cfg.env.kind)
-    env = task.make_env(cfg.env, 1, seed=0)
-    agent = agents.make_agent(cfg, int(env.observation_spec["observation"].shape[-1]), env.action_spec_unbatched)
+    env = task.make_env(cfg.env, 1, seed=0) if task.simulated(cfg.env) else None
+    agent = agents.make_agent(cfg, *task.agent_specs(cfg.env, env))
     ckpt.load_agent(agent, payload, str(path))
     return Run(agent.actor, cfg, task, env, path)
 

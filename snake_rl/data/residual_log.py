@@ -45,6 +45,7 @@ from snake_rl.checks import need
 from snake_rl.data import residual_config as rc
 from snake_rl.data.builder import make_arm, make_controller, make_plant
 from snake_rl.data.cache import cache_root
+from snake_rl.data.importing import has_robot_model
 from snake_rl.data.loading import check_required, load_database, open_arrays, open_metadata
 from snake_rl.data.storage import _DTYPES, DatabaseError, _check_target, is_database_dir, write_tree
 from snake_rl.dtypes import FLOAT_DTYPE_NAMES, float_dtype
@@ -412,7 +413,9 @@ def _flat(cfg: Mapping, prefix: str = "") -> dict:
 def check_matches(log: ResidualLog, env_cfg: Any, database_config: Mapping, prefix: str = "env") -> None:
     """Refuse a log whose MDP differs from the env's (:data:`~snake_rl.data.residual_config.MDP_FIELDS`;
     an imported log, ``source: import``, has no :data:`~snake_rl.data.residual_config.POOL_FIELDS`)
-    or whose robot and controller differ from the env database's, naming the field."""
+    or whose robot and controller differ from the env database's, naming the field. A database with
+    no robot model (imported from a robot's logs, :func:`~snake_rl.data.importing.has_robot_model`)
+    names its robot by the arm and the controller of its mapping only: those two must match."""
     cfg = log.config
     imported = log.meta.get("source") == "import"
     for key in rc.MDP_FIELDS:
@@ -425,7 +428,10 @@ def check_matches(log: ResidualLog, env_cfg: Any, database_config: Mapping, pref
         if isinstance(got, float) or isinstance(want, float):
             same = abs(float(got) - float(want)) <= 1e-12 * max(1.0, abs(float(want)))
         need(same, f"{prefix}.{key}", f"the residual log's {key} ({got!r}, {log.path})", want)
-    for key in ("plant", "plant_seed", "controller", "controller_params", "control_dt", "arm", "duration"):
+    robot = ("plant", "plant_seed", "controller", "controller_params", "control_dt", "arm", "duration")
+    if not has_robot_model({"config": database_config}):
+        robot = ("controller", "arm")  # the rest (the logs' duration, ...) describe a simulator's runs
+    for key in robot:
         need(
             log.meta["database_config"].get(key) == database_config.get(key),
             f"{prefix}.log",

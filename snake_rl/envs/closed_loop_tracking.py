@@ -65,6 +65,13 @@ def next_offset(
     return out.clamp(-offset_bound, offset_bound)
 
 
+def residual_action_spec(batch: tuple = (), dtype=torch.float32, device="cpu") -> Bounded:
+    """The corrector's action box, batch ``batch``: three coordinates in [-1, 1], in units of the
+    bound (:func:`apply_action`)."""
+    high = torch.ones(*batch, 3, dtype=dtype, device=device)
+    return Bounded(low=-high, high=high, shape=(*batch, 3), dtype=dtype, device=device)
+
+
 def observation_dim(n_lookahead: int) -> int:
     """Length of :func:`residual_observation` with ``n_lookahead`` look-ahead samples."""
     return 9 + 3 * int(n_lookahead)
@@ -255,8 +262,7 @@ class ClosedLoopTrackingEnv(EnvBase):
             shape=(b,),
             device=dev,
         )
-        high = torch.ones(b, 3, dtype=dt, device=dev)
-        self.action_spec = Bounded(low=-high, high=high, shape=(b, 3), dtype=dt, device=dev)
+        self.action_spec = residual_action_spec((b,), dt, dev)
         self.reward_spec = Unbounded(shape=(b, 1), dtype=dt, device=dev)
         flag = dict(n=1, shape=(b, 1), dtype=torch.bool, device=dev)
         self.full_done_spec = Composite(
@@ -381,6 +387,7 @@ __all__ = [
     "ClosedLoopTrackingEnv",
     "residual_observation",
     "observation_dim",
+    "residual_action_spec",
     "merge_rows",
     "CLOSED_LOOP_REWARDS",
     "CLOSED_LOOP_STARTS",

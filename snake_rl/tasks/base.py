@@ -15,6 +15,7 @@ from typing import Any, ClassVar, Mapping, Optional
 
 import torch
 from tensordict import TensorDictBase
+from torchrl.data import TensorSpec
 from torchrl.envs import EnvBase
 
 from snake_rl.data.augment import Reflection
@@ -67,6 +68,20 @@ class Task(TaskSpec):
         """The batched base env (``batch_size=[B]``; keys ``observation``, a bounded ``action``,
         ``reward``, ``done`` / ``terminated`` / ``truncated``; seeded ``torch.Generator`` s)."""
         raise NotImplementedError
+
+    def simulated(self, env_cfg) -> bool:
+        """Whether :meth:`make_env` can build the env of ``env_cfg`` (a simulator of its robot exists).
+        False for a task learned from the logs of a robot with no model: its offline training
+        (``train.offline=true``) runs with no env (no monitoring episodes, no evaluation during
+        training; :meth:`agent_specs` gives the agent's specs) and its evaluation is the offline one
+        (``python -m snake_rl.evaluation.offline RUN_DIR``). True by default."""
+        return True
+
+    def agent_specs(self, env_cfg, env: Optional[EnvBase] = None) -> tuple[int, TensorSpec]:
+        """``(observation size, unbatched action spec)`` the agent is built with: those of ``env`` (an
+        env of ``env_cfg``; None: a one-row env built here)."""
+        env = env if env is not None else self.make_env(env_cfg, 1, seed=0)
+        return int(env.observation_spec["observation"].shape[-1]), env.action_spec_unbatched
 
     def episode_steps(self, env_cfg) -> int:
         """Steps of one full episode (the collection length of one training iteration)."""

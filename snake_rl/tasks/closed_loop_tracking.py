@@ -38,11 +38,11 @@ import torch
 from snake_rl.checks import need
 from snake_rl.data.build import make_arm
 from snake_rl.data.cache import database_path
-from snake_rl.data.importing import refuse_without_robot
+from snake_rl.data.importing import has_robot_model, refuse_without_robot
 from snake_rl.data.residual_log import check_matches, ensure_residual_log, load_residual_log, log_dir, n_rows
 from snake_rl.data.storage import is_database_dir
 from snake_rl.dtypes import float_dtype
-from snake_rl.envs.closed_loop_tracking import ClosedLoopTrackingEnv
+from snake_rl.envs.closed_loop_tracking import ClosedLoopTrackingEnv, residual_action_spec
 from snake_rl.errors import ConfigError
 from snake_rl.evaluation.peers import guarded_scores, inner_loop_params, preview_gains, preview_integral_setpoint
 from snake_rl.evaluation.rollouts import greedy_rollout
@@ -265,6 +265,19 @@ class ClosedLoopTrackingTask(ClosedLoopTrackingSpec, DatabaseTask):
         refuse_without_robot(db.meta, "env.kind=closed_loop_tracking (online, in closed loop on the robot)")
         return make_tracking_env(env_cfg, db, training_trajectories(env_cfg, db), batch_size, device, seed)
 
+    def simulated(self, env_cfg) -> bool:
+        """False when ``env.database`` has no robot model (imported from a robot's logs): an offline
+        run then learns from ``env.log`` with no simulator (:meth:`agent_specs`)."""
+        return has_robot_model(database(env_cfg).meta)
+
+    def agent_specs(self, env_cfg, env=None):
+        """The env's specs; with no simulator (:meth:`simulated`) the observation size of the residual
+        log's metadata (checked against the env's MDP) and the env's action box."""
+        if env is not None or self.simulated(env_cfg):
+            return super().agent_specs(env_cfg, env)
+        log = self.residual_log(env_cfg)
+        return int(log.meta["observation_dim"]), residual_action_spec(dtype=float_dtype(env_cfg.dtype))
+
     def episode_steps(self, env_cfg) -> int:
         return int(env_cfg.samples_per_episode)
 
@@ -348,6 +361,7 @@ class ClosedLoopTrackingTask(ClosedLoopTrackingSpec, DatabaseTask):
         ``env.sample_dt`` (the only ``options.sample_dt`` accepted: the look-ahead and the held offset
         are counted in those samples); ``options`` a :class:`~snake_rl.tasks.spec.ClosedLoopTrackingEvaluationOptions`."""
         c = cfg.env
+        refuse_without_robot(database(c).meta, "the closed-loop evaluation (python -m snake_rl.evaluation)")
         if options.sample_dt is not None and abs(float(options.sample_dt) - float(c.sample_dt)) > 1e-9:
             raise ConfigError(
                 f"--sample-dt must be the run's env.sample_dt ({c.sample_dt} s): its look-ahead and its held "

@@ -22,9 +22,11 @@ def make_env(cfg, batch_size: int, device: torch.device | str = "cpu", seed: Opt
     return TransformedEnv(make_base_env(cfg, batch_size, device, seed), Compose(InitTracker(), RewardSum()))
 
 
-def generators(env: EnvBase) -> Dict[str, torch.Generator]:
+def generators(env: Optional[EnvBase]) -> Dict[str, torch.Generator]:
     """The ``torch.Generator`` objects of the base env (attributes, and attributes of attributes),
-    by attribute path: what a checkpoint saves to restore the env's random stream."""
+    by attribute path: what a checkpoint saves to restore the env's random stream (none without an env)."""
+    if env is None:
+        return {}
     base = env.base_env if isinstance(env, TransformedEnv) else env
     found: Dict[str, torch.Generator] = {}
     for name, value in sorted(vars(base).items()):

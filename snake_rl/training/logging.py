@@ -418,6 +418,8 @@ def format_summary(summary: Mapping, run_name: str = "") -> str:
         )
     elif ev:
         lines.append("final evaluation    " + ", ".join(f"{k} {v:.4g}" for k, v in list(ev.items())[:4]))
+    elif summary.get("evaluation"):  # a run with no simulator: no closed-loop number to compare
+        lines.append("evaluation          " + summary["evaluation"])
     else:
         lines.append("final greedy score  none (no evaluation: set train.eval_at or train.eval_final)")
     if "skipped" in b:

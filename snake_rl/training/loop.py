@@ -90,13 +90,19 @@ class Trainer:
         self.threads = set_threads(cfg.num_threads)  # once: nothing sets them again
         seed_everything(cfg.seed)
         self.T = self.task.episode_steps(cfg.env)
-        self.env = make_env(cfg, t.num_envs, self.device, cfg.seed)
-        obs_dim = int(self.env.observation_spec["observation"].shape[-1])
+        # no simulator of the robot (an offline run on a robot's logs): no env, no episode in it
+        simulated = not t.offline or self.task.simulated(cfg.env)
+        self.env = make_env(cfg, t.num_envs, self.device, cfg.seed) if simulated else None
+        self.no_simulator = None if simulated else no_simulator_note(self.run_dir)
         self.agent = make_agent(
-            cfg, obs_dim, self.env.action_spec_unbatched, self.device, dt=self.task.sample_time(cfg.env)
+            cfg, *self.task.agent_specs(cfg.env, self.env), self.device, dt=self.task.sample_time(cfg.env)
         )
+        if self.no_simulator:
+            print(f"{self.cfg.run_name}: {self.no_simulator}", flush=True)
         if t.offline:
-            data = self.task.offline_data(cfg, self.device).select(*TRANSITION_KEYS, strict=False)
+            logged = self.task.offline_data(cfg, self.device)
+            data = logged.select(*TRANSITION_KEYS, strict=False)
+            self.logged_starts = episode_starts(logged)
             self.rb = make_buffer(cfg, self.device, capacity=data.shape[0])
             self.rb.extend(data)
             self.collector, self.multistep = None, None
@@ -171,6 +177,8 @@ class Trainer:
     # ----------------------------------------------------------------- evaluation
     def _maybe_evaluate(self, final: bool = False) -> None:
         st = self.state
+        if self.env is None:  # no simulator to evaluate in (the offline evaluation scores the run)
+            return
         due = [e for e in self.t.eval_at if e <= st.episodes and e not in st.evals_done]
         if final and self.t.eval_final and st.episodes not in st.evals_done and not due:
             due = [st.episodes]
@@ -293,6 +301,8 @@ class Trainer:
         return rows
 
     def _progress_error(self, batch) -> float:
+        if batch is None:
+            return NAN
         nxt = batch.get("next")
         if "error" in nxt.keys():
             return float(nxt.get("error").float().mean())
@@ -330,6 +340,12 @@ class Trainer:
     def _offline_iteration(self) -> tuple[float, object]:
         tic = time.time()
         self.agent.update_from(self.rb, self.t.updates_per_episode)
+        if self.env is None:  # no simulator: no greedy episode; Q0 at the logged episodes' starts
+            row = {"env_index": -1, "episode_reward": NAN, "episode_q0": NAN, "episode_steps": NAN}
+            if self.logged_starts is not None:
+                row["episode_q0"] = float(self.agent.q_value(self.logged_starts).mean())
+            self._write_rows([row], 0.0)
+            return 0.0, None
         td, reward, mask = self.task.greedy_episodes(self.env, self.agent.actor, self.T)
         q0 = self.agent.q_value(td[:, 0])
         frames = int(mask.sum())
@@ -412,6 +428,7 @@ class Trainer:
             "best_episode": st.best_episode,
             "wall_time": self._wall(),
             "logger": self.logger.info(),
+            **({"evaluation": self.no_simulator} if self.no_simulator else {}),
         }
 
     def _write_outputs(self, summary: dict) -> None:
@@ -431,6 +448,23 @@ class Trainer:
         )
         if self.cfg.logger.summary:
             print(format_summary(summary, self.cfg.run_name), flush=True)
+
+
+def no_simulator_note(run_dir: str) -> str:
+    """The one line of a run with no simulator (:meth:`~snake_rl.tasks.base.Task.simulated`): what it skips, and its evaluation."""
+    return (
+        "no simulator of the robot (env.database was imported from its logs, with no robot model): no monitoring "
+        "episodes, no closed-loop evaluation, no comparison with the logged controller; its evaluation is the "
+        f"replay on the log's held-out rows: python -m snake_rl.evaluation.offline {run_dir}"
+    )
+
+
+def episode_starts(logged):
+    """The logged transitions at their episode's first sample (``sample_index`` 0), or None without that key."""
+    if "sample_index" not in logged.keys():
+        return None
+    starts = logged[logged.get("sample_index") == 0]
+    return starts if starts.shape[0] else None
 
 
 def train(cfg: DictConfig, run_dir: str) -> dict:
