@@ -14,6 +14,8 @@
 # The greedy episodes after each iteration (train.num_envs rows) and the final evaluation only
 # monitor; nothing learns from them.
 # Run: python -m snake_rl.train +experiment=offline_residual ; then python -m snake_rl.evaluation RUN_DIR
+# A robot with no model (docs/data.md, "Training on it"): env.database=IMPORTED_DB env.log=IMPORTED_LOG
+# trains with no simulator (no greedy episodes, no evaluation); then python -m snake_rl.evaluation.offline RUN_DIR
 defaults:
   - override /preset: none
   - override /env: closed_loop_tracking
