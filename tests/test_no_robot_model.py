@@ -93,3 +93,23 @@ def test_online_training_still_needs_the_simulator(robot, tmp_path):
     db, log = robot
     with pytest.raises(ConfigError, match="needs a simulator of the robot"):
         train(_offline(db, log, "agent=td3bc", "train.offline=false"), str(tmp_path / "run"))
+
+
+def test_a_run_with_no_simulator_resumes(robot, tmp_path):
+    """Killed after its checkpoint and resumed: the same networks and metrics as the run uninterrupted
+    (no env, so the checkpoint holds no env generator)."""
+    import torch
+
+    from snake_rl.training import train
+
+    db, log = robot
+    over = ["agent=td3bc", "agent.batch_size=8", "train.checkpoint_every=1", "train.episodes=3"]
+    full, killed = tmp_path / "full", tmp_path / "killed"
+    train(_offline(db, log, *over), str(full))
+    assert train(_offline(db, log, *over, "train.stop_after_episodes=2"), str(killed))["killed"]
+    assert train(_offline(db, log, *over, "resume=true"), str(killed))["episodes"] == 3
+    a, b = (torch.load(d / "checkpoints" / "last.pt", weights_only=True)["agent"]["loss"] for d in (full, killed))
+    assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
+    rows = [(d / "metrics.csv").read_text().splitlines() for d in (full, killed)]
+    q0 = [[r.split(",")[rows[0][0].split(",").index("episode_q0")] for r in rs[1:]] for rs in rows]
+    assert len(q0[0]) == 3 and q0[0] == q0[1] and all(v not in ("", "nan") for v in q0[0])
