@@ -71,7 +71,11 @@ def test_an_offline_run_trains_and_is_scored_with_no_simulator(robot, tmp_path, 
         and f"python -m snake_rl.evaluation.offline {run}" in (summary["evaluation"])
     )
     printed = capsys.readouterr().out
-    assert f"python -m snake_rl.evaluation.offline {run}" in printed and "better" not in printed
+    assert (
+        f"python -m snake_rl.evaluation.offline {run}" in printed
+        and "better" not in printed
+        and "eval.csv" not in printed
+    )
     assert not (run / "eval.csv").exists() and (run / "checkpoints" / "last.pt").is_file()
     assert load_run(run).env is None
     res = json.loads(offline_main([str(run)]).with_suffix(".json").read_text())

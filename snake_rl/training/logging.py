@@ -427,7 +427,8 @@ def format_summary(summary: Mapping, run_name: str = "") -> str:
     if summary.get("best_episode") is not None:
         lines.append(f"best evaluation     episode {summary['best_episode']} (checkpoints/best.pt)")
     lines.append(f"wall time           {_duration(summary['wall_time'])}")
-    lines.append(f"outputs             {run_dir}  (metrics.csv, eval.csv, summary.json)")
+    tables = "metrics.csv, eval.csv" if os.path.exists(os.path.join(run_dir, "eval.csv")) else "metrics.csv"
+    lines.append(f"outputs             {run_dir}  ({tables}, summary.json)")
     figs = summary.get("figures") or []
     if figs:
         lines.append(f"figures             {', '.join(os.path.relpath(f, run_dir) for f in figs)}")
