@@ -10,7 +10,7 @@
 # the model-based peer agent=mpc (an ARX model of the error response by least squares, and an MPC
 # on it); its fit is the first update. The RL learners on the same log:
 #   agent=td3bc agent.policy_noise=0.1 agent.noise_clip=0.3 train.episodes=20 train.updates_per_episode=1000 train.eval_at=[20]   (TD3+BC)
-#   agent=iql   train.episodes=20 train.updates_per_episode=1000 train.eval_at=[20]   (IQL, TorchRL IQLLoss)
+#   agent=iql   train.episodes=10 train.updates_per_episode=1000 train.eval_at=[10]   (IQL, TorchRL IQLLoss)
 # The greedy episodes after each iteration (train.num_envs rows) and the final evaluation only
 # monitor; nothing learns from them.
 # Run: python -m snake_rl.train +experiment=offline_residual ; then python -m snake_rl.evaluation RUN_DIR
