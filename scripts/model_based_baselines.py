@@ -114,6 +114,14 @@ def rollout_torques(policy, cfg, set_name: str, n: int) -> np.ndarray:
 
 
 # ----------------------------------------------------------------------------- the nominal model
+def plant_is_random(env_config) -> bool:
+    """Whether masses or lengths are drawn per episode (a range with low < high)."""
+    return any(
+        not np.array_equal(*(np.broadcast_to(np.asarray(v, dtype=float), (env_config.n_links,)) for v in r))
+        for r in (env_config.mass_scale_range, env_config.length_scale_range)
+    )
+
+
 def plant_params(env_config):
     """The :class:`~snake_rl.dynamics.SnakeParams` of the plant ``env_config`` simulates: its own
     params with a fixed mass and length scale applied (a payload the controllers do not know); a
@@ -147,9 +155,9 @@ class Nominal:
         self.rollout = ArmRollout(conf.params(), conf.dt, conf.substeps)
         plant = TASK.make_env(cfg.env, 1, seed=0).config
         self.plant_is_nominal = not plant.randomizes_model
-        self.plant_rollout = (
-            self.rollout if self.plant_is_nominal else ArmRollout(plant_params(plant), conf.dt, conf.substeps)
-        )
+        self.plant_rollout = self.rollout if self.plant_is_nominal else None
+        if not self.plant_is_nominal and not plant_is_random(plant):
+            self.plant_rollout = ArmRollout(plant_params(plant), conf.dt, conf.substeps)
 
     def module(self, m, keys=("q", "qd")) -> TensorDictModule:
         return TensorDictModule(m, in_keys=list(keys), out_keys=["action"])
@@ -550,6 +558,8 @@ def run_bound(result: dict, policies: dict, nominal: Nominal, cfg, nb: dict, ite
     """The bound: per start, L-BFGS on the plant's exact step (``nominal.plant_rollout``) from the
     LQR's torques (the best cheap peer), replayed through the env."""
     bound: dict = {"n_selection": nb["selection"], "n_test": nb["test"], "iterations": iterations}
+    if nominal.plant_rollout is None and max(nb.values()) > 0:  # the refusal, naming the field
+        plant_params(TASK.make_env(cfg.env, 1, seed=0).config)
     for s in ("selection", "test"):
         n = nb[s]
         if n < 1:
