@@ -910,68 +910,71 @@ def parser() -> argparse.ArgumentParser:
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
     args = parser().parse_args(argv)
-    if args.residual or args.database is not None:
-        return _main_residual(args)
+    residual = args.residual or args.database is not None
     try:
-        path = import_logs(
-            args.logs,
-            args.out,
-            load_mapping(args.mapping),
-            resample=args.resample,
-            segment=args.segment,
-            samples_per_episode=args.samples_per_episode,
-            overwrite=args.overwrite,
-            minari_id=args.minari,
-            sample_dt=args.sample_dt,
-        )
+        path = _import_residual(args) if residual else _import_trajectories(args)
     except UserError as err:
         if args.debug or debug_requested():
             raise
         report_and_exit(PROG, err)
     meta = json.loads((path / "database.json").read_text())
-    info = meta["extra"]["import"]
-    absent = ", ".join(f"{k} (stored as {v})" for k, v in info["imputed"].items()) or "none"
-    print(
-        f"wrote {path}: {meta['n_trajectories']} run(s) x {meta['n_samples']} samples every {meta['sample_dt']:g} s; "
-        f"absent from the logs: {absent}"
-    )
+    print(_residual_summary(path, meta) if residual else _trajectory_summary(path, meta))
     return 0
 
 
-def _main_residual(args) -> int:
+def _import_trajectories(args) -> Path:
+    return import_logs(
+        args.logs,
+        args.out,
+        load_mapping(args.mapping),
+        resample=args.resample,
+        segment=args.segment,
+        samples_per_episode=args.samples_per_episode,
+        overwrite=args.overwrite,
+        minari_id=args.minari,
+        sample_dt=args.sample_dt,
+    )
+
+
+def _import_residual(args) -> Path:
     from snake_rl.data.residual_import import import_residual_logs
 
-    try:
-        if not args.residual:
-            raise ConfigError("--database goes with --residual (the robot a residual log was recorded on)")
-        for flag, value in (("--minari", args.minari), ("--segment", args.segment), ("--sample-dt", args.sample_dt)):
-            if value is not None:
-                raise ConfigError(
-                    f"{flag} does not apply to --residual (a residual log is read from files; its episodes are "
-                    "residual.samples_per_episode transitions)"
-                )
-        path = import_residual_logs(
-            args.logs,
-            args.out,
-            load_mapping(args.mapping),
-            database=args.database,
-            resample=args.resample,
-            samples_per_episode=args.samples_per_episode,
-            overwrite=args.overwrite,
-        )
-    except UserError as err:
-        if args.debug or debug_requested():
-            raise
-        report_and_exit(PROG, err)
-    meta = json.loads((path / "database.json").read_text())
+    if not args.residual:
+        raise ConfigError("--database goes with --residual (the robot a residual log was recorded on)")
+    for flag, value in (("--minari", args.minari), ("--segment", args.segment), ("--sample-dt", args.sample_dt)):
+        if value is not None:
+            raise ConfigError(
+                f"{flag} does not apply to --residual (a residual log is read from files; its episodes are "
+                "residual.samples_per_episode transitions)"
+            )
+    return import_residual_logs(
+        args.logs,
+        args.out,
+        load_mapping(args.mapping),
+        database=args.database,
+        resample=args.resample,
+        samples_per_episode=args.samples_per_episode,
+        overwrite=args.overwrite,
+    )
+
+
+def _trajectory_summary(path: Path, meta: dict) -> str:
     info = meta["extra"]["import"]
-    print(
+    absent = ", ".join(f"{k} (stored as {v})" for k, v in info["imputed"].items()) or "none"
+    return (
+        f"wrote {path}: {meta['n_trajectories']} run(s) x {meta['n_samples']} samples every {meta['sample_dt']:g} s; "
+        f"absent from the logs: {absent}"
+    )
+
+
+def _residual_summary(path: Path, meta: dict) -> str:
+    info = meta["extra"]["import"]
+    return (
         f"wrote {path}: residual log of {meta['n_transitions']} transitions ({meta['n_episodes']} episodes of "
         f"{meta['samples_per_episode']} samples every {meta['sample_dt']:g} s, {meta['robot_time_s'] / 60:.3g} min "
         f"of robot time) on {len(meta['row_names'])} row(s); path ahead: {info['ahead']}; absent from the logs: "
         f"{', '.join(info['absent']) or 'none'}"
     )
-    return 0
 
 
 __all__ = [
