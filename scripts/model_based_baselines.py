@@ -82,6 +82,8 @@ NM_EVALS = {"pd": 20, "pd_axes": 20, "pid": 20, "ct": 15}
 #: The searches score on the selection set's first starts (a prefix: half the cost of the whole set).
 TUNING_STARTS = 128
 MPC = "mpc (exact model)"
+#: MPC on the simulated arm's own model where it differs from the nominal one (``--informed-mpc``).
+MPC_INFORMED = "mpc (the plant's model: it knows the payload)"
 
 
 # ----------------------------------------------------------------------------- scoring
@@ -451,6 +453,11 @@ def main(argv=None) -> dict:
     p.add_argument("--mpc-horizon", type=int, default=10, help="steps of the MPC's plan")
     p.add_argument("--mpc-iterations", type=int, default=5, help="L-BFGS iterations per control step")
     p.add_argument(
+        "--informed-mpc",
+        action="store_true",
+        help="a variant with a scaled plant (a payload): also MPC on the plant's own model, which knows it",
+    )
+    p.add_argument(
         "--reuse",
         action="store_true",
         help="keep what DIR/baselines.json has (peers, MPC, bound) and run only what is missing (e.g. --runs)",
@@ -488,6 +495,8 @@ def main(argv=None) -> dict:
     score_peers(result, policies, gains, cfg, nb)
     if not any(k in result["methods"].get(MPC, {}) for k in ("selection", "test")):
         score_mpc(result, nominal, gains, cfg, nb, a)
+    if a.informed_mpc and not nominal.plant_is_nominal and MPC_INFORMED not in result["methods"]:
+        score_mpc(result, Nominal(known_plant(cfg)), gains, cfg, nb, a, key=MPC_INFORMED)
     if not any(k in result["bound"] for k in ("selection", "test")):
         run_bound(result, policies, nominal, cfg, nb, a.bound_iterations)
     groups = load_groups(a.runs)
@@ -536,8 +545,20 @@ def score_peers(result: dict, policies: dict, gains: dict, cfg, nb: dict) -> Non
                 row[f"{s}_bound_starts"] = score(pol, cfg, s, nb[s])
 
 
-def score_mpc(result: dict, nominal: Nominal, gains: dict, cfg, nb: dict, a) -> None:
-    """MPC on the first starts of each set (its cost: an optimisation per control step and start)."""
+def known_plant(cfg):
+    """``cfg`` with the simulated arm's masses and lengths written into its model (the scales folded
+    in, ranges (1, 1)): the same plant, now known to a controller built from it (an informed peer)."""
+    c = OmegaConf.create(OmegaConf.to_container(cfg, resolve=True))
+    p = plant_params(TASK.make_env(cfg.env, 1, seed=0).config)
+    c.env.link_mass, c.env.link_length = list(p.masses), list(p.lengths)
+    c.env.mass_scale_range, c.env.length_scale_range = [1.0, 1.0], [1.0, 1.0]
+    return c
+
+
+def score_mpc(result: dict, nominal: Nominal, gains: dict, cfg, nb: dict, a, key: str = MPC) -> None:
+    """MPC on the first starts of each set (its cost: an optimisation per control step and start),
+    on ``nominal``'s model (the controllers' nominal one, or :func:`known_plant`'s for ``key``
+    :data:`MPC_INFORMED`)."""
     rho = gains["lqr"]["rho"]
     mpc = {
         "how": f"not tuned: horizon {a.mpc_horizon} steps, <= {a.mpc_iterations} L-BFGS iterations per step, "
@@ -551,7 +572,7 @@ def score_mpc(result: dict, nominal: Nominal, gains: dict, cfg, nb: dict, a) -> 
                 mpc[f"{s}_bound_starts"] = mpc[s]
             elif n > nb[s] > 0:
                 mpc[f"{s}_bound_starts"] = score(make(), cfg, s, nb[s])
-    result["methods"][MPC] = mpc
+    result["methods"][key] = mpc
 
 
 def run_bound(result: dict, policies: dict, nominal: Nominal, cfg, nb: dict, iterations: int) -> None:

@@ -248,3 +248,20 @@ def test_a_randomised_run_is_scored_on_the_tasks_plant_with_its_own_observation(
     assert list(c.env.mass_scale_range) == [1.0, 1.0] and c.env.disturbance == "none"
     assert c.env.obs_q_scale == 2.0 and c.run_name == "model_based_robust"
     assert mb.learner_name(c) == "learner (model_based_robust)"
+
+
+def test_the_informed_peer_knows_the_payload_and_simulates_the_same_arm():
+    mb = load_script("model_based_baselines")
+    cfg = compose(PAYLOAD)
+    known = mb.known_plant(cfg)
+    informed = mb.Nominal(known)
+    assert informed.plant_is_nominal and informed.rollout.params.masses == pytest.approx((0.5, 0.8))
+    outs = []
+    for c in (cfg, known):  # the same simulated arm either way
+        env = TASKS["snake_arm"].make_env(c.env, 2, seed=7)
+        td = env.reset()
+        for _ in range(10):
+            td["action"] = torch.full((2, 4), 1.0, dtype=td["q"].dtype)
+            td = env.step(td)["next"]
+        outs.append(td["q"])
+    assert torch.allclose(outs[0], outs[1], atol=1e-5)
