@@ -65,11 +65,13 @@ from snake_rl.controllers.optimal import (
     optimise_torques,
 )
 from snake_rl.controllers.regulators import axis_group_gains
+from snake_rl.envs.config import SnakeArmConfig
 from snake_rl.evaluation.regulation import PlantCondition
 from snake_rl.evaluation.rollouts import greedy_rollout
 from snake_rl.evaluation.start_sets import start_set, start_set_spec, tuning_set
 from snake_rl.tasks import TASKS
 from snake_rl.tasks.snake_arm import computed_torque_policy, pd_gravity_policy, pid_gravity_policy
+from snake_rl.tasks.spec import env_options
 
 TASK = TASKS["snake_arm"]
 DEFAULT_PRESET = Path(__file__).resolve().parents[1] / "snake_rl" / "controllers" / "tuned_model_based.py"
@@ -116,25 +118,35 @@ def rollout_torques(policy, cfg, set_name: str, n: int) -> np.ndarray:
 
 
 # ----------------------------------------------------------------------------- the nominal model
+#: The env options that scale the simulated arm's links against the controllers' nominal model.
+SCALE_RANGES = ("mass_scale_range", "length_scale_range")
+
+
+def arm_config(env_cfg) -> SnakeArmConfig:
+    """The validated :class:`SnakeArmConfig` of ``env_cfg`` (what its env would hold), without an env."""
+    return SnakeArmConfig(**env_options(env_cfg))
+
+
+def scale_range(env_config, key: str) -> tuple[np.ndarray, np.ndarray]:
+    """``env_config.<key>``'s (low, high), one value per link."""
+    return tuple(np.broadcast_to(np.asarray(v, dtype=float), (env_config.n_links,)) for v in getattr(env_config, key))
+
+
 def plant_is_random(env_config) -> bool:
     """Whether masses or lengths are drawn per episode (a range with low < high)."""
-    return any(
-        not np.array_equal(*(np.broadcast_to(np.asarray(v, dtype=float), (env_config.n_links,)) for v in r))
-        for r in (env_config.mass_scale_range, env_config.length_scale_range)
-    )
+    return any(not np.array_equal(*scale_range(env_config, key)) for key in SCALE_RANGES)
 
 
 def plant_params(env_config):
     """The :class:`~snake_rl.dynamics.SnakeParams` of the plant ``env_config`` simulates: its own
     params with a fixed mass and length scale applied (a payload the controllers do not know); a
     scale drawn per episode (a range lo < hi) has no per-start model, so it is refused."""
-    for key in ("mass_scale_range", "length_scale_range"):
-        lo, hi = (np.broadcast_to(np.asarray(v, dtype=float), (env_config.n_links,)) for v in getattr(env_config, key))
+    for key in SCALE_RANGES:
+        lo, hi = scale_range(env_config, key)
         if not np.array_equal(lo, hi):
             raise ValueError(f"the bound needs a fixed plant: env.{key} must have low == high, got {[lo, hi]}")
     p = env_config.params()
-    ms = np.broadcast_to(np.asarray(env_config.mass_scale_range[0], dtype=float), (p.n_links,))
-    ls = np.broadcast_to(np.asarray(env_config.length_scale_range[0], dtype=float), (p.n_links,))
+    ms, ls = (scale_range(env_config, key)[0] for key in SCALE_RANGES)
     return dataclasses.replace(
         p,
         link_mass=[float(m * s) for m, s in zip(p.masses, ms)],
@@ -155,7 +167,7 @@ class Nominal:
         conf = env.config
         self.n_links, self.w_q, self.w_qd = conf.n_links, conf.w_q, conf.w_qd
         self.rollout = ArmRollout(conf.params(), conf.dt, conf.substeps)
-        plant = TASK.make_env(cfg.env, 1, seed=0).config
+        plant = arm_config(cfg.env)
         self.plant_is_nominal = not plant.randomizes_model
         self.plant_rollout = self.rollout if self.plant_is_nominal else None
         if not self.plant_is_nominal and not plant_is_random(plant):
@@ -549,7 +561,7 @@ def known_plant(cfg):
     """``cfg`` with the simulated arm's masses and lengths written into its model (the scales folded
     in, ranges (1, 1)): the same plant, now known to a controller built from it (an informed peer)."""
     c = OmegaConf.create(OmegaConf.to_container(cfg, resolve=True))
-    p = plant_params(TASK.make_env(cfg.env, 1, seed=0).config)
+    p = plant_params(arm_config(cfg.env))
     c.env.link_mass, c.env.link_length = list(p.masses), list(p.lengths)
     c.env.mass_scale_range, c.env.length_scale_range = [1.0, 1.0], [1.0, 1.0]
     return c
@@ -580,7 +592,7 @@ def run_bound(result: dict, policies: dict, nominal: Nominal, cfg, nb: dict, ite
     LQR's torques (the best cheap peer), replayed through the env."""
     bound: dict = {"n_selection": nb["selection"], "n_test": nb["test"], "iterations": iterations}
     if nominal.plant_rollout is None and max(nb.values()) > 0:  # the refusal, naming the field
-        plant_params(TASK.make_env(cfg.env, 1, seed=0).config)
+        plant_params(arm_config(cfg.env))
     for s in ("selection", "test"):
         n = nb[s]
         if n < 1:
