@@ -31,7 +31,7 @@ import numpy as np
 import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from bench_deploy import latency_rows  # noqa: E402  (scripts/bench_deploy.py: the alternated latency table)
+from bench_deploy import add_timing_args, latency_rows, prepare_timing  # noqa: E402  (the alternated latency table)
 
 
 def _actor_and_cfg(run: Path | None, checkpoint: str):
@@ -60,17 +60,10 @@ def main(argv=None) -> str:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--run", type=Path, default=None, help="a closed_loop_tracking run (default: an untrained actor)")
     p.add_argument("--checkpoint", default="last", choices=["last", "best"])
-    p.add_argument("--rounds", type=int, default=15)
-    p.add_argument("--calls", type=int, default=2000, help="calls per runtime per round")
-    p.add_argument("--cpu", type=int, default=0, help="the core to pin the process to (-1: no pinning)")
+    add_timing_args(p)
     p.add_argument("--formats", nargs="+", default=["torchscript", "onnx"], choices=["torchscript", "onnx"])
     args = p.parse_args(argv)
-    if args.rounds < 1 or args.calls < 1:
-        raise SystemExit(f"--rounds and --calls must be >= 1, got {args.rounds}, {args.calls}")
-    if hasattr(os, "sched_setaffinity") and args.cpu >= 0:
-        os.sched_setaffinity(0, {args.cpu})
-    torch.set_num_threads(1)
-    load_before = os.getloadavg()
+    load_before = prepare_timing(args)
     with tempfile.TemporaryDirectory(prefix="bench_corrector_") as tmp:
         return _bench(args, Path(tmp), load_before)
 

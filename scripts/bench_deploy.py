@@ -66,20 +66,31 @@ def latency_rows(fns: dict, peer: str, calls: int, rounds: int, unit: str, over:
     return rows
 
 
+def add_timing_args(p: argparse.ArgumentParser) -> None:
+    """The options of a latency benchmark: ``--rounds``, ``--calls`` and the ``--cpu`` to pin to."""
+    p.add_argument("--rounds", type=int, default=15)
+    p.add_argument("--calls", type=int, default=2000, help="calls per runtime per round")
+    p.add_argument("--cpu", type=int, default=0, help="the core to pin the process to (-1: no pinning)")
+
+
+def prepare_timing(args) -> tuple:
+    """Check ``--rounds`` and ``--calls``, pin the process to ``--cpu``, one torch thread; returns
+    the load average before the benchmark (its table reports it)."""
+    if args.rounds < 1 or args.calls < 1:
+        raise SystemExit(f"--rounds and --calls must be >= 1, got {args.rounds}, {args.calls}")
+    if hasattr(os, "sched_setaffinity") and args.cpu >= 0:
+        os.sched_setaffinity(0, {args.cpu})
+    torch.set_num_threads(1)
+    return os.getloadavg()
+
+
 def main(argv=None) -> str:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--run", type=Path, default=None, help="a training run (default: a fresh tiny model-based run)")
     p.add_argument("--checkpoint", default="last", choices=["last", "best"])
-    p.add_argument("--rounds", type=int, default=15)
-    p.add_argument("--calls", type=int, default=2000, help="calls per runtime per round")
-    p.add_argument("--cpu", type=int, default=0, help="the core to pin the process to")
+    add_timing_args(p)
     args = p.parse_args(argv)
-    if args.rounds < 1 or args.calls < 1:
-        raise SystemExit(f"--rounds and --calls must be >= 1, got {args.rounds}, {args.calls}")
-    if hasattr(os, "sched_setaffinity"):
-        os.sched_setaffinity(0, {args.cpu})
-    torch.set_num_threads(1)
-    load_before = os.getloadavg()
+    load_before = prepare_timing(args)
     with tempfile.TemporaryDirectory(prefix="bench_deploy_") as tmp:
         return _bench(args, Path(tmp), load_before)
 
