@@ -22,6 +22,7 @@ from snake_rl.train import main as train_main
 from snake_rl.training import train
 from tests.cli import run_tool
 from tests.dataset_db import write_synthetic_database
+from tests.tiny import TINY_BUILD
 
 REPO = Path(__file__).resolve().parents[1]
 TINY = [
@@ -276,17 +277,7 @@ def test_database_report_refuses_missing_and_broken_databases(tmp_path, capsys, 
 
 
 # ----------------------------------------------------------------------------- database build
-BUILD_SMALL = [
-    "arm.n_links=3",
-    "arm.link_length=0.35",
-    "control_dt=0.02",
-    "progress=false",
-    "controller=pid",
-    "plant=ideal",
-    "duration=6",
-    "sample_dt=1.0",
-    "samples_per_episode=3",
-]
+BUILD_SMALL = [*TINY_BUILD, "duration=6", "sample_dt=1.0", "samples_per_episode=3"]
 
 
 #: The database build's CLI, likewise.

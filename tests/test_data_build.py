@@ -30,18 +30,11 @@ from snake_rl.data.database_report import write_report
 from snake_rl.dynamics import SnakeDynamics, SnakeParams
 from snake_rl.trajectories import paper_circle
 from snake_rl.trajectories.sets import make_trajectory_set
+from tests.tiny import TINY_BUILD
 
 CONF = Path(__file__).resolve().parents[1] / "conf"
 #: a small build on the ideal plant (the tool's default robot is the realistic one)
-SMALL = [
-    "arm.n_links=3",
-    "arm.link_length=0.35",
-    "control_dt=0.02",
-    "progress=false",
-    "controller=pid",
-    "plant=ideal",
-    "failures.max_tip_error=0.1",
-]
+SMALL = [*TINY_BUILD, "failures.max_tip_error=0.1"]
 
 
 def compose_cfg(overrides):

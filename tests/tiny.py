@@ -35,6 +35,16 @@ TINY_DATA_DRIVEN = [
     "train.plots=false",
 ]
 
+#: Overrides of a small database build (``python -m snake_rl.data.build``): a 3-link ideal arm under the PID.
+TINY_BUILD = [
+    "arm.n_links=3",
+    "arm.link_length=0.35",
+    "control_dt=0.02",
+    "progress=false",
+    "controller=pid",
+    "plant=ideal",
+]
+
 
 def tiny_pid_database(out, n_trajectories: int):
     """A database built by the real builder in seconds: a 3-link ideal arm under the PID, 4 s paths."""
